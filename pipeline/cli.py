@@ -1,0 +1,97 @@
+"""The `impress` command line: argument parsing only. Each subcommand calls one function of a stage.
+
+Every subcommand is declared by one `_add_<name>(sub)` function below, which registers its options
+and sets `func` to a small handler that imports its stage lazily (so `impress inspect` does not pay
+for Dask or pyrender). A user's mistake (InputError, or OSError on a named file) is one line on
+stderr and exit status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from pipeline.errors import InputError
+
+UNITS = ("cm", "m", "in", "mm")
+
+
+# ---- foundation: ingest, inspect, demo ------------------------------------------------------------
+def _add_ingest(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("ingest", help="BVH file or take folder -> USD capture layer")
+    p.add_argument("input", help="a .bvh file, a USD capture layer, or a take folder")
+    p.add_argument("-o", "--output", required=True, help="OUT.usdc or OUT.usda")
+    p.add_argument("--units", choices=UNITS, default="cm", help="length unit of a BVH file (default cm)")
+    p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the input's stem)")
+    p.add_argument("--calibration", help="CAL.json from `impress calibrate` (for a take folder)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.ingest import ingest
+
+        print(ingest(a.input, a.output, units=a.units, name=a.name, calibration=a.calibration))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+def _add_inspect(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("inspect", help="joints, frames, fps, duration and units of a BVH or USD file")
+    p.add_argument("file")
+    p.add_argument("--units", choices=UNITS, default="cm", help="length unit of a BVH file (default cm)")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.ingest import inspect_file
+
+        print(inspect_file(a.file, units=a.units, as_json=a.json))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+def _add_demo(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("demo", help="run the pipeline on the bundled real data")
+    p.add_argument("-o", "--output", default="build/demo", help="output folder (default build/demo)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.demo import run_demo
+
+        run_demo(a.output)
+        return 0
+
+    p.set_defaults(func=run)
+
+
+# ---- later stages add their `_add_<name>` functions here, and to COMMANDS ---------------------------
+
+
+COMMANDS = [_add_ingest, _add_inspect, _add_demo]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="impress", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except InputError as exc:
+        print(f"impress {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError) as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"impress {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"impress {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

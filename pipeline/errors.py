@@ -1,0 +1,20 @@
+"""The project's error types: a user's mistake is an InputError, shown as one line with exit status 2."""
+
+from __future__ import annotations
+
+
+class InputError(Exception):
+    """Bad input from a user: a file that cannot be read, a spec that does not hold, a wrong option.
+
+    The message names the file and the place (line, byte offset, key) and fits on one line; the CLI
+    prints it and exits with status 2.
+    """
+
+    def __init__(self, message: str, path: object | None = None, where: str | None = None) -> None:
+        self.path = None if path is None else str(path)
+        self.where = where
+        self.detail = message
+        prefix = ""
+        if self.path is not None:
+            prefix = f"{self.path}:{where}: " if where else f"{self.path}: "
+        super().__init__(prefix + message)
