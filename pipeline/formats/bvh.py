@@ -22,11 +22,10 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pipeline.atomic import atomic_path
 from pipeline.errors import InputError
-from pipeline.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton, quat_to_euler
+from pipeline.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton, euler_to_quat, quat_to_euler
 
 UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 _VALID_CHANNELS = set(POSITION_CHANNELS) | set(ROTATION_CHANNELS)
@@ -107,7 +106,7 @@ def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
         end_sites={j: np.asarray(o) * scale for j, o in end_sites.items()},
     )
     translations, rotations = _channels_to_arrays(skeleton, values, scale)
-    fps = 1.0 / frame_time
+    fps = nominal_fps(frame_time)
     return Motion(
         skeleton,
         fps,
@@ -246,14 +245,14 @@ def _parse_hierarchy(header: str, source: str):
 def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, first_line: int) -> np.ndarray:
     """[F, C] floats of the MOTION block, checked line by line for count and finiteness (vectorised)."""
     buf = np.frombuffer(body, dtype=np.uint8)
-    # Token and line structure without a Python loop: a token starts where a non-space follows a space.
-    space = (buf == 32) | (buf == 9) | (buf == 10) | (buf == 13) | (buf == 11) | (buf == 12)
-    newline = buf == 10
-    starts = ~space & np.concatenate(([True], space[:-1])) if buf.size else np.zeros(0, bool)
-    line_of_byte = np.cumsum(newline) - newline  # 0-based line index within body
-    token_lines = line_of_byte[starts]
-    n_lines_total = int(newline.sum()) + (1 if buf.size and not newline[-1] else 0)
-    counts = np.bincount(token_lines, minlength=n_lines_total) if token_lines.size else np.zeros(n_lines_total, int)
+    # Token and line structure without a Python loop: a token starts where a non-space follows a space
+    # (or the start); its line is the number of newlines before it.
+    space = buf <= 32  # space, tab, CR, LF, VT, FF (and other control bytes, which no number holds)
+    starts = np.flatnonzero(~space & np.concatenate(([True], space[:-1]))) if buf.size else np.zeros(0, np.int64)
+    newlines = np.flatnonzero(buf == 10)
+    token_lines = np.searchsorted(newlines, starts)  # 0-based line index within body
+    n_lines_total = newlines.size + 1
+    counts = np.bincount(token_lines, minlength=n_lines_total)
     data_lines = np.flatnonzero(counts)  # lines that hold any token (blank lines are tolerated)
     if data_lines.size < num_frames:
         where = first_line + (int(data_lines[-1]) + 1 if data_lines.size else 0)
@@ -273,7 +272,7 @@ def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, 
     if values.size != num_frames * num_channels or not np.all(np.isfinite(values)):
         bad = values.size if values.size < num_frames * num_channels else int(np.flatnonzero(~np.isfinite(values))[0])
         line = int(token_lines[bad])
-        tok_start = int(np.flatnonzero(starts)[bad])
+        tok_start = int(starts[bad])
         tok = body[tok_start: tok_start + 24].split()[0].decode(errors="replace")
         raise BVHError(f"value {tok!r} is not a finite number", source, f"line {first_line + line}")
     return values.reshape(num_frames, num_channels)
@@ -304,9 +303,19 @@ def _channels_to_arrays(skeleton: Skeleton, values: np.ndarray, scale: float) ->
             rotations[:, joints] = (0.0, 0.0, 0.0, 1.0)
             continue
         ang = values[:, np.array(cols)]  # [F, Jg, k]
-        q = Rotation.from_euler(order, ang.reshape(-1, len(order)), degrees=True).as_quat()
+        q = euler_to_quat(ang.reshape(-1, len(order)), order)
         rotations[:, joints] = q.reshape(f, len(joints), 4)
     return translations, rotations
+
+
+def nominal_fps(frame_time: float) -> float:
+    """The frame rate a BVH frame time stands for: files round 1/30 s to 0.0333333, so a rate within
+    one part in 10^4 of a whole number (or of an NTSC n*1000/1001 rate) is snapped to it."""
+    raw = 1.0 / frame_time
+    for cand in (round(raw), round(raw * 1.001) / 1.001):
+        if cand > 0 and abs(raw - cand) <= 1e-4 * cand:
+            return float(cand)
+    return raw
 
 
 # ---- writing --------------------------------------------------------------------------------------
