@@ -18,6 +18,7 @@ times faster than Usd.Attribute.Set per frame.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -148,8 +149,16 @@ def author_capture(
     return skel, anim
 
 
-def write_capture_layer(motion: Motion, path: str | os.PathLike, name: str | None = None) -> Path:
-    """Write `motion` as a capture layer at `path` (.usdc or .usda), atomically; returns the path."""
+def write_capture_layer(
+    motion: Motion,
+    path: str | os.PathLike,
+    name: str | None = None,
+    annotate: Callable[[Usd.Stage, Usd.Prim, Usd.Prim], None] | None = None,
+) -> Path:
+    """Write `motion` as a capture layer at `path` (.usdc or .usda), atomically; returns the path.
+
+    `annotate(stage, skeleton_prim, animation_prim)`, when given, runs before the one save (to apply
+    ImpressionAPI or CaptureAPI without writing the layer twice)."""
     path = Path(path)
     if path.suffix not in (".usdc", ".usda", ".usd"):
         raise InputError(f"output must end in .usdc or .usda, not {path.suffix or 'nothing'!r}", path)
@@ -157,7 +166,9 @@ def write_capture_layer(motion: Motion, path: str | os.PathLike, name: str | Non
     with atomic_path(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
         set_stage_metadata(stage, motion.fps, motion.num_frames)
-        author_capture(stage, motion, root_path)
+        skel, anim = author_capture(stage, motion, root_path)
+        if annotate is not None:
+            annotate(stage, skel.GetPrim(), anim.GetPrim())
         stage.SetDefaultPrim(stage.GetPrimAtPath(root_path))
         stage.GetRootLayer().Save()
         del stage
