@@ -193,30 +193,13 @@ def write_blend_layer(
     motion: Any, info: Mapping[str, Any], path: str | os.PathLike, name: str | None = None
 ) -> Path:
     """Write a blend's output as a capture layer (pipeline.usd.skel) whose SkelAnimation carries
-    ImpressionAPI filled from `info`. Atomic: nothing is left under `path` on failure."""
-    from pxr import Usd
-
-    from pipeline.atomic import atomic_path
+    ImpressionAPI filled from `info` (written in the layer's one save). Atomic: nothing is left under
+    `path` on failure."""
     from pipeline.usd import skel
 
-    path = Path(path)
-    if path.suffix not in (".usd", ".usda", ".usdc"):
-        raise InputError("output must end in .usdc, .usda or .usd", path)
-    name = name or path.stem
-    with atomic_path(path) as tmp:
-        skel.write_capture_layer(motion, tmp, name=name)
-        stage = Usd.Stage.Open(str(tmp))
-        anim = _find_animation(stage)
-        apply_impression(anim, **impression_fields(info))
-        stage.GetRootLayer().Save()
-        del stage
-    return path
+    fields = impression_fields(info)
 
+    def annotate(stage: Any, skel_prim: Any, anim_prim: Any) -> None:
+        apply_impression(anim_prim, **fields)
 
-def _find_animation(stage: Any) -> Any:
-    from pxr import UsdSkel
-
-    for prim in stage.Traverse():
-        if prim.IsA(UsdSkel.Animation):
-            return prim
-    raise RuntimeError("capture layer has no SkelAnimation")
+    return skel.write_capture_layer(motion, path, name=name, annotate=annotate)
