@@ -1,0 +1,101 @@
+"""What to render: a capture or impression layer, a BVH file, or an asset root with a variant selected.
+
+`load_render_input(path, variant="impression=sad_p050")` opens the asset root as a composed stage,
+selects the variant in the stage's session layer (the file is never touched), and reads the
+SkelAnimation the selection brings in through the composed stage; the facts that go into image
+metadata (source, variant, impression weight) come back beside the Motion.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+from pipeline.errors import InputError
+from pipeline.motion import Motion
+
+
+def parse_variant(text: str) -> tuple[str, str]:
+    """'SET=NAME' -> (set, name); InputError when it is not of that shape."""
+    vset, sep, name = str(text).partition("=")
+    if not sep or not vset.strip() or not name.strip():
+        raise InputError(f"--variant {text!r} must be SET=NAME (e.g. impression=sad_p050)")
+    return vset.strip(), name.strip()
+
+
+def load_render_input(path: str | os.PathLike, variant: str | None = None,
+                      units: str = "cm") -> tuple[Motion, dict[str, Any]]:
+    """The Motion to render and its metadata: {'source', 'variant', 'impressions', 'weights', 'weight'}.
+
+    Without `variant`, `path` is any motion file pipeline.ingest reads (BVH, capture or impression
+    layer, or an asset root with its default selection). With 'SET=NAME', `path` is a USD stage whose
+    prim (the default prim, else the first that has one) carries variant set SET: InputError when no
+    prim has it, when it has no variants, or when NAME is not among them (naming those it has)."""
+    from pipeline.ingest import load_motion
+    from pipeline.usd.skel import is_usd_path, open_stage, read_capture_layer
+
+    path = Path(path)
+    meta: dict[str, Any] = {"source": str(path)}
+    if variant is None:
+        motion = load_motion(path, units=units)
+        if is_usd_path(path):
+            meta.update(_impression_meta(open_stage(path)))
+        return motion, meta
+
+    vset_name, name = parse_variant(variant)
+    if not is_usd_path(path):
+        raise InputError(f"--variant needs a USD asset root, not a {path.suffix or 'file'}", path)
+    stage = open_stage(path)
+    prim = _prim_with_set(stage, vset_name, path)
+    vset = prim.GetVariantSets().GetVariantSet(vset_name)
+    names = list(vset.GetVariantNames())
+    if not names:
+        raise InputError(f"variant set {vset_name!r} on {prim.GetPath()} has no variants", path)
+    if name not in names:
+        raise InputError(f"no variant {name!r} in set {vset_name!r} on {prim.GetPath()} (have: {', '.join(names)})",
+                         path)
+    from pxr import Usd
+
+    with Usd.EditContext(stage, stage.GetSessionLayer()):
+        vset.SetVariantSelection(name)
+    stage.Load()  # payloads the selection brings in
+    motion = read_capture_layer(stage, root_path=str(prim.GetPath()))
+    meta.update(_impression_meta(stage, str(prim.GetPath())))
+    meta["variant"] = name
+    meta["variant_set"] = vset_name
+    return motion, meta
+
+
+def _prim_with_set(stage, vset_name: str, path: Path):
+    prim = stage.GetDefaultPrim()
+    if prim and prim.GetVariantSets().HasVariantSet(vset_name):
+        return prim
+    for p in stage.Traverse():
+        if p.GetVariantSets().HasVariantSet(vset_name):
+            return p
+    raise InputError(f"no prim has a variant set {vset_name!r}", path)
+
+
+def _impression_meta(stage, root_path: str | None = None) -> dict[str, Any]:
+    """Impression names and weights from the ImpressionAPI on the stage's SkelAnimation, when applied."""
+    from pxr import Usd, UsdSkel
+
+    from pipeline.usd.impression import read_impression
+
+    start = stage.GetPrimAtPath(root_path) if root_path else stage.GetPseudoRoot()
+    for prim in Usd.PrimRange(start):
+        if prim.IsA(UsdSkel.Animation):
+            try:
+                info = read_impression(prim)
+            except InputError:  # a plain capture layer: no ImpressionAPI
+                return {}
+            out: dict[str, Any] = {}
+            if "names" in info:
+                out["impressions"] = list(info["names"])
+            if "weights" in info:
+                out["weights"] = [float(w) for w in info["weights"]]
+                if len(out["weights"]) == 1:
+                    out["weight"] = out["weights"][0]
+            return out
+    return {}

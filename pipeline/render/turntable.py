@@ -1,0 +1,164 @@
+"""Turntables: the camera circles the figure in N steps while the motion plays (or holds one frame).
+
+    with Turntable(motion, size=(512, 512), steps=24) as tt:
+        color, depth = tt.render(0)                # one step as arrays
+    render_turntable(motion, "out/", steps=24, size=512, exr=True, meta={"variant": "sad_p050"})
+
+Step k shows motion frame `frames[k]` from azimuth `angles[k]`: playing, the N steps sample the whole
+motion evenly (a loop: step N would be frame 0 again); holding, every step shows the same frame. The
+camera follows the figure along its path, at a distance that holds it whole in every frame.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.motion import Motion
+from pipeline.render import gl
+from pipeline.render.images import to_linear, write_exr, write_gif, write_png
+from pipeline.render.scene import SkeletonScene
+
+Size = int | tuple[int, int]
+
+
+def parse_size(size: Size | str) -> tuple[int, int]:
+    """512, (640, 360) or '640x360' -> (width, height); InputError when not two positive integers."""
+    if isinstance(size, str):
+        parts = size.lower().replace("*", "x").split("x")
+        try:
+            dims = tuple(int(p) for p in parts)
+        except ValueError:
+            raise InputError(f"size {size!r} is not WxH (e.g. 512x512)") from None
+        size = dims[0] if len(dims) == 1 else dims
+    w, h = (size, size) if isinstance(size, (int, np.integer)) else tuple(size)
+    if not (0 < int(w) <= 8192 and 0 < int(h) <= 8192):
+        raise InputError(f"size {w}x{h} must be between 1 and 8192 pixels a side")
+    return int(w), int(h)
+
+
+class Turntable:
+    """A Motion's turntable: its scene, the N camera poses, and an offscreen renderer made on demand.
+
+    steps: camera positions around the figure; frame: hold this motion frame (overrides play);
+    play: sample the motion along the orbit (else hold frame 0); start_deg: azimuth of step 0
+    (0 = looking from +z). Use as a context manager, or call close(), to free the GL context.
+    """
+
+    def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
+                 play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True) -> None:
+        if motion.num_frames < 1:
+            raise InputError("the motion has no frames to render")
+        if steps < 1:
+            raise InputError(f"a turntable needs at least one step, got {steps}")
+        self.width, self.height = parse_size(size)
+        self.motion = motion
+        self.steps = int(steps)
+        f = motion.num_frames
+        if frame is not None:
+            if not -f <= int(frame) < f:
+                raise InputError(f"frame {frame} is outside the motion's {f} frames (0..{f - 1})")
+            self.frames = np.full(self.steps, int(frame) % f, dtype=np.int64)
+        elif play:
+            self.frames = (np.arange(self.steps) * f) // self.steps
+        else:
+            self.frames = np.zeros(self.steps, dtype=np.int64)
+        self.angles = np.radians(start_deg) + 2.0 * np.pi * np.arange(self.steps) / self.steps
+        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height)
+        self.camera_poses = self.scene.orbit(self.frames, self.angles)
+        self._renderer = None
+
+    # ---- GL lifetime -------------------------------------------------------------------------------
+    @property
+    def renderer(self):
+        if self._renderer is None:
+            self._renderer = gl.offscreen_renderer(self.width, self.height)
+        return self._renderer
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.delete()
+            self._renderer = None
+
+    def __enter__(self) -> Turntable:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- images ------------------------------------------------------------------------------------
+    def _set(self, k: int) -> None:
+        r = self.renderer
+        r._platform.make_current()  # instance buffers are rewritten in the renderer's context
+        self.scene.pose(self.frames[k])
+        self.scene.aim(self.camera_poses[k])
+
+    def render(self, k: int, *, rgba: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Step k as (colour [H,W,3|4] uint8 display-referred, depth [H,W] float32 metres, 0 = empty)."""
+        import pyrender
+
+        self._set(k)
+        flags = pyrender.RenderFlags.RGBA if rgba else pyrender.RenderFlags.NONE
+        return self.renderer.render(self.scene.scene, flags=flags)
+
+    def figure_mask(self, k: int) -> np.ndarray:
+        """[H,W] bool: the pixels the figure (bones and joints, nothing else) covers at step k."""
+        import pyrender
+
+        self._set(k)
+        seg = {n: (255, 255, 255) for n in self.scene.figure_nodes}
+        color, _ = self.renderer.render(self.scene.scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg)
+        return color[..., 0] > 127
+
+    def __iter__(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        for k in range(self.steps):
+            color, depth = self.render(k)
+            yield k, color, depth
+
+    def project_joints(self, k: int) -> np.ndarray:
+        """[J,2] pixel positions (x right, y down) of every joint at step k."""
+        pos = self.scene.geo.positions[self.frames[k]]
+        return self.scene.project(pos, self.camera_poses[k], self.width, self.height)
+
+    def step_meta(self, k: int) -> dict[str, Any]:
+        """The facts of step k that go into its image's metadata."""
+        frame = int(self.frames[k])
+        return {"frame": frame, "time_s": round(frame / self.motion.fps, 6), "step": k, "steps": self.steps,
+                "azimuth_deg": round(float(np.degrees(self.angles[k])) % 360.0, 4), "fps": self.motion.fps}
+
+
+def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int = 24, size: Size = 512,
+                     frame: int | None = None, play: bool = True, exr: bool = False,
+                     meta: Mapping[str, Any] | None = None, gif: str | os.PathLike | None = None,
+                     gif_fps: float = 12.0, compression: int = 3) -> list[Path]:
+    """Render a turntable of `motion` into out_dir as frame_0000.png ... (and frame_0000.exr ... when
+    `exr`: linear half RGBA + float Z), each with `meta` (source, variant, weight...) plus the step's
+    frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there.
+    Returns the PNG paths in step order. GLContextError when no GL context can be made."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    base = dict(meta or {})
+    pngs: list[Path] = []
+    stills: list[np.ndarray] = []
+    with Turntable(motion, size=size, steps=steps, frame=frame, play=play) as tt:
+        for k in range(tt.steps):
+            color, depth = tt.render(k, rgba=exr)
+            m = {**base, **tt.step_meta(k)}
+            rgb = color[..., :3]
+            pngs.append(write_png(out_dir / f"frame_{k:04d}.png", rgb, m, compression=compression))
+            if exr:
+                rgba = to_linear(color)
+                rgba[..., 3] = (depth > 0).astype(np.float32)  # coverage: the background is transparent
+                rgba[..., :3] *= rgba[..., 3:]  # premultiplied, as EXR expects
+                write_exr(out_dir / f"frame_{k:04d}.exr", rgba, depth, m,
+                          world_to_camera=np.linalg.inv(tt.camera_poses[k]))
+            if gif is not None:
+                stills.append(np.array(rgb))
+    if gif is not None:
+        write_gif(gif, stills, gif_fps, meta=base)
+    return pngs
