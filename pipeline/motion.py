@@ -300,8 +300,15 @@ def quat_to_euler(quats: np.ndarray, order: str) -> np.ndarray:
     else:
         # Fewer than three channels: the rotation is about those axes only; read it through a full
         # order that starts with them and keep the leading angles.
+        # Of the two Tait-Bryan solutions (a, b, c) and (a + 180, 180 - b, c - 180), keep the one whose
+        # unused trailing angle is zero.
         rest = "".join(a for a in "XYZ" if a not in order.upper())
-        ang = rot.as_euler((order.upper() + rest)[:3], degrees=True)[:, : len(order)]
+        full = rot.as_euler((order.upper() + rest)[:3], degrees=True)
+        flip = np.abs(full[:, 2]) > 90.0
+        full[flip, 0] += 180.0
+        full[flip, 1] = 180.0 - full[flip, 1]
+        full = (full + 180.0) % 360.0 - 180.0
+        ang = full[:, : len(order)]
     return np.rad2deg(np.unwrap(np.deg2rad(ang), axis=0))
 
 

@@ -266,15 +266,23 @@ def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, 
         line = int(data_lines[wrong[0]])
         raise BVHError(f"frame {wrong[0]} has {counts[line]} values, the hierarchy declares {num_channels} channels",
                        source, f"line {first_line + line}")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        values = np.fromstring(body, dtype=np.float64, sep=" ")  # text mode: fast C parser
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)
+            values = np.fromstring(body, dtype=np.float64, sep=" ")  # text mode: the fast C parser
+    except ValueError:
+        values = np.zeros(0)
     if values.size != num_frames * num_channels or not np.all(np.isfinite(values)):
-        bad = values.size if values.size < num_frames * num_channels else int(np.flatnonzero(~np.isfinite(values))[0])
-        line = int(token_lines[bad])
-        tok_start = int(starts[bad])
-        tok = body[tok_start: tok_start + 24].split()[0].decode(errors="replace")
-        raise BVHError(f"value {tok!r} is not a finite number", source, f"line {first_line + line}")
+        # Error path only: find the first token that is not a finite number.
+        for k, tok in enumerate(body.split()):
+            try:
+                ok = np.isfinite(float(tok))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise BVHError(f"value {tok[:24].decode(errors='replace')!r} is not a finite number", source,
+                               f"line {first_line + int(token_lines[k])}")
+        raise BVHError("MOTION data could not be read as numbers", source, f"line {first_line}")
     return values.reshape(num_frames, num_channels)
 
 

@@ -39,7 +39,8 @@ def valid_identifiers(names: tuple[str, ...] | list[str]) -> list[str]:
     out: list[str] = []
     used: set[str] = set()
     for n in names:
-        ident = Tf.MakeValidIdentifier(n)
+        # A leading digit gets an underscore before it rather than in its place ('1st' -> '_1st').
+        ident = Tf.MakeValidIdentifier("_" + n if n[:1].isdigit() else n)
         base, k = ident, 1
         while ident in used:
             ident = f"{base}_{k}"

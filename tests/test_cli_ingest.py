@@ -1,0 +1,68 @@
+"""`impress ingest` and `impress inspect`, and the one-line errors with exit status 2."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from pipeline import sample_data
+from pipeline.formats.bvh import read_bvh
+from pipeline.usd.skel import read_capture_layer
+
+
+def test_ingest_and_inspect_real_take(tmp_path, run_cli):
+    src = sample_data.bvh_file("bandai/dataset-1_walk_happy_001.bvh")
+    rc, out, err = run_cli("ingest", src, "-o", tmp_path / "happy.usdc", "--name", "happy")
+    assert rc == 0, err
+    assert "22 joints, 213 frames at 30 fps" in out
+    back = read_capture_layer(tmp_path / "happy.usdc")
+    assert back.metadata["prim"] == "/happy"
+    assert np.abs(back.world_positions() - read_bvh(src).world_positions()).max() < 1e-5
+    for target in (src, tmp_path / "happy.usdc"):
+        rc, out, err = run_cli("inspect", target, "--json")
+        assert rc == 0, err
+        info = json.loads(out)
+        assert (info["joints"], info["frames"], info["fps"]) == (22, 213, 30.0)
+        assert info["duration_s"] == pytest.approx(212 / 30)
+
+
+def test_units_scale_lengths(tmp_path, run_cli):
+    src = sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh")
+    assert run_cli("ingest", src, "-o", tmp_path / "mm.usda", "--units", "mm")[0] == 0
+    cm = read_bvh(src, units="cm")
+    mm = read_capture_layer(tmp_path / "mm.usda")
+    np.testing.assert_allclose(mm.world_positions() * 10, cm.world_positions(), atol=1e-5)
+
+
+BROKEN = {
+    "truncated.bvh": lambda t: t[: len(t) // 2],
+    "channels.bvh": lambda t: t.replace("\n", " 0\n", t.count("\n") - 3)[::1],
+    "nonnumeric.bvh": lambda t: t[: t.rindex("\n", 0, len(t) - 2)] + "\n1 2 x\n",
+    "unclosed.bvh": lambda t: t.replace("}\nMOTION", "MOTION"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(BROKEN))
+def test_malformed_bvh_one_line_error_exit_2_nothing_written(tmp_path, run_cli, name):
+    text = sample_data.bvh_file("bandai/dataset-1_walk_angry_001.bvh").read_text()
+    bad = tmp_path / name
+    bad.write_text(BROKEN[name](text))
+    rc, out, err = run_cli("ingest", bad, "-o", tmp_path / "out.usdc")
+    assert rc == 2
+    assert err.startswith(f"impress ingest: error: {bad}:line ") and err.count("\n") == 1, err
+    assert "Traceback" not in err
+    assert list(tmp_path.iterdir()) == [bad]  # no output, no temporary left behind
+
+
+def test_other_user_mistakes(tmp_path, run_cli):
+    src = sample_data.bvh_file("bandai/dataset-1_walk_angry_001.bvh")
+    rc, _, err = run_cli("ingest", tmp_path / "missing.bvh", "-o", tmp_path / "o.usdc")
+    assert rc == 2 and "missing.bvh" in err
+    rc, _, err = run_cli("ingest", src, "-o", tmp_path / "o.abc")
+    assert rc == 2 and ".usdc or .usda" in err
+    (tmp_path / "x.fbx").write_text("")
+    rc, _, err = run_cli("inspect", tmp_path / "x.fbx")
+    assert rc == 2 and "unknown motion format" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.fbx"]
