@@ -84,7 +84,8 @@ def test_messy_file_crlf_tabs_colons_mixed_orders_end_sites():
 
 
 GOOD = (
-    "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
+    "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0 0\n"
+    "  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation\n"
     "  JOINT Knee\n  {\n    OFFSET 0 -40 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n"
     "    End Site\n    {\n      OFFSET 0 -40 0\n    }\n  }\n}\n"
     "MOTION\nFrames: 3\nFrame Time: 0.01\n"
