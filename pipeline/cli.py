@@ -66,7 +66,50 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
 # ---- later stages add their `_add_<name>` functions here, and to COMMANDS ---------------------------
 
 
-COMMANDS = [_add_ingest, _add_inspect, _add_demo]
+def _add_render(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("render", help="offscreen turntable of a motion: PNG (and EXR) frames and a GIF")
+    p.add_argument("input", help="a capture or impression layer, a BVH file, or an asset root (with --variant)")
+    p.add_argument("-o", "--output", required=True, help="output folder for frame_NNNN.png/.exr and turntable.gif")
+    p.add_argument("--variant", metavar="SET=NAME", help="select variant NAME of variant set SET on the asset root")
+    p.add_argument("--turntable", type=int, default=24, metavar="N", help="camera steps around the figure (24)")
+    p.add_argument("--size", default="512x512", metavar="WxH", help="image size in pixels (512x512)")
+    when = p.add_mutually_exclusive_group()
+    when.add_argument("--frame", type=int, metavar="F", help="hold motion frame F while the camera circles")
+    when.add_argument("--play", action="store_true", help="play the motion along the orbit (the default)")
+    p.add_argument("--exr", action="store_true", help="also write linear half-float EXR frames with metadata")
+    p.add_argument("--no-gif", action="store_true", help="do not write turntable.gif")
+    p.add_argument("--units", choices=UNITS, default="cm", help="length unit of a BVH input (default cm)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.render.source import render_input
+
+        frames = render_input(a.input, a.output, variant=a.variant, steps=a.turntable, size=a.size,
+                              frame=a.frame, exr=a.exr, gif=not a.no_gif, units=a.units)
+        print(f"{len(frames)} frames in {a.output}")
+        return 0
+
+    p.set_defaults(func=run)
+
+
+def _add_review(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("review", help="static HTML review page of a library: sheet, turntables, plots, table")
+    p.add_argument("library", help="LIBRARY_DIR (holds library.json)")
+    p.add_argument("-o", "--output", help="REVIEW_DIR (default LIBRARY_DIR/review)")
+    p.add_argument("--size", default="256x256", metavar="WxH", help="size of turntables rendered here (256x256)")
+    p.add_argument("--steps", type=int, default=24, help="camera steps of turntables rendered here (24)")
+    p.add_argument("--joints", help="comma-separated joints to plot (default: the four that move most)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.render.review import write_review
+
+        joints = [j.strip() for j in a.joints.split(",") if j.strip()] if a.joints else None
+        print(write_review(a.library, a.output, size=a.size, steps=a.steps, joints=joints))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_render, _add_review]
 
 
 def build_parser() -> argparse.ArgumentParser:

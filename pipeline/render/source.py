@@ -99,3 +99,18 @@ def _impression_meta(stage, root_path: str | None = None) -> dict[str, Any]:
                     out["weight"] = out["weights"][0]
             return out
     return {}
+
+
+def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant: str | None = None,
+                 steps: int = 24, size: int | tuple[int, int] | str = 512, frame: int | None = None,
+                 exr: bool = False, gif: bool = True, units: str = "cm") -> list[Path]:
+    """`impress render`: load `path` (with `variant` selected) and render its turntable into out_dir
+    (frame_NNNN.png, .exr with `exr`, and turntable.gif with `gif`). Input errors come before any
+    file is written. Returns the PNG paths."""
+    from pipeline.render.turntable import parse_size, render_turntable
+
+    dims = parse_size(size)
+    motion, meta = load_render_input(path, variant, units=units)
+    out_dir = Path(out_dir)
+    return render_turntable(motion, out_dir, steps=steps, size=dims, frame=frame, play=frame is None, exr=exr,
+                            meta=meta, gif=out_dir / "turntable.gif" if gif else None)

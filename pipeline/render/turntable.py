@@ -48,10 +48,13 @@ class Turntable:
     steps: camera positions around the figure; frame: hold this motion frame (overrides play);
     play: sample the motion along the orbit (else hold frame 0); start_deg: azimuth of step 0
     (0 = looking from +z). Use as a context manager, or call close(), to free the GL context.
+    renderer: an OffscreenRenderer of the same size to share (gl.offscreen_renderer); it is then
+    left open on close, for the next turntable.
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
-                 play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True) -> None:
+                 play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
+                 renderer=None) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
         if steps < 1:
@@ -71,7 +74,10 @@ class Turntable:
         self.angles = np.radians(start_deg) + 2.0 * np.pi * np.arange(self.steps) / self.steps
         self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height)
         self.camera_poses = self.scene.orbit(self.frames, self.angles)
-        self._renderer = None
+        self._renderer = renderer
+        self._owns_renderer = renderer is None
+        if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
+            raise ValueError("a shared renderer must have the turntable's size")
 
     # ---- GL lifetime -------------------------------------------------------------------------------
     @property
@@ -81,9 +87,9 @@ class Turntable:
         return self._renderer
 
     def close(self) -> None:
-        if self._renderer is not None:
+        if self._renderer is not None and self._owns_renderer:
             self._renderer.delete()
-            self._renderer = None
+        self._renderer = None
 
     def __enter__(self) -> Turntable:
         return self
