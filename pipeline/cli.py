@@ -64,6 +64,34 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
 
 
 # ---- later stages add their `_add_<name>` functions here, and to COMMANDS ---------------------------
+def _add_library(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("library", help="build an impression-variant library (USD asset + layers) on Dask")
+    p.add_argument("spec", help="library spec (TOML): standard, impressions, weights, mixes, [render]")
+    p.add_argument("-o", "--output", required=True, help="LIBRARY_DIR (created; a rerun reuses finished work)")
+    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786); default: a "
+                   "LocalCluster on this machine ('serial': no Dask, in this process)")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per CPU); with "
+                   "--scheduler, wait for this many workers")
+    p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
+    p.add_argument("--clip-frames", type=int, help="author variants longer than N frames as value clips of N")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.batch.library import LibraryIncomplete, build_library
+
+        try:
+            root = build_library(a.spec, a.output, scheduler=a.scheduler, workers=a.workers,
+                                 render=not a.no_render, clip_frames=a.clip_frames, progress=not a.quiet)
+        except LibraryIncomplete as exc:
+            for name, msg in exc.failures.items():
+                print(f"impress library: {name}: failed: {msg}", file=sys.stderr)
+            print(f"impress library: {len(exc.failures)} variant(s) failed; the others are in {exc.root.parent}",
+                  file=sys.stderr)
+            return 1
+        print(root)
+        return 0
+
+    p.set_defaults(func=run)
 
 
 def _add_render(sub: argparse._SubParsersAction) -> None:
@@ -109,7 +137,29 @@ def _add_review(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_render, _add_review]
+def _add_analyze(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="kinematic features of motions and variants: CSV + JSON, plots vs weight")
+    p.add_argument("inputs", nargs="+", metavar="INPUT",
+                   help="BVH files, USD capture/impression layers, asset roots (one row per variant) or "
+                   "library folders (variants and their original captures)")
+    p.add_argument("-o", "--output", metavar="FEATURES.csv", help="write the table here and FEATURES.json beside it")
+    p.add_argument("--json", action="store_true", help="print the table as JSON on stdout")
+    p.add_argument("--plot", metavar="PLOT.png", help="also plot features against weight, one line per impression")
+    p.add_argument("--feature", action="append", metavar="NAME",
+                   help="feature to plot (repeatable; default: gait, speed and extent features present)")
+    p.add_argument("--units", choices=UNITS, default="cm", help="length unit of BVH inputs (default cm)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.analysis.command import run_analyze
+
+        print(run_analyze(a.inputs, a.output, as_json=a.json, plot=a.plot, features=a.feature, units=a.units))
+        return 0
+
+    p.set_defaults(func=run)
+
+
+
+COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,300 @@
+"""The library's task graph, and the functions its tasks run on Dask workers.
+
+    load:<input>     parse a BVH / USD input once                     -> Motion
+    analyze:<input>  cycles and spectrum of it, once (shared by every blend that needs it) -> Spectrum
+    variant:<name>   blend (or, for the standard, the capture itself), write its layer (value clips
+                     when long), commit its record                     -> record dict
+    render:<name>    turntable frames and GIF of one variant layer     -> record dict
+
+Every task is an ordinary module-level function (picklable by reference), and every output is written
+by the worker straight into LIBRARY_DIR (shared storage, as on any render farm) atomically, then
+committed to the TaskStore; the client gets small records back. `run_dask` submits a plan to a
+distributed Client; `run_serial` runs the same plan in-process (the benchmark's baseline).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import secrets
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pipeline.batch.spec import VariantSpec
+from pipeline.batch.store import TaskStore
+from pipeline.errors import InputError
+
+
+@dataclass(frozen=True)
+class Ref:
+    """A task argument standing for the result of the task with this key."""
+
+    key: str
+
+
+@dataclass
+class Task:
+    key: str
+    stage: str  # "load" | "analyze" | "variant" | "render"
+    label: str  # the input or variant it is about (what a failure report names)
+    func: Callable[..., Any]
+    args: tuple = ()
+    deps: tuple[str, ...] = field(default=())
+
+    def __post_init__(self) -> None:
+        self.deps = tuple(a.key for a in self.args if isinstance(a, Ref))
+
+
+@dataclass(frozen=True)
+class VariantJob:
+    """Everything a variant task needs besides the inputs' spectra (small; travels with the task)."""
+
+    library: str  # LIBRARY_DIR, absolute
+    asset: str  # SkelRoot prim name in every layer
+    variant: VariantSpec
+    key: str
+    standard: str  # input paths, absolute (recorded relative to the layer in ImpressionAPI)
+    comparisons: tuple[str, ...] = ()
+    synth: tuple[tuple[str, Any], ...] = ()  # keyword arguments of pipeline.spectral.synthesize
+    clip_frames: int | None = None
+
+    @property
+    def layer(self) -> Path:
+        return Path(self.library) / "variants" / f"{self.variant.name}.usdc"
+
+
+@dataclass(frozen=True)
+class RenderJob:
+    library: str
+    variant: str
+    key: str
+    turntable: int
+    size: tuple[int, int]
+
+
+# ---- task functions (run on workers) ----------------------------------------------------------------
+def load_input(path: str, units: str) -> Any:
+    """Parse one input (BVH or USD capture layer) into a Motion."""
+    from pipeline.ingest import load_motion
+
+    return load_motion(path, units=units)
+
+
+def analyze_input(motion: Any, cycles: int | None) -> Any:
+    """The input's cycles and spectrum (pipeline.spectral.analyze), computed once per input."""
+    from pipeline.spectral import analyze
+
+    return analyze(motion, cycles=cycles) if cycles else analyze(motion)
+
+
+def make_variant(job: VariantJob, std_spectrum: Any, *spectra: Any) -> dict[str, Any]:
+    """Blend the standard with the impressions at the variant's weights and write its layer."""
+    from pipeline.spectral import synthesize
+
+    result = synthesize(std_spectrum, list(zip(spectra, job.variant.weights, strict=True)), **dict(job.synth))
+    info = dict(result.info)
+    info.update(names=list(job.variant.impressions), weights=list(job.variant.weights))
+    return _write_variant(job, result.motion, info)
+
+
+def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dict[str, Any]:
+    """The standard variant: the standard performance itself, with its analysis in ImpressionAPI."""
+    info: dict[str, Any] = {"names": [], "weights": []}
+    freq = _spectrum_frequency(std_spectrum)
+    if freq is not None:
+        info["standard_frequency"] = info["frequency"] = freq
+    return _write_variant(job, motion, info)
+
+
+def _spectrum_frequency(spectrum: Any) -> float | None:
+    for attr in ("frequency", "fundamental", "fundamental_hz", "f0"):
+        v = getattr(spectrum, attr, None)
+        if isinstance(v, int | float):
+            return float(v)
+    return None
+
+
+def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[str, Any]:
+    from pipeline.usd import clips
+    from pipeline.usd.impression import write_blend_layer
+
+    layer = job.layer
+    rel = lambda p: os.path.relpath(p, layer.parent)  # noqa: E731
+    info["standard"] = rel(job.standard)
+    if job.comparisons:
+        info["comparisons"] = [rel(p) for p in job.comparisons]
+    anim = f"/{job.asset}/Skeleton/Animation"
+    clipped = bool(job.clip_frames and motion.num_frames > job.clip_frames)
+    if clipped:
+        mono = layer.parent / f".{layer.stem}.mono-{job.key[:12]}{layer.suffix}"
+        try:
+            write_blend_layer(motion, info, mono, name=job.asset)
+            files = clips.write_clipped(mono, layer, anim, job.clip_frames, tag=job.key[:12])
+        finally:
+            with contextlib.suppress(FileNotFoundError):
+                mono.unlink()
+    else:
+        write_blend_layer(motion, info, layer, name=job.asset)
+        clips.remove_stale_bundles(layer)
+        files = [layer]
+    v = job.variant
+    lib = Path(job.library)
+    record = {
+        "stage": "variant",
+        "name": v.name, "kind": v.kind, "impressions": list(v.impressions), "weights": list(v.weights),
+        "layer": layer.relative_to(lib).as_posix(),
+        "frames": int(motion.num_frames), "fps": float(motion.fps),
+        "fundamental_hz": _float(info.get("frequency")),
+        "fundamental_hz_standard": _float(info.get("standard_frequency")),
+        "clamped": int(info.get("clamped_samples") or 0),
+        "clipped": clipped,
+        "clip_files": [Path(f).relative_to(lib).as_posix() for f in files[:-1]] if clipped else [],
+    }
+    out = TaskStore(lib).commit(job.key, record, files)
+    out["sha256"] = out["files"][record["layer"]]
+    return out
+
+
+def _float(v: Any) -> float | None:
+    return None if v is None else float(v)
+
+
+def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, Any]:
+    """Turntable frames (PNG) of one variant layer under renders/<variant>/ and renders/<variant>.gif.
+    Rendered into a temporary folder, then renamed into place (the GIF last)."""
+    import shutil
+    import tempfile
+
+    from pipeline.render.source import load_render_input
+    from pipeline.render.turntable import render_turntable
+
+    lib = Path(job.library)
+    renders = lib / "renders"
+    renders.mkdir(parents=True, exist_ok=True)
+    motion, meta = load_render_input(lib / variant_record["layer"])
+    meta.update(variant=job.variant, source=variant_record["layer"])
+    tmp = Path(tempfile.mkdtemp(prefix=f".{job.variant}.", dir=renders))
+    try:
+        pngs = render_turntable(motion, tmp / "frames", steps=job.turntable, size=job.size, meta=meta,
+                                gif=tmp / "turntable.gif")
+        final = renders / job.variant
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(tmp / "frames", final)
+        os.replace(tmp / "turntable.gif", renders / f"{job.variant}.gif")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    frames = [(final / p.name).relative_to(lib).as_posix() for p in pngs]
+    record = {"stage": "render", "name": job.variant, "frames": frames, "gif": f"renders/{job.variant}.gif"}
+    return TaskStore(lib).commit(job.key, record, [*frames, record["gif"]])
+
+
+# ---- running a plan ---------------------------------------------------------------------------------
+Outcome = tuple[Task, Any, BaseException | None]
+
+
+def run_serial(tasks: Sequence[Task]) -> Iterator[Outcome]:
+    """Run the plan in this process, in order (tasks come parents first); a failure fails its dependents."""
+    results: dict[str, Any] = {}
+    failed: dict[str, BaseException] = {}
+    for t in tasks:
+        bad = next((failed[d] for d in t.deps if d in failed), None)
+        if bad is not None:
+            failed[t.key] = bad
+            yield t, None, bad
+            continue
+        try:
+            args = tuple(results[a.key] if isinstance(a, Ref) else a for a in t.args)
+            results[t.key] = t.func(*args)
+        except Exception as exc:  # noqa: BLE001 - reported per task, the others go on
+            failed[t.key] = exc
+            yield t, None, exc
+            continue
+        yield t, results[t.key], None
+
+
+def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[Outcome]:
+    """Submit the plan to a distributed Client and yield each task's outcome as it completes. Inputs
+    are submitted once and passed to their dependents as futures, so each worker fetches a parsed input
+    at most once."""
+    from distributed import as_completed
+
+    token = secrets.token_hex(4)
+    futures: dict[str, Any] = {}
+    by_dask_key: dict[str, Task] = {}
+    for t in tasks:
+        args = tuple(futures[a.key] if isinstance(a, Ref) else a for a in t.args)
+        dask_key = f"{t.stage}-{t.label}-{t.key[:12]}-{token}"
+        fut = client.submit(t.func, *args, key=dask_key, pure=False, retries=0,
+                            priority=_PRIORITY.get(t.stage, 0))
+        futures[t.key] = fut
+        by_dask_key[dask_key] = t
+    try:
+        for fut in as_completed(list(futures.values())):
+            t = by_dask_key[fut.key]
+            if fut.status == "finished":
+                yield t, fut.result(), None
+            else:
+                yield t, None, fut.exception()
+            fut.release()
+    finally:
+        for fut in futures.values():
+            fut.release()
+
+
+# Inputs first, then blends, then renders: a library is usable (root written) before its renders.
+_PRIORITY = {"load": 30, "analyze": 20, "variant": 10, "render": 0}
+
+
+@contextlib.contextmanager
+def dask_client(scheduler: str | None = None, workers: int | None = None, library: str | None = None
+                ) -> Iterator[Any]:
+    """A distributed Client: to the cluster at `scheduler` (waiting for `workers` workers when given),
+    or to a LocalCluster of `workers` single-threaded worker processes (default: one per CPU)."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="15s")
+        except (OSError, TimeoutError) as exc:
+            raise InputError(f"cannot connect to the Dask scheduler {scheduler} ({exc})") from None
+        try:
+            if workers:
+                client.wait_for_workers(workers, timeout=60)
+            elif not client.scheduler_info().get("workers"):
+                client.wait_for_workers(1, timeout=60)
+            if library:
+                _probe_workers(client, library)
+            yield client
+        finally:
+            client.close()
+        return
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR)
+    try:
+        with Client(cluster) as client:
+            yield client
+    finally:
+        cluster.close()
+
+
+def _worker_sees(library: str) -> str:
+    import pipeline  # noqa: F401
+
+    return "ok" if os.path.isdir(library) and os.access(library, os.W_OK) else "no access"
+
+
+def _probe_workers(client: Any, library: str) -> None:
+    """Fail fast when a worker cannot import impress or write LIBRARY_DIR (no shared storage)."""
+    try:
+        answers = client.run(_worker_sees, library)
+    except Exception as exc:  # noqa: BLE001 - a worker without impress installed
+        raise InputError(f"a Dask worker cannot run impress tasks ({type(exc).__name__}: {exc})") from None
+    bad = [w for w, a in answers.items() if a != "ok"]
+    if bad:
+        raise InputError(f"Dask worker(s) {', '.join(bad)} cannot write {library} (workers need the same "
+                         "storage as this machine)")

@@ -1,0 +1,253 @@
+"""Build an impression-variant library: spec -> task graph on Dask -> variant layers, asset root, renders,
+library.json (the layout in the module docstring of pipeline.batch and notes/library_json.md).
+
+    build_library("walker.toml", "lib/")                       # LocalCluster, one worker per CPU
+    build_library("walker.toml", "lib/", scheduler="tcp://farm:8786", render=False)
+
+The spec is checked in full first (InputError naming the key), then the folder is locked, temporaries
+of an interrupted run are swept, and only the tasks without a valid record run. A failing task is
+reported with its variant's name and the others go on; the root and library.json then list what was
+made, and LibraryIncomplete says what was not.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, TextIO
+
+from pipeline.atomic import write_text_atomic
+from pipeline.batch import graph
+from pipeline.batch.graph import Ref, RenderJob, Task, VariantJob
+from pipeline.batch.progress import Progress
+from pipeline.batch.spec import STANDARD, LibrarySpec, load_spec
+from pipeline.batch.store import TaskStore, library_lock, sha256_file, sweep_temporaries, task_key
+from pipeline.errors import InputError
+
+FORMAT = "impress-library/1"
+SERIAL = "serial"  # scheduler name for an in-process run without Dask (debugging, benchmark baseline)
+
+
+class LibraryIncomplete(Exception):
+    """Some tasks failed; the library holds the others. `failures` maps variant name -> message."""
+
+    def __init__(self, root: Path, failures: dict[str, str]) -> None:
+        self.root, self.failures = root, failures
+        super().__init__(f"{len(failures)} variant(s) failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()))
+
+
+def build_library(
+    spec_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    render: bool = True,
+    clip_frames: int | None = None,
+    progress: bool | TextIO = True,
+    client: Any = None,
+) -> Path:
+    """Build the library of `spec_path` into `out_dir`; returns the asset root's path.
+
+    scheduler: None for a LocalCluster of `workers` processes (default one per CPU), "tcp://host:port"
+    for a running cluster (waiting for `workers` workers when given), or "serial" for no Dask at all;
+    `client`: an existing distributed Client to use instead. render: turntables, contact sheet and
+    review page when the spec has a [render] table. clip_frames: variants longer than this are value
+    clips of this many frames (default: the spec's clip_frames, else never)."""
+    spec = load_spec(spec_path)
+    if clip_frames is not None and clip_frames < 2:
+        raise InputError(f"--clip-frames {clip_frames}: must be at least 2")
+    clip_frames = clip_frames if clip_frames is not None else spec.clip_frames
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise InputError("LIBRARY_DIR exists and is not a folder", out)
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    stream = progress if not isinstance(progress, bool) else sys.stderr
+    show = progress is not False
+    t0 = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    with library_lock(out):
+        swept = sweep_temporaries(out)
+        plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None)
+        bar = Progress(len(plan.work), label=f"library {spec.name}", stream=stream, enabled=show)
+        if swept:
+            bar.message(f"removed {swept} temporary file(s) left by an interrupted run")
+        bar.skip(len(plan.cached))
+        bar.draw()
+        outcomes = _execute(plan, scheduler, workers, client, out)
+        records = dict(plan.cached)
+        failures: dict[str, str] = {}
+        for task, result, exc in outcomes:
+            if exc is None:
+                if task.stage in ("variant", "render"):
+                    records[task.key] = result
+                    bar.update(True)
+                continue
+            if task.stage in ("variant", "render"):
+                msg = _describe(task, exc, plan)
+                failures.setdefault(task.label, msg)
+                bar.message(f"FAILED {task.label}: {msg}")
+                bar.update(False)
+        bar.draw(final=True)
+        root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
+    if failures:
+        raise LibraryIncomplete(root, failures)
+    return root
+
+
+# ---- planning -----------------------------------------------------------------------------------------
+class Plan:
+    """The tasks to run (parents first), and the records of finished ones found in the store."""
+
+    def __init__(self) -> None:
+        self.tasks: list[Task] = []
+        self.work: list[Task] = []  # the variant and render tasks of the library, cached or not
+        self.cached: dict[str, dict] = {}
+        self.variant_keys: dict[str, str] = {}  # variant name -> key
+        self.render_keys: dict[str, str] = {}
+        self.input_hashes: dict[str, str] = {}
+        self.labels: dict[str, str] = {}  # task key -> input name (for failure reports)
+
+
+def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool) -> Plan:
+    plan = Plan()
+    store = TaskStore(out)
+    hashes = {STANDARD: sha256_file(spec.standard)}
+    hashes.update({k: sha256_file(p) for k, p in spec.impressions.items()})
+    plan.input_hashes = hashes
+    cycles = spec.blend.get("cycles")
+    synth = tuple(sorted((k, v) for k, v in spec.blend.items() if k != "cycles"))
+
+    load_keys: dict[str, str] = {}
+    analyze_keys: dict[str, str] = {}
+    needed: list[Task] = []
+
+    def input_tasks(name: str) -> tuple[str, str]:
+        if name not in load_keys:
+            path = str(spec.input_path(name))
+            lk = task_key(stage="load", sha=hashes[name], units=spec.units)
+            ak = task_key(stage="analyze", load=lk, cycles=cycles)
+            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units)))
+            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles)))
+            load_keys[name], analyze_keys[name] = lk, ak
+            plan.labels[lk] = plan.labels[ak] = name
+        return load_keys[name], analyze_keys[name]
+
+    variant_tasks: list[Task] = []
+    for v in spec.variants:
+        facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
+                     standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
+                     weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames)
+        key = task_key(**facts)
+        plan.variant_keys[v.name] = key
+        job = VariantJob(
+            library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
+            comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
+            clip_frames=clip_frames,
+        )
+        record = store.lookup(key)
+        if v.kind == "standard":
+            task = Task(key, "variant", v.name, graph.make_standard, (job,))
+        else:
+            task = Task(key, "variant", v.name, graph.make_variant, (job,))
+        plan.work.append(task)
+        if record is not None:
+            plan.cached[key] = record
+            continue
+        if v.kind == "standard":
+            lk, ak = input_tasks(STANDARD)
+            task.args = (job, Ref(lk), Ref(ak))
+        else:
+            _, ak = input_tasks(STANDARD)
+            task.args = (job, Ref(ak), *(Ref(input_tasks(i)[1]) for i in v.impressions))
+        task.__post_init__()
+        variant_tasks.append(task)
+
+    render_tasks: list[Task] = []
+    if render and spec.render is not None:
+        r = spec.render
+        for v in spec.variants:
+            vkey = plan.variant_keys[v.name]
+            key = task_key(stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
+            plan.render_keys[v.name] = key
+            job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size))
+            task = Task(key, "render", v.name, graph.render_variant, (job, None))
+            plan.work.append(task)
+            record = store.lookup(key)
+            if record is not None:
+                plan.cached[key] = record
+                continue
+            dep = Ref(vkey) if vkey not in plan.cached else plan.cached[vkey]
+            task.args = (job, dep)
+            task.__post_init__()
+            render_tasks.append(task)
+    plan.tasks = needed + variant_tasks + render_tasks
+    return plan
+
+
+def _describe(task: Task, exc: BaseException, plan: Plan) -> str:
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    if not isinstance(exc, InputError):
+        text = f"{type(exc).__name__}: {text}"
+    return text
+
+
+def _execute(plan: Plan, scheduler: str | None, workers: int | None, client: Any, out: Path
+             ) -> Iterable[tuple[Task, Any, BaseException | None]]:
+    if not plan.tasks:
+        return []
+    if scheduler == SERIAL:
+        return list(graph.run_serial(plan.tasks))
+    if client is not None:
+        return graph.run_dask(client, plan.tasks)
+    return _run_with_cluster(plan, scheduler, workers, out)
+
+
+def _run_with_cluster(plan: Plan, scheduler: str | None, workers: int | None, out: Path):
+    with graph.dask_client(scheduler, workers, library=str(out)) as client:
+        yield from graph.run_dask(client, plan.tasks)
+
+
+# ---- finishing: root, library.json, sheet, review ------------------------------------------------------
+def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], failures: dict[str, str],
+            scheduler: str | None, workers: int | None, elapsed: float) -> Path:
+    from pipeline.usd.variants import write_asset_root
+
+    made = [(v, records[plan.variant_keys[v.name]]) for v in spec.variants if plan.variant_keys[v.name] in records]
+    root = out / f"{spec.name}.usda"
+    if not any(v.name == STANDARD for v, _ in made):
+        raise LibraryIncomplete(root, failures or {STANDARD: "the standard could not be made"})
+    std = next(r for v, r in made if v.name == STANDARD)
+    write_asset_root(root, spec.name, out / std["layer"], [(v.name, r["layer"]) for v, r in made],
+                     fps=std["fps"], doc=f"impress library {spec.name!r} from {spec.path.name}")
+    variants = []
+    for v, r in made:
+        entry = {k: r.get(k) for k in ("name", "kind", "impressions", "weights", "layer", "sha256",
+                                       "fundamental_hz", "fundamental_hz_standard", "frames", "fps",
+                                       "clamped", "clipped", "clip_files")}
+        rk = plan.render_keys.get(v.name)
+        if rk and rk in records:
+            entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
+        variants.append(entry)
+    doc = {
+        "format": FORMAT,
+        "name": spec.name,
+        "root": root.name,
+        "spec": str(spec.path),
+        "units": spec.units,
+        "inputs": {k: {"path": str(spec.input_path(k)), "sha256": h} for k, h in plan.input_hashes.items()},
+        "blend": spec.blend,
+        "render": None if spec.render is None else {"turntable": spec.render.turntable,
+                                                    "size": list(spec.render.size)},
+        "variants": variants,
+        "failed": [{"name": k, "error": m} for k, m in failures.items()],
+        "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
+                "elapsed_s": round(elapsed, 3), "reused": sum(1 for t in plan.work if t.key in plan.cached)},
+    }
+    write_text_atomic(out / "library.json", json.dumps(doc, indent=2) + "\n")
+    return root

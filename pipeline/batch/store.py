@@ -1,0 +1,139 @@
+"""The library's record of finished work: content-addressed, so a rerun (after a crash, a SIGKILL or an
+edit of the spec) redoes exactly what is missing or changed and nothing else.
+
+Every task has a key: the sha256 of everything its output depends on (input files' hashes, weights,
+options, and the source code of the stages that compute it). When a task has written its outputs
+(each atomically), it writes `LIBRARY_DIR/.impress/done/<key>.json` with the sha256 of every file it
+wrote. A task is finished iff its record exists and every file it names still has that hash; a layer
+that a crash left half-written can only be a temporary file, never one under its final name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Iterable, Iterator, Mapping
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+from pipeline.atomic import write_text_atomic
+from pipeline.errors import InputError
+
+STATE_DIR = ".impress"
+# Stages whose source decides the content of a library's files: a change to any invalidates records.
+_CODE = ("motion.py", "ingest.py", "atomic.py", "formats", "spectral", "usd", "render", "batch/graph.py")
+
+
+def sha256_file(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def task_key(**facts: Any) -> str:
+    """sha256 of the facts (JSON, sorted keys) and of the code fingerprint."""
+    blob = json.dumps({"code": code_fingerprint(), **facts}, sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+@lru_cache(maxsize=1)
+def code_fingerprint() -> str:
+    """sha256 over the source files of the stages that produce a library's content."""
+    root = Path(__file__).resolve().parent.parent
+    h = hashlib.sha256()
+    for entry in _CODE:
+        p = root / entry
+        files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.exists() else []
+        for f in files:
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+class TaskStore:
+    """Records of finished tasks under LIBRARY_DIR/.impress/done/."""
+
+    def __init__(self, library_dir: str | os.PathLike) -> None:
+        self.root = Path(library_dir)
+        self.dir = self.root / STATE_DIR / "done"
+
+    def record_path(self, key: str) -> Path:
+        return self.dir / f"{key}.json"
+
+    def lookup(self, key: str) -> dict[str, Any] | None:
+        """The record of a finished task whose files are all intact, else None."""
+        p = self.record_path(key)
+        try:
+            record = json.loads(p.read_text())
+        except (OSError, ValueError):
+            return None
+        for rel, digest in record.get("files", {}).items():
+            f = self.root / rel
+            if not f.is_file() or sha256_file(f) != digest:
+                return None
+        return record
+
+    def commit(self, key: str, record: Mapping[str, Any], files: Iterable[str | os.PathLike]) -> dict[str, Any]:
+        """Hash `files` (absolute, or relative to the library) into the record and write it atomically."""
+        out = dict(record)
+        hashes = {}
+        for f in files:
+            f = Path(f)
+            rel = f.relative_to(self.root) if f.is_absolute() else f
+            hashes[rel.as_posix()] = sha256_file(self.root / rel)
+        out["files"] = hashes
+        out["key"] = key
+        write_text_atomic(self.record_path(key), json.dumps(out, indent=1, sort_keys=True) + "\n")
+        return out
+
+
+@contextlib.contextmanager
+def library_lock(library_dir: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on LIBRARY_DIR for one build (released by the OS if the process dies);
+    InputError when another build holds it."""
+    state = Path(library_dir) / STATE_DIR
+    state.mkdir(parents=True, exist_ok=True)
+    fd = os.open(state / "lock", os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            other = os.pread(fd, 64, 0).decode(errors="replace").strip() or "?"
+            raise InputError(f"another impress library run (pid {other}) is writing this folder",
+                             library_dir) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        yield
+    finally:
+        os.close(fd)
+
+
+def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = ("", "variants", "renders")) -> int:
+    """Remove temporary files and folders (dot-names, as pipeline.atomic makes them) that an interrupted
+    run left in the library's output folders. Call with the library lock held. Returns how many."""
+    n = 0
+    root = Path(library_dir)
+    for sub in folders:
+        d = root / sub
+        if not d.is_dir():
+            continue
+        for p in d.iterdir():
+            if not p.name.startswith(".") or p.name == STATE_DIR:
+                continue
+            if p.is_dir():
+                shutil.rmtree(p, ignore_errors=True)
+            else:
+                with contextlib.suppress(OSError):
+                    p.unlink()
+            n += 1
+    for p in (root / STATE_DIR / "done").glob(".*"):
+        with contextlib.suppress(OSError):
+            p.unlink()
+    return n

@@ -1,0 +1,141 @@
+"""Library specs: good ones parse into the expected variants; bad ones are refused before any work,
+with a message naming the key (and nothing is written)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from pipeline.batch.spec import load_spec, variant_name
+from pipeline.errors import InputError
+
+DATA = Path(__file__).parent / "data"
+BANDAI = (DATA / "bvh" / "bandai").resolve()
+
+
+def write_spec(tmp_path: Path, body: str) -> Path:
+    p = tmp_path / "lib.toml"
+    p.write_text(body.replace("@BANDAI@", str(BANDAI)))
+    return p
+
+
+GOOD = """
+name = "walker"
+standard = "@BANDAI@/dataset-1_walk_normal_001.bvh"
+weights = [-0.5, 0.0, 0.5, 1.0, 1.5]
+[impressions]
+sad = "@BANDAI@/dataset-1_walk_sad_001.bvh"
+happy = "@BANDAI@/dataset-1_walk_happy_001.bvh"
+[[mix]]
+name = "bittersweet"
+weights = { sad = 0.5, happy = 0.3 }
+"""
+
+
+def test_variant_names():
+    assert variant_name("sad", 0.5) == "sad_p050"
+    assert variant_name("sad", -0.5) == "sad_m050"
+    assert variant_name("sad", 1.5) == "sad_p150"
+    assert variant_name("sad", 0.0) == "sad_p000"
+    assert variant_name("sad", 1.0) == "sad_p100"
+    assert variant_name("sad", 0.07) == "sad_p007"
+    assert variant_name("sad", -2.25) == "sad_m225"
+
+
+def test_good_spec_lists_variants(tmp_path):
+    spec = load_spec(write_spec(tmp_path, GOOD))
+    names = [v.name for v in spec.variants]
+    assert names == ["standard", "sad_m050", "sad_p000", "sad_p050", "sad_p100", "sad_p150",
+                     "happy_m050", "happy_p000", "happy_p050", "happy_p100", "happy_p150", "bittersweet"]
+    mix = spec.variant("bittersweet")
+    assert mix.kind == "mix" and mix.impressions == ("sad", "happy") and mix.weights == (0.5, 0.3)
+    assert spec.variant("sad_m050").weights == (-0.5,)
+    assert spec.impressions["sad"] == BANDAI / "dataset-1_walk_sad_001.bvh"
+    assert spec.render is None and spec.units == "cm"
+
+
+def test_bundled_specs_parse():
+    walker = load_spec(DATA / "library" / "walker.toml")
+    assert sorted(walker.impressions) == ["angry", "happy", "sad", "tired"]
+    assert len(walker.variants) == 1 + 4 * 4 + 2 and walker.render.turntable == 12
+    assert all(p.is_file() for p in walker.impressions.values())
+    assert len(load_spec(DATA / "library" / "small.toml").variants) == 8
+
+
+def test_relative_paths_and_per_impression_weights(tmp_path):
+    (tmp_path / "in").mkdir()
+    for style in ("normal", "sad"):
+        (tmp_path / "in" / f"{style}.bvh").write_bytes((BANDAI / f"dataset-1_walk_{style}_001.bvh").read_bytes())
+    spec = load_spec(write_spec(tmp_path, """
+name = "w"
+standard = "in/normal.bvh"
+weights = [0.5]
+[impressions]
+sad = { path = "in/sad.bvh", weights = [0.25, 2.0] }
+"""))
+    assert spec.standard == (tmp_path / "in" / "normal.bvh").resolve()
+    assert [v.name for v in spec.variants] == ["standard", "sad_p025", "sad_p200"]
+
+
+BAD = [
+    # (what, TOML edit applied to GOOD, key named in the message, words in the message)
+    ("missing standard file", ('dataset-1_walk_normal_001.bvh', 'nope.bvh'), "standard", "no such file"),
+    ("missing impression file", ('dataset-1_walk_sad_001.bvh', 'gone.bvh'), "impressions.sad", "no such file"),
+    ("unknown impression in a mix", ("happy = 0.3 }", "angry = 0.3 }"), "mix[0].weights.angry",
+     "no impression named 'angry'"),
+    ("weight not a number", ("[-0.5, 0.0,", '[-0.5, "lots",'), "weights[1]", "not a number"),
+    ("boolean weight", ("[-0.5, 0.0,", "[-0.5, true,"), "weights[1]", "not a number"),
+    ("mix weight not a number", ("sad = 0.5,", 'sad = "half",'), "mix[0].weights.sad", "not a number"),
+    ("asset name escapes", ('name = "walker"', 'name = "../../etc/walker"'), "name", "escape LIBRARY_DIR"),
+    ("mix name escapes", ('name = "bittersweet"', 'name = "../bitter"'), "mix[0].name", "escape LIBRARY_DIR"),
+    ("impression name escapes", ('sad = "@', '"../sad" = "@'), "impressions.../sad", "escape LIBRARY_DIR"),
+    ("absolute mix name", ('name = "bittersweet"', 'name = "/tmp/x"'), "mix[0].name", "escape LIBRARY_DIR"),
+    ("name not an identifier", ('name = "walker"', 'name = "2 walkers"'), "name", "not a valid name"),
+    ("unknown key", ('name = "walker"', 'rendr = 3\nname = "walker"'), "rendr", "unknown key"),
+    ("repeated weight", ("0.0, 0.5,", "0.5, 0.5,"), "weights[2]", "repeats"),
+    ("weight finer than names", ("0.0, 0.5,", "0.125, 0.5,"), "weights[1]", "multiple of 0.01"),
+    ("mix named like a variant", ('name = "bittersweet"', 'name = "sad_p050"'), "mix", "both be named"),
+    ("mix named standard", ('name = "bittersweet"', 'name = "standard"'), "mix", "both be named"),
+    ("not a motion file", ('dataset-1_walk_sad_001.bvh', 'dataset-1_walk_sad_001.json'), "impressions.sad",
+     "not a BVH file"),
+    ("bad units", ('name = "walker"', 'name = "walker"\nunits = "furlong"'), "units", "unknown unit"),
+]
+
+
+@pytest.mark.parametrize("what,edit,key,words", BAD, ids=[b[0] for b in BAD])
+def test_bad_spec_names_the_key(tmp_path, what, edit, key, words):
+    old, new = edit
+    assert old in GOOD
+    path = write_spec(tmp_path, GOOD.replace(old, new, 1))
+    with pytest.raises(InputError) as info:
+        load_spec(path)
+    msg = str(info.value)
+    assert msg.startswith(f"{path.resolve()}:{key}: "), msg
+    assert words in msg
+    assert "\n" not in msg
+
+
+def test_bad_render_table(tmp_path):
+    path = write_spec(tmp_path, GOOD + "[render]\nturntable = 0\nsize = [256, 256]\n")
+    with pytest.raises(InputError, match=r":render\.turntable: 0 is not a positive integer"):
+        load_spec(path)
+    path = write_spec(tmp_path, GOOD + "[render]\nsize = [256]\n")
+    with pytest.raises(InputError, match=r":render\.size: must be \[width, height\]"):
+        load_spec(path)
+
+
+def test_toml_syntax_error_names_the_line(tmp_path):
+    path = write_spec(tmp_path, 'name = "walker\n')
+    with pytest.raises(InputError, match=r"not valid TOML: .*line 1"):
+        load_spec(path)
+
+
+def test_cli_refuses_bad_spec_before_any_work(tmp_path, run_cli):
+    path = write_spec(tmp_path, GOOD.replace("happy = 0.3 }", "angry = 0.3 }"))
+    out = tmp_path / "lib"
+    rc, stdout, stderr = run_cli("library", path, "-o", out, "--no-render")
+    assert rc == 2
+    assert "mix[0].weights.angry" in stderr and "Traceback" not in stderr
+    assert len(stderr.strip().splitlines()) == 1
+    assert not out.exists()
