@@ -147,11 +147,12 @@ def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int =
     frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there.
     Returns the PNG paths in step order. GLContextError when no GL context can be made."""
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
     base = dict(meta or {})
     pngs: list[Path] = []
     stills: list[np.ndarray] = []
     with Turntable(motion, size=size, steps=steps, frame=frame, play=play) as tt:
+        tt.renderer  # noqa: B018  (make the GL context first: no output folder when there is none)
+        out_dir.mkdir(parents=True, exist_ok=True)
         for k in range(tt.steps):
             color, depth = tt.render(k, rgba=exr)
             m = {**base, **tt.step_meta(k)}
