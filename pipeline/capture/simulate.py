@@ -118,7 +118,7 @@ def add_tracker_noise(
 def glove_raw(angles: np.ndarray) -> np.ndarray:
     """CyberGlove raw bytes for angles (radians) with the default calibration (offset 50, 0.4 deg/step)."""
     raw = np.rint(np.rad2deg(angles) / GLOVE_GAIN_DEG + GLOVE_OFFSET)
-    return np.clip(raw, 0, 255).astype(np.uint8)
+    return np.clip(raw, 1, 254).astype(np.uint8)  # 0 is never a valid sample byte
 
 
 def glove_angles(raw: np.ndarray) -> np.ndarray:
@@ -276,11 +276,16 @@ def rigid_model(motion: Motion, model: Mapping[str, tuple[str | None, str, str]]
 
 def range_of_motion(skeleton: Skeleton, seconds: float, fps: float = 100.0, *, seed: int = 0,
                     amplitude_deg: float | Mapping[str, tuple[float, float, float]] = 40.0,
-                    period: float = 2.0, rest: Motion | None = None) -> Motion:
-    """A calibration take: every joint swung smoothly about all its axes (band-limited random motion
-    with a correlation time of about `period` / 4 seconds), the root turning and wandering a little.
-    amplitude_deg: one amplitude for every axis, or joint name -> (x, y, z) amplitudes in degrees
-    (missing joints get 40). rest: a Motion whose first frame gives the pose swung about (else rest)."""
+                    period: float = 2.0, rest: Motion | None = None, hold: float = 1.0,
+                    at: tuple[float, float, float] | None = None) -> Motion:
+    """A calibration take: the subject stands still in the reference pose for `hold` seconds, then swings
+    every joint smoothly about all its axes (band-limited random motion, correlation time about
+    `period` / 4 s) while the root turns and wanders a little.
+
+    Amplitudes are about the axes of the reference pose's world frame as the rig sees them (X lateral:
+    flexion; Y up: twist of a hanging limb; Z forward): one value for every axis, or joint name ->
+    (x, y, z) degrees (missing joints get 40). rest: a Motion whose first frame is the reference pose
+    (else the skeleton's rest pose); at: the root position (default the reference pose's)."""
     rng = np.random.default_rng(seed)
     f, j = int(round(seconds * fps)), skeleton.num_joints
     sigma = max(fps * period / 4.0, 1.0)
@@ -292,16 +297,25 @@ def range_of_motion(skeleton: Skeleton, seconds: float, fps: float = 100.0, *, s
             amp[skeleton.index(name)] = a
     else:
         amp[:] = float(amplitude_deg)
-    rv = np.deg2rad(amp) * np.tanh(u)  # bounded rotation vectors
-    delta = Rotation.from_rotvec(rv.reshape(-1, 3))
-    base = (Rotation.from_quat(rest.rotations[0]) if rest is not None
-            else Rotation.from_quat(np.tile([0.0, 0.0, 0.0, 1.0], (j, 1))))
-    base = Rotation.from_quat(np.tile(base.as_quat(), (f, 1)))
-    quats = (base * delta).as_quat().reshape(f, j, 4)
-    root0 = rest.translations[0, 0] if rest is not None else skeleton.offsets[0]
+    t = np.arange(f) / fps
+    envelope = np.clip(t - hold, 0.0, 1.0)
+    envelope = envelope * envelope * (3 - 2 * envelope)  # smoothstep from still to full swing
+    rv = np.deg2rad(amp) * np.tanh(u) * envelope[:, None, None]  # bounded rotation vectors, world axes
+    if rest is None:
+        rest = Motion.from_rotations(skeleton, fps, skeleton.offsets[:1], np.tile([0.0, 0, 0, 1], (1, j, 1)))
+    first = rest[0:1]
+    w0 = first.world_transforms()[0][0]  # [J,3,3] reference segment orientations
+    d = Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(f, j, 3, 3)
+    # A world-axis rotation D of segment k relative to its parent is W_k^T D W_k in the joint's own frame.
+    local_delta = np.einsum("jba,fjbc,jcd->fjad", w0, d, w0)
+    base = Rotation.from_quat(first.rotations[0]).as_matrix()
+    local = np.einsum("jab,fjbc->fjac", base, local_delta)
+    quats = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
+    root0 = np.asarray(at, dtype=np.float64) if at is not None else first.translations[0, 0]
     drift = gaussian_filter1d(rng.standard_normal((f, 3)), sigma * 4, axis=0, mode="wrap")
     drift /= np.maximum(drift.std(axis=0, keepdims=True), 1e-12)
-    root = root0 + 0.1 * np.tanh(drift) * np.array([1.0, 0.3, 1.0])
+    drift -= drift[:1]
+    root = root0 + 0.1 * np.tanh(drift) * np.array([1.0, 0.3, 1.0]) * envelope[:, None]
     meta = {"source": "range_of_motion", "seed": seed}
     return Motion.from_rotations(skeleton, fps, root, quats, metadata=meta)
 

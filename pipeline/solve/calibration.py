@@ -1,0 +1,203 @@
+"""Calibration: a pre-trial take (the subject moves every joint through its range) -> CAL.json.
+
+CAL.json (metres; `center_in_parent` in the parent segment's sensor frame):
+
+    {"format": "impress-calibration/1", "rig": {...the rig, so ingest needs no rig file...},
+     "joints": {NAME: {"parent": SEG, "child": SEG, "center_in_parent": [x, y, z],
+                       "center_in_child": [x, y, z], "rms_residual": r, "condition": k, ...}},
+     "bones": {"<parent joint>-<joint>": length},
+     "root": {"joint", "segment", "center_in_segment"},
+     "segments": {SEG: {"sensor": name, "alignment": 3x3}},   # R_segment = R_sensor @ alignment
+     "skeleton": {"names", "parents", "offsets", "channels", "limits_deg"},
+     "room_sensors": {name: {"drift_mm", "sd_mm"}}, "take", "device", "sensor_count", "fps", "frames"}
+
+The calibration take starts in the reference pose (standing, arms down, facing +Z of the transmitter
+frame, +Y up): its first `reference_frames` frames define the segment frames (see pipeline.solve.fit).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline.atomic import write_text_atomic
+from pipeline.errors import InputError
+from pipeline.formats.take import Take, read_take
+from pipeline.solve.centres import SidePrior, solve_centre
+from pipeline.solve.fit import fit_skeleton, root_point
+from pipeline.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
+
+FORMAT = "impress-calibration/1"
+
+
+def _as_take(take: Take | str | os.PathLike) -> tuple[Take, str | None]:
+    if isinstance(take, Take):
+        return take, None
+    return read_take(take), str(take)
+
+
+def _as_rig(rig: Rig | str | os.PathLike | None) -> Rig:
+    if rig is None:
+        return default_rig()
+    if isinstance(rig, Rig):
+        return rig
+    return load_rig(rig)
+
+
+def sensor_arrays(take: Take, rig: Rig, source: str | None = None) -> dict[str, tuple[np.ndarray, ...]]:
+    """segment -> (rotation [F,3,3], position [F,3], valid [F]) of its sensor; InputError naming the
+    segment when the take lacks the sensor."""
+    out = {}
+    for seg in rig.segments.values():
+        if seg.sensor not in take.sensors:
+            raise InputError(f"segment {seg.name!r}: the take has no sensor {seg.sensor!r} "
+                             f"(it has {', '.join(take.sensors)})", source)
+        s = take.sensor_index(seg.sensor)
+        pos, rot = take.position[:, s], take.rotation[:, s]
+        valid = take.valid[:, s] & np.isfinite(pos).all(-1) & np.isfinite(rot).all((-1, -2))
+        out[seg.name] = (take.rotation[:, s], take.position[:, s], valid)
+    return out
+
+
+def _prior(seg: Segment) -> SidePrior | None:
+    return None if seg.radius is None else SidePrior(seg.radius, seg.inward, seg.along)
+
+
+def _alignment(rot: np.ndarray, valid: np.ndarray, frames: int, name: str) -> np.ndarray:
+    """A = R_sensor(reference)^T: the mean sensor rotation over the first `frames` valid frames."""
+    idx = np.flatnonzero(valid)[:frames]
+    if idx.size == 0:
+        raise InputError(f"segment {name!r}: its sensor has no valid sample to define the reference pose")
+    mean = Rotation.from_matrix(rot[idx]).mean().as_matrix()
+    return mean.T
+
+
+def rig_to_dict(rig: Rig) -> dict:
+    """The rig as TOML-shaped data (parse_rig reads it back), kept inside CAL.json."""
+    segs = {s.name: {"sensor": s.sensor, **({"radius": s.radius} if s.radius is not None else {}),
+                     "inward": _axis_name(s.inward), "along": _axis_name(s.along)} for s in rig.segments.values()}
+    joints = {}
+    for j in rig.joints:
+        d: dict = {"child": j.child, "dof": j.dof}
+        if j.parent is not None:
+            d["parent"] = j.parent
+        if j.limits is not None:
+            d["limits"] = np.rad2deg(j.limits).tolist()
+        joints[j.name] = d
+    out = {"name": rig.name, "root": rig.root.name, "root_at": list(rig.root_at),
+           "room_sensors": list(rig.room_sensors), "segments": segs, "joints": joints, "gloves": rig.gloves}
+    if rig.device:
+        out["device"] = rig.device
+    return out
+
+
+def _axis_name(v: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(v)))
+    return ("-" if v[k] < 0 else "") + "xyz"[k]
+
+
+def calibrate(
+    take: Take | str | os.PathLike,
+    rig: Rig | str | os.PathLike | None = None,
+    *,
+    reference_frames: int = 1,
+    robust: bool = True,
+    prior_sd: float = 0.01,
+) -> dict:
+    """Solve every joint centre of `rig` over the calibration `take`, fit the skeleton, and return the
+    CAL.json content (see the module docstring). InputError names the joint for degenerate input."""
+    take, take_path = _as_take(take)
+    rig = _as_rig(rig)
+    arrays = sensor_arrays(take, rig, take_path)
+    for seg, (_, _, valid) in arrays.items():
+        if not valid.any():
+            j = rig.joint_moving(seg).name
+            raise InputError(f"joint {j!r}: sensor {rig.segments[seg].sensor!r} (segment {seg!r}) has no valid "
+                             "samples in the calibration take (it dropped out)", take_path)
+    joints: dict[str, dict] = {}
+    for j in rig.joints[1:]:
+        rp, tp, vp = arrays[j.parent]
+        rc, tc, vc = arrays[j.child]
+        sp, sc = rig.segments[j.parent], rig.segments[j.child]
+        try:
+            fit = solve_centre(rp, tp, rc, tc, valid=vp & vc, name=j.name, sensors=(sp.sensor, sc.sensor),
+                               priors=(_prior(sp), _prior(sc)), prior_sd=prior_sd, robust=robust)
+        except InputError as exc:
+            raise InputError(exc.detail, take_path) from None
+        joints[j.name] = {"parent": j.parent, "child": j.child, **fit.as_dict(), "dof": j.dof}
+    alignments = {name: _alignment(arrays[name][0], arrays[name][2], reference_frames, name) for name in rig.segments}
+    root = root_point(rig, joints)
+    skeleton, bones = fit_skeleton(rig, joints, alignments, root)
+    room = {}
+    for s in rig.room_sensors:
+        if s in take.sensors:
+            k = take.sensor_index(s)
+            p = take.position[take.valid[:, k], k]
+            if len(p):
+                room[s] = {"drift_mm": float(np.linalg.norm(p[-min(len(p), 100):].mean(0) - p[:100].mean(0)) * 1000),
+                           "sd_mm": float(np.linalg.norm(p.std(axis=0)) * 1000)}
+    limits = None if skeleton.limits is None else np.where(np.isnan(skeleton.limits), None,
+                                                           np.rad2deg(skeleton.limits)).tolist()
+    return {
+        "format": FORMAT,
+        "take": take_path,
+        "device": (take.info.get("devices", {}).get("body", {}) or {}).get("kind") or rig.device,
+        "sensor_count": len(take.sensors),
+        "fps": take.fps,
+        "frames": take.num_frames,
+        "reference_frames": int(reference_frames),
+        "rig": rig_to_dict(rig),
+        "joints": joints,
+        "bones": bones,
+        "root": {"joint": rig.root.name, "segment": rig.root.child, "center_in_segment": root.tolist()},
+        "segments": {name: {"sensor": seg.sensor, "alignment": alignments[name].tolist()}
+                     for name, seg in rig.segments.items()},
+        "skeleton": {"names": list(skeleton.names), "parents": skeleton.parents.tolist(),
+                     "offsets": skeleton.offsets.tolist(), "channels": [list(c) for c in skeleton.channels],
+                     "limits_deg": limits},
+        "room_sensors": room,
+    }
+
+
+def write_calibration(cal: Mapping, path: str | os.PathLike) -> Path:
+    """Write CAL.json atomically."""
+    path = Path(path)
+    write_text_atomic(path, json.dumps(cal, indent=2) + "\n")
+    return path
+
+
+def load_calibration(cal: Mapping | str | os.PathLike) -> tuple[dict, Rig]:
+    """CAL.json (a path or its parsed dict) and the rig it embeds; InputError naming the file and key."""
+    source = "<calibration>"
+    if not isinstance(cal, Mapping):
+        source = str(cal)
+        path = Path(cal)
+        if not path.is_file():
+            raise InputError("no such calibration file", path)
+        try:
+            cal = json.loads(path.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise InputError(f"invalid JSON: {exc}", path) from None
+    if not isinstance(cal, Mapping) or cal.get("format") != FORMAT:
+        raise InputError(f"not a calibration (format must be {FORMAT!r})", source, "format")
+    for key in ("rig", "joints", "segments", "root"):
+        if key not in cal:
+            raise InputError(f"missing key {key!r}", source, key)
+    rig = parse_rig(dict(cal["rig"]), source)
+    for j in rig.joints[1:]:
+        c = cal["joints"].get(j.name)
+        if c is None:
+            raise InputError(f"no centre for joint {j.name!r}", source, f"joints.{j.name}")
+        for key in ("center_in_parent", "center_in_child"):
+            if np.asarray(c.get(key, ())).shape != (3,):
+                raise InputError(f"{key} must be 3 numbers", source, f"joints.{j.name}.{key}")
+    for name in rig.segments:
+        a = np.asarray(cal["segments"].get(name, {}).get("alignment", ()), dtype=np.float64)
+        if a.shape != (3, 3) or not np.allclose(a @ a.T, np.eye(3), atol=1e-6):
+            raise InputError("alignment must be a 3x3 rotation", source, f"segments.{name}.alignment")
+    return dict(cal), rig
