@@ -406,3 +406,39 @@ def simulate_body_take(
         take.valid = np.concatenate([take.valid, np.ones((f, 1), dtype=bool)], axis=1)
         take.info["devices"]["body"]["sensors"] = len(take.sensors)
     return take
+
+
+def multilink(
+    period: float,
+    seconds: float = 30.0,
+    fps: float = 100.0,
+    *,
+    seed: int = 0,
+    amplitude_deg: float = 60.0,
+    wander: float = 0.003,
+    sensor_range: float = 0.211,
+    base: tuple[float, float, float] = (0.0, 1.0, 1.0),
+) -> tuple[Motion, dict[str, Attachment]]:
+    """The paper's Figure 7 test rig: a two-link "Multilink" whose two ball joints both swing in every
+    direction (band-limited random motion, correlation time about `period` / 4 s: "quick" or "slow"),
+    sensor A on the first link and sensor B on the second, each `sensor_range` metres from the middle
+    joint's centre. As in a real linkage, that centre wanders by up to `wander` metres with the pose.
+    Returns the Motion (joints base, link1, link2) and the attachments of sensors "A" and "B"."""
+    rng = np.random.default_rng(seed)
+    f = int(round(seconds * fps))
+    length = 0.30
+    sk = Skeleton(["base", "link1", "link2"], [-1, 0, 1], [list(base), [0.0, 0.0, 0.0], [0.0, length, 0.0]])
+    sigma = max(fps * period / 4.0, 1.0)
+    u = gaussian_filter1d(rng.standard_normal((f, 3, 3)), sigma, axis=0, mode="wrap")
+    u /= np.maximum(u.std(axis=0, keepdims=True), 1e-12)
+    rv = np.deg2rad(amplitude_deg) * np.tanh(u)
+    rv[:, 0] = 0.0  # the base is fixed
+    quats = Rotation.from_rotvec(rv.reshape(-1, 3)).as_quat().reshape(f, 3, 4)
+    trans = np.broadcast_to(sk.offsets, (f, 3, 3)).copy()
+    trans[:, 2] += wander * np.tanh(2.0 * rv[:, 2])  # the centre moves with the middle joint's pose
+    motion = Motion(sk, fps, trans, quats, metadata={"source": f"multilink(period={period})"})
+    side = 0.02  # sensors sit on the link's surface, 2 cm off its axis
+    axial = np.sqrt(sensor_range**2 - side**2)
+    att = {"A": Attachment("link1", np.array([side, length - axial, 0.0])),
+           "B": Attachment("link2", np.array([0.0, axial, side]))}
+    return motion, att

@@ -105,14 +105,14 @@ def calibrate(
     take: Take | str | os.PathLike,
     rig: Rig | str | os.PathLike | None = None,
     *,
-    reference_frames: int = 1,
+    reference_frames: int = 50,
     robust: bool = True,
     prior_sd: float = 0.01,
 ) -> dict:
     """Solve every joint centre of `rig` over the calibration `take`, fit the skeleton, and return the
     CAL.json content (see the module docstring). InputError names the joint for degenerate input."""
-    take, take_path = _as_take(take)
     rig = _as_rig(rig)
+    take, take_path = _as_take(take)
     arrays = sensor_arrays(take, rig, take_path)
     for seg, (_, _, valid) in arrays.items():
         if not valid.any():
@@ -201,3 +201,18 @@ def load_calibration(cal: Mapping | str | os.PathLike) -> tuple[dict, Rig]:
         if a.shape != (3, 3) or not np.allclose(a @ a.T, np.eye(3), atol=1e-6):
             raise InputError("alignment must be a 3x3 rotation", source, f"segments.{name}.alignment")
     return dict(cal), rig
+
+
+def summary(cal: Mapping, path: str | os.PathLike | None = None) -> str:
+    """A human table of a calibration: per joint its residual, condition and whether the prior decided."""
+    lines = [f"{path or 'calibration'}: {len(cal['joints'])} joint centres from {cal['frames']} frames "
+             f"at {cal['fps']:g} Hz, {cal['sensor_count']} sensors ({cal.get('device') or 'unknown device'})",
+             f"  {'joint':<12} {'rms mm':>7} {'cond':>7} {'prior mm':>8} {'frames':>7} {'outliers':>8}"]
+    for name, j in cal["joints"].items():
+        lines.append(f"  {name:<12} {j['rms_residual'] * 1000:7.2f} {j['condition']:7.1f} "
+                     f"{j.get('prior_shift', 0.0) * 1000:8.2f} {j['frames']:7d} {j['outliers']:8d}")
+    bones = ", ".join(f"{k} {v * 100:.1f}" for k, v in cal["bones"].items())
+    lines.append(f"  bones (cm): {bones}")
+    for name, r in cal.get("room_sensors", {}).items():
+        lines.append(f"  room sensor {name}: drift {r['drift_mm']:.2f} mm, S.D. {r['sd_mm']:.2f} mm")
+    return "\n".join(lines)

@@ -1,0 +1,156 @@
+"""Full body from a real walk: a rigid 15-joint model of a Bandai walk wears the default rig's 16 virtual
+sensors; a range-of-motion calibration take and the walk itself go through take folders, `impress
+calibrate` and `impress ingest`, and come back within 1 cm (centres, bones) and 2 degrees (angles)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from pipeline.capture.simulate import (
+    BODY_SENSORS,
+    range_of_motion,
+    rigid_model,
+    simulate_body_take,
+    strap_sensors,
+)
+from pipeline.errors import InputError
+from pipeline.formats.bvh import read_bvh
+from pipeline.formats.take import write_take
+from pipeline.solve import calibrate, default_rig, take_to_motion
+from pipeline.solve.rig import parse_rig
+
+# Elbow and knee swing like hinges (little motion off their flexion axis): the prior must resolve them.
+ROM_AMPLITUDE = {"elbow_l": (70, 40, 3), "elbow_r": (70, 0, 0), "knee_l": (70, 3, 3), "knee_r": (70, 0, 0)}
+
+
+@pytest.fixture(scope="module")
+def body(bvh_path, tmp_path_factory):
+    walk = rigid_model(read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh")).resample(100.0))
+    rom = range_of_motion(walk.skeleton, 40.0, 100.0, seed=1, rest=walk, amplitude_deg=ROM_AMPLITUDE,
+                          at=(0.0, 0.95, 1.0))
+    att = strap_sensors(walk)
+    root = tmp_path_factory.mktemp("body")
+    cal_dir = write_take(simulate_body_take(rom, att, seed=2), root / "calib")
+    walk_take = simulate_body_take(walk, att, seed=3, dropout={"forearm_r": (200, 212)})
+    walk_dir = write_take(walk_take, root / "walk")
+    cal = calibrate(cal_dir)
+    return {"walk": walk, "rom": rom, "att": att, "cal": cal, "cal_dir": cal_dir, "walk_dir": walk_dir,
+            "root": root}
+
+
+def _sensor_of(att, joint):
+    return next(s for s, a in att.items() if a.joint == joint)
+
+
+def test_default_rig_matches_simulated_sensors():
+    rig = default_rig()
+    assert len(rig.joints) == 15 and rig.root.name == "pelvis"
+    assert set(rig.sensors) | set(rig.room_sensors) == set(BODY_SENSORS)
+    dof = {j.name: len(j.dof) for j in rig.joints[1:]}
+    two = {"elbow_l", "elbow_r", "wrist_l", "wrist_r", "ankle_l", "ankle_r"}
+    assert {n for n, d in dof.items() if d == 2} == two and all(d == 3 for n, d in dof.items() if n not in two)
+    assert set(rig.gloves) == {"left", "right"}
+
+
+def test_joint_centres_within_1cm(body):
+    cal, att, sk = body["cal"], body["att"], body["rom"].skeleton
+    assert set(cal["joints"]) == {j.name for j in default_rig().joints[1:]}
+    for name, c in cal["joints"].items():
+        k = sk.index(name)
+        ap, ac = att[_sensor_of(att, sk.names[sk.parents[k]])], att[_sensor_of(att, name)]
+        true_p = ap.rotation.T @ (sk.offsets[k] - ap.offset)
+        true_c = ac.rotation.T @ -np.asarray(ac.offset)
+        assert np.linalg.norm(np.array(c["center_in_parent"]) - true_p) < 0.01, name
+        assert np.linalg.norm(np.array(c["center_in_child"]) - true_c) < 0.01, name
+        assert 0.002 < c["rms_residual"] < 0.02, name
+    hinge = {n: c["condition"] for n, c in cal["joints"].items() if n in ("elbow_r", "knee_r")}
+    assert all(v > 50 for v in hinge.values()), hinge  # reported as ill-conditioned...
+    assert all(cal["joints"][n]["prior_shift"] > 0 for n in hinge)  # ...and resolved by the prior
+    assert cal["joints"]["hip_l"]["condition"] < 10
+
+
+def test_bone_lengths_within_1cm(body):
+    sk, bones = body["rom"].skeleton, body["cal"]["bones"]
+    off = {n: sk.offsets[sk.index(n)] for n in sk.names}
+    mid = (off["hip_l"] + off["hip_r"]) / 2  # the fitted root sits between the hips
+    assert len(bones) == 14
+    for name, length in bones.items():
+        parent, child = name.split("-")
+        true = np.linalg.norm(off[child] - mid) if parent == "pelvis" else np.linalg.norm(off[child])
+        assert abs(length - true) < 0.01, (name, length, true)
+
+
+def _true_local(walk, rom, joint):
+    """Truth in the rig's convention: segment frames aligned with the world in the reference pose."""
+    sk = walk.skeleton
+    k, p = sk.index(joint), sk.parents[sk.index(joint)]
+    r0 = rom.world_transforms()[0][0]
+    rw = walk.world_transforms()[0]
+    seg = rw[:, k] @ r0[k].T
+    return seg if p < 0 else np.swapaxes(rw[:, p] @ r0[p].T, -1, -2) @ seg
+
+
+def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
+    cal_path = tmp_path / "cal.json"
+    rc, out, err = run_cli("calibrate", body["cal_dir"], "-o", cal_path)
+    assert rc == 0, err
+    assert "elbow_l" in out and cal_path.is_file()
+    cal = json.loads(cal_path.read_text())
+    for j in cal["joints"].values():
+        assert {"parent", "child", "center_in_parent", "center_in_child", "rms_residual", "condition"} <= set(j)
+    motion = take_to_motion(body["walk_dir"], cal_path)
+    walk, rom = body["walk"], body["rom"]
+    assert motion.num_frames == walk.num_frames and motion.fps == pytest.approx(100.0)
+    assert motion.metadata["sensor_count"] == 16 and motion.metadata["gaps"] == {"forearm_r": [[200, 212]]}
+    assert set(motion.metadata["residuals"]) == set(cal["joints"])
+    rig = default_rig()
+    for j in rig.joints:
+        full = (j.dof + "".join(a for a in "XYZ" if a not in j.dof))[:3]
+        true = Rotation.from_matrix(_true_local(walk, rom, j.name)).as_euler(full, degrees=True)[:, : len(j.dof)]
+        est = Rotation.from_quat(motion.rotations[:, motion.skeleton.index(j.name)]).as_euler(full, degrees=True)
+        diff = (est[:, : len(j.dof)] - true + 180) % 360 - 180
+        rms = np.sqrt((diff**2).mean(axis=0))
+        assert np.all(rms < 2.0), (j.name, rms)
+    # The root follows the pelvis: the midpoint of the true hip joints, within 1 cm.
+    pos = walk.world_positions()
+    mid = (pos[:, walk.skeleton.index("hip_l")] + pos[:, walk.skeleton.index("hip_r")]) / 2
+    assert np.sqrt(np.mean(np.sum((motion.root_translation - mid) ** 2, axis=1))) < 0.01
+    # ... and the CLI writes the capture layer with CaptureAPI filled in.
+    usd = tmp_path / "walk.usdc"
+    rc, out, err = run_cli("ingest", body["walk_dir"], "--calibration", cal_path, "-o", usd)
+    assert rc == 0, err
+    from pipeline.usd import impression, skel
+
+    stage = skel.open_stage(usd)
+    anim = next(p for p in stage.Traverse() if p.GetTypeName() == "SkelAnimation")
+    capture = impression.read_capture(anim)
+    assert capture["sensor_count"] == 16 and "MotionStar" in capture["device"]
+    assert len(capture["residuals"]) == 14 and max(capture["residuals"]) < 0.02
+
+
+def test_degenerate_calibrations_name_the_joint(body, tmp_path):
+    walk, att = body["walk"], body["att"]
+    still = range_of_motion(walk.skeleton, 8.0, 100.0, seed=4, rest=walk, at=(0.0, 0.95, 1.0),
+                            amplitude_deg={"elbow_l": (0, 0, 0)})
+    with pytest.raises(InputError, match="joint 'elbow_l' never moves"):
+        calibrate(simulate_body_take(still, att, seed=5))
+    rom = body["rom"][:800]
+    with pytest.raises(InputError, match=r"joint 'wrist_r': sensor 'hand_r' .*dropped out"):
+        calibrate(simulate_body_take(rom, att, seed=6, dropout={"hand_r": (0, 800)}))
+    with pytest.raises(InputError, match=r"joint '\w+': only 4 frames"):
+        calibrate(simulate_body_take(rom[:4], att, seed=7))
+
+
+def test_rig_errors_name_the_key(tmp_path, run_cli):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[segments]\na = { sensor = "s1" }\n[joints]\nr = { child = "a" }\n'
+                   'k = { parent = "a", child = "b" }\n')
+    rc, out, err = run_cli("calibrate", tmp_path, "--rig", bad, "-o", tmp_path / "cal.json")
+    assert rc == 2 and "joints.k" in err and "no segment named 'b'" in err and "Traceback" not in err
+    assert not (tmp_path / "cal.json").exists()
+    with pytest.raises(InputError, match="dof"):
+        parse_rig({"segments": {"a": {"sensor": "s"}}, "joints": {"r": {"child": "a", "dof": "XXY"}}})
