@@ -64,6 +64,26 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
 
 
 # ---- later stages add their `_add_<name>` functions here, and to COMMANDS ---------------------------
+def _add_calibrate(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("calibrate", help="calibration take -> CAL.json (joint centres, bone lengths, skeleton)")
+    p.add_argument("take", help="the calibration take folder (every joint moved through its range)")
+    p.add_argument("--rig", help="rig TOML: sensors on segments, joints, DOF (default: the bundled body16)")
+    p.add_argument("-o", "--output", required=True, help="CAL.json")
+    p.add_argument("--reference-frames", type=int, default=50,
+                   help="frames at the start of the take (the still reference pose) that define the segment "
+                        "frames (default 50)")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.solve.calibration import calibrate, summary, write_calibration
+
+        cal = calibrate(a.take, a.rig, reference_frames=a.reference_frames)
+        write_calibration(cal, a.output)
+        print(summary(cal, a.output))
+        return 0
+
+    p.set_defaults(func=run)
+
+
 def _add_library(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("library", help="build an impression-variant library (USD asset + layers) on Dask")
     p.add_argument("spec", help="library spec (TOML): standard, impressions, weights, mixes, [render]")
@@ -159,7 +179,7 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
 
 
 
-COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze]
+COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze, _add_calibrate]
 
 
 def build_parser() -> argparse.ArgumentParser:
