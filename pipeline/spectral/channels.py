@@ -1,0 +1,106 @@
+"""Joint rotations and translations as smooth real channels, and back.
+
+A rotation becomes the rotation vector of the joint relative to its mean rotation over the selected
+range (`log(mean^-1 q)`): three smooth channels that never jump at +/-180 degrees as Euler angles do,
+and that are exactly inverted by `mean * exp(r)` (as long as a joint stays within 180 degrees of its
+mean, which any approximately periodic motion does). Every joint's local translation is three channels
+too (most are constant and cost nothing later), except that the travelling root's horizontal position
+is replaced by its periodic residual after the per-cycle stride is taken out (see spectra.py).
+
+The "root" for travel and height is the first joint, in parents-first order, whose translation
+actually moves (more than 1 mm over the motion): for Bandai files that is `Hips` (joint 0,
+`joint_Root`, sits still at the origin), for CMU files it is joint 0. With no moving translation it
+is joint 0 and nothing travels.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from pipeline.motion import Motion
+
+MOVING_TRANSLATION_M = 1e-3
+
+
+def moving_root(motion: Motion) -> int:
+    """Index of the first joint whose local translation moves by more than 1 mm (0 when none does)."""
+    t = motion.translations
+    if t.shape[0] == 0:
+        return 0
+    span = (t.max(axis=0) - t.min(axis=0)).max(axis=1)
+    moving = np.flatnonzero(span > MOVING_TRANSLATION_M)
+    return int(moving[0]) if moving.size else 0
+
+
+def mean_rotations(quats: np.ndarray) -> np.ndarray:
+    """[F,J,4] unit quaternions -> [J,4] per-joint mean rotation (the chordal L2 mean: the principal
+    eigenvector of sum q q^T, which is insensitive to the sign of each quaternion)."""
+    m = np.einsum("fji,fjk->jik", quats, quats)
+    _, vecs = np.linalg.eigh(m)
+    mean = vecs[..., -1]
+    # Same hemisphere as the first frame, for readable output (the rotation is the same either way).
+    sign = np.sign(np.einsum("ji,ji->j", mean, quats[0]))
+    return mean * np.where(sign == 0, 1.0, sign)[:, None]
+
+
+def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of quaternions in scipy (x, y, z, w) order, broadcasting: rotation a then b in
+    the sense (a * b).apply(v) = a.apply(b.apply(v)). Plain numpy: ~10x faster than scipy's Rotation
+    on the few thousand quaternions of a blend."""
+    av, aw = a[..., :3], a[..., 3:]
+    bv, bw = b[..., :3], b[..., 3:]
+    v = aw * bv + bw * av + np.cross(av, bv)
+    w = aw * bw - np.sum(av * bv, axis=-1, keepdims=True)
+    return np.concatenate([v, w], axis=-1)
+
+
+def qconj(q: np.ndarray) -> np.ndarray:
+    """Inverse of a unit quaternion."""
+    return q * np.array([-1.0, -1.0, -1.0, 1.0])
+
+
+def qlog(q: np.ndarray) -> np.ndarray:
+    """Unit quaternions [...,4] -> rotation vectors [...,3] (angle in [0, pi], radians)."""
+    q = np.where(q[..., 3:] < 0, -q, q)
+    v = q[..., :3]
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    ang = 2.0 * np.arctan2(n, q[..., 3:])
+    scale = np.where(n > 1e-12, ang / np.maximum(n, 1e-300), 2.0 / np.maximum(q[..., 3:], 1e-300))
+    return v * scale
+
+
+def qexp(r: np.ndarray) -> np.ndarray:
+    """Rotation vectors [...,3] -> unit quaternions [...,4]."""
+    a = np.linalg.norm(r, axis=-1, keepdims=True)
+    v = r * (0.5 * np.sinc(a / (2 * np.pi)))
+    return np.concatenate([v, np.cos(a / 2)], axis=-1)
+
+
+def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """[F,J,4] quats and [J,4] means -> [F,J,3] rotation vectors log(mean^-1 q), radians."""
+    return qlog(qmul(qconj(mean)[None], quats))
+
+
+def rotations_from_channels(rotvec: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Inverse of rotation_channels: [L,J,3] rotation vectors and [J,4] means -> [L,J,4] quats."""
+    return qmul(mean[None], qexp(rotvec))
+
+
+def yaw(theta: float) -> Rotation:
+    """Rotation by `theta` radians about +Y (the up axis): heading 0 walks along +Z."""
+    return Rotation.from_rotvec([0.0, float(theta), 0.0])
+
+
+def heading_of(stride_xz: np.ndarray, min_stride: float = 0.02) -> float:
+    """Heading (radians about +Y, 0 = +Z) of a per-cycle horizontal stride (x, z) in metres; 0 for a
+    motion that travels less than `min_stride` per cycle (in place: no heading to speak of)."""
+    x, z = float(stride_xz[0]), float(stride_xz[1])
+    if np.hypot(x, z) < min_stride:
+        return 0.0
+    return float(np.arctan2(x, z))
+
+
+def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
+    """Angles wrapped to (-pi, pi]."""
+    return np.pi - np.mod(np.pi - np.asarray(a), 2 * np.pi)

@@ -1,0 +1,194 @@
+"""Cycle detection: the fundamental period of an approximately periodic motion, and the selection of
+a range of a whole number of cycles in it.
+
+1. The normalised autocorrelation of all rotation channels together gives the period to a frame: the
+   shortest lag whose correlation is within 10% of the best one (so that twice the period, which
+   correlates as well, is not taken for it). A best correlation below 0.5 means the motion does not
+   repeat: it is refused with a message, not blended into garbage.
+2. The period is refined below a frame by minimising the mean squared difference between the motion
+   and itself one period later (cubic interpolation between frames).
+3. Among all start frames, the range of N cycles is the one whose first and last cycles agree best and
+   whose end joins its start most smoothly (value and velocity): the seam of the loop made from it.
+   The period is then refined once more on that range alone.
+4. Periodicity is reported as the RMS difference (degrees, over all rotation channels) between the
+   first and the last selected cycle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.optimize import minimize_scalar
+
+from pipeline.errors import InputError
+
+MIN_SCORE = 0.5  # normalised autocorrelation at the period below which a motion "does not repeat"
+MIN_PERIOD_S = 0.2  # shortest period considered (seconds), and at least 3 frames
+
+
+@dataclass(frozen=True)
+class CycleSelection:
+    """A range of `cycles` whole cycles: frames [start, start + cycles * period) of the motion.
+
+    start: first frame (integer); period: frames per cycle (fractional); fps: the motion's frame rate;
+    score: normalised autocorrelation at the period (1 = repeats exactly); periodicity_deg: RMS
+    difference between the first and last cycle, degrees; frame_range: the whole frames the range
+    covers, [start, end) with end exclusive."""
+
+    start: int
+    period: float
+    cycles: int
+    fps: float
+    score: float
+    periodicity_deg: float
+
+    @property
+    def frequency(self) -> float:
+        """Fundamental frequency, Hz."""
+        return self.fps / self.period
+
+    @property
+    def end(self) -> float:
+        """Fractional frame where the range ends (start + cycles * period)."""
+        return self.start + self.cycles * self.period
+
+    @property
+    def frame_range(self) -> tuple[int, int]:
+        return self.start, int(np.floor(self.end - 1e-9)) + 1
+
+
+def normalised_autocorrelation(x: np.ndarray) -> np.ndarray:
+    """[F,C] -> [F]: sum over channels of x[t].x[t+lag], divided by the energies of the two overlapping
+    parts, so that a signal that repeats exactly after `lag` scores 1 however short the overlap."""
+    f = x.shape[0]
+    spec = np.fft.rfft(np.ascontiguousarray(x.T), n=2 * f, axis=1)
+    acf = np.fft.irfft((spec.real**2 + spec.imag**2).sum(axis=0), n=2 * f)[:f]
+    energy = np.cumsum((x * x).sum(axis=1))
+    head = energy[::-1]  # sum over t <= F-1-lag
+    tail = energy[-1] - np.concatenate([[0.0], energy[:-1]])  # sum over t >= lag
+    return acf / np.sqrt(np.maximum(head * tail, 1e-300))
+
+
+def coarse_period(x: np.ndarray, fps: float, max_lag: int, source: str = "motion") -> tuple[int, float]:
+    """Period in whole frames and its autocorrelation score; InputError when nothing repeats."""
+    f = x.shape[0]
+    min_lag = max(3, int(np.ceil(MIN_PERIOD_S * fps)))
+    max_lag = min(max_lag, f - 2)
+    if max_lag <= min_lag:
+        raise InputError(f"too short to find a period: {f} frames at {fps:g} fps", source)
+    r = normalised_autocorrelation(x)
+    lags = np.arange(min_lag, max_lag + 1)
+    inner = r[lags]
+    left, right = r[lags - 1], r[np.minimum(lags + 1, f - 1)]
+    peaks = lags[(inner >= left) & (inner >= right) & (inner > 0)]
+    if peaks.size == 0:
+        raise InputError(f"no stable period: the motion does not repeat within {max_lag / fps:.2f} s", source)
+    best = float(r[peaks].max())
+    if best < MIN_SCORE:
+        raise InputError(
+            f"no stable period: the motion does not repeat (best autocorrelation {best:.2f} at "
+            f"{peaks[np.argmax(r[peaks])] / fps:.2f} s; at least {MIN_SCORE} needed)",
+            source,
+        )
+    lag = int(peaks[np.flatnonzero(r[peaks] >= 0.9 * best)[0]])
+    return lag, float(r[lag])
+
+
+def refine_period(
+    spline: CubicSpline, x: np.ndarray, lo: int, hi: float, period: float, span: float = 1.0
+) -> float:
+    """Sub-frame period: minimise the mean squared difference between the signal at frame t (x[t], the
+    data itself) and at t + P (cubic interpolation) for whole frames t in [lo, hi - P], P within `span`
+    frames of `period`. x [F,C] holds the frames the spline interpolates, from frame `lo0`."""
+    a, b = max(period - span, 2.0), period + span
+    lo0 = int(round(spline.x[0]))
+
+    def cost(p: float) -> float:
+        t = np.arange(int(lo), int(np.floor(hi - p)) + 1)
+        d = spline(t + p) - x[t - lo0]
+        return float(np.mean(d * d))
+
+    res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
+    return float(res.x)
+
+
+def select_cycles(
+    x: np.ndarray,
+    fps: float,
+    cycles: int = 3,
+    frame_range: tuple[int, int] | None = None,
+    source: str = "motion",
+) -> CycleSelection:
+    """Choose `cycles` whole cycles of the channels x [F,C] (radians) within frame_range [start, end)
+    (the whole motion by default). InputError when the motion does not repeat or is too short."""
+    if cycles < 1:
+        raise InputError(f"cycles must be at least 1, not {cycles}", source)
+    f_all = x.shape[0]
+    lo, hi = (0, f_all) if frame_range is None else (int(frame_range[0]), int(frame_range[1]))
+    if not (0 <= lo < hi <= f_all):
+        raise InputError(f"frame range {lo}:{hi} is outside the motion's frames 0:{f_all}", source)
+    seg = x[lo:hi]
+    seg = seg - seg.mean(axis=0)
+    n = hi - lo
+    if n < 8:
+        raise InputError(f"too short to find a period: {n} frames", source)
+    # Search periods up to what repeats at least once and a half, so that "too few cycles" can be
+    # told apart from "no period".
+    lag, score = coarse_period(seg, fps, max_lag=int((n - 1) / 1.5), source=source)
+    # Refine on the channels that carry the motion (a tenth of the strongest's spread or more).
+    spread = seg.std(axis=0)
+    strong = spread >= 0.1 * spread.max()
+    xs = x[lo:hi][:, strong]
+    spline = CubicSpline(np.arange(lo, hi, dtype=np.float64), xs, axis=0)
+    last = hi - 1.0  # last frame with data
+    period = refine_period(spline, xs, lo, last, float(lag))
+    if cycles * period > last - lo:
+        raise InputError(
+            f"too few cycles: frames {lo}:{hi} hold {(last - lo) / period:.1f} cycles of {period / fps:.2f} s; "
+            f"{cycles} needed (ask for fewer cycles or give a longer range)",
+            source,
+        )
+    start = _best_start(spline, lo, last, period, cycles)
+    if cycles > 1:
+        period = refine_period(spline, xs, start, start + cycles * period, period, span=0.5)
+        if start + cycles * period > last:
+            start = int(np.floor(last - cycles * period))
+            if start < lo:
+                period = (last - lo) / cycles
+                start = lo
+    return CycleSelection(
+        start=int(start),
+        period=float(period),
+        cycles=int(cycles),
+        fps=float(fps),
+        score=score,
+        periodicity_deg=periodicity(spline, start, period, cycles),
+    )
+
+
+def _best_start(spline: CubicSpline, lo: int, last: float, period: float, cycles: int) -> int:
+    """The integer start frame whose range of cycles has the best-matching first and last cycles and
+    the smoothest seam (value and velocity, the velocity weighted by period / 2 pi)."""
+    starts = np.arange(lo, int(np.floor(last - cycles * period)) + 1, dtype=np.float64)
+    length = cycles * period
+    u = np.linspace(0.0, period, 16, endpoint=False)
+    cost = np.zeros(len(starts))
+    if cycles > 1:
+        first = spline(starts[:, None] + u)
+        final = spline(starts[:, None] + u + (cycles - 1) * period)
+        cost += np.mean((first - final) ** 2, axis=(1, 2))
+    dv = spline(starts + length) - spline(starts)
+    vel = spline.derivative()
+    dd = (vel(starts + length) - vel(starts)) * (period / (2 * np.pi))
+    cost += np.mean(dv * dv, axis=1) + np.mean(dd * dd, axis=1)
+    return int(starts[int(np.argmin(cost))])
+
+
+def periodicity(spline: CubicSpline, start: float, period: float, cycles: int) -> float:
+    """RMS difference, degrees, between the first and last cycle of the range (the seam for 1 cycle)."""
+    u = np.linspace(0.0, period, 32, endpoint=False)
+    shift = max(cycles - 1, 1) * period
+    d = spline(start + u + shift) - spline(start + u)
+    return float(np.degrees(np.sqrt(np.mean(d * d))))

@@ -1,0 +1,226 @@
+"""Spectra of the selected cycles of a motion, on a per-cycle phase grid.
+
+`analyze(motion)` does, once per input, everything that does not depend on the other motions of a
+blend: cycle selection (cycles.py), channels (channels.py), resampling of the selected N cycles onto
+a grid of M samples per cycle (so that bin k of every motion is harmonic k/N of its own fundamental,
+whatever its frequency: the paper's spectrum extension/compression), and one real FFT over all
+channels at once. The result, a Spectrum, is small, picklable and reused by every blend.
+
+Channels, in order: 3 rotation-vector channels per joint (relative to the joint's mean rotation over
+the range), then 3 local-translation channels per joint. The travelling root (channels.moving_root)
+is described in a canonical frame: its start point and heading are taken out, its horizontal position
+becomes the periodic residual after the per-cycle stride (metres per cycle, a vector along +Z) is
+taken out, so that a walk blends its stride and its sway separately and still walks. Its height is an
+ordinary periodic channel.
+
+Before the FFT each channel's drift over the range (its value at the end minus its value at the
+start, per cycle) is taken out, so that the series has no jump at the window's seam to ring at.
+
+Coefficients are one-sided Fourier series coefficients: x(phase) = Re sum_k b[k] exp(2 pi i k phase/N)
+with phase in cycles from the start of the range, so spectra of different grid sizes line up bin by
+bin and can be evaluated at any phase.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+
+from pipeline.errors import InputError
+from pipeline.motion import Motion, Skeleton
+from pipeline.spectral.channels import (
+    heading_of,
+    mean_rotations,
+    moving_root,
+    qmul,
+    rotation_channels,
+    yaw,
+)
+from pipeline.spectral.cycles import CycleSelection, select_cycles
+
+MIN_SAMPLES_PER_CYCLE = 64
+OVERSAMPLE = 2.0  # grid samples per source frame, at least
+STATIC_AMPLITUDE = 1e-9  # channels whose harmonics are all below this are evaluated as constants
+
+
+def _grid_size(period_frames: float) -> int:
+    """Samples per cycle: even, 2^a 3^b 5^c (fast FFT sizes), >= OVERSAMPLE * period and >= 64."""
+    need = max(MIN_SAMPLES_PER_CYCLE, int(np.ceil(OVERSAMPLE * period_frames)))
+    best = None
+    for a in range(1, 14):
+        for b in range(0, 9):
+            for c in range(0, 6):
+                n = 2**a * 3**b * 5**c
+                if n >= need and (best is None or n < best):
+                    best = n
+                if n >= need:
+                    break
+    return int(best)
+
+
+@dataclass(frozen=True, eq=False)
+class Spectrum:
+    """The analysed selected cycles of one motion (see the module docstring).
+
+    coeffs: [C,K] complex one-sided Fourier coefficients over the N-cycle window (C = 6 J channels:
+        rotation vectors, then local translations; bin k is harmonic k/N of the fundamental).
+    active: [C] bool, channels with any non-constant content.
+    mean_rotations: [J,4] per-joint mean rotation (scipy x,y,z,w), the root's in its canonical heading.
+    root: the travelling root joint; heading: its travel direction (rad about +Y, 0 = +Z); origin:
+        [3] its translation at the start of the range; stride: [2] canonical (x, z) metres per cycle.
+    trend: [C] per-cycle drift of each channel over the range (taken out before the FFT; the root's
+        canonical x, z entries are its stride).
+    selection: the CycleSelection (start frame, period, cycles, score, periodicity).
+    """
+
+    skeleton: Skeleton
+    fps: float
+    selection: CycleSelection
+    samples_per_cycle: int
+    coeffs: np.ndarray
+    active: np.ndarray
+    mean_rotations: np.ndarray
+    root: int
+    heading: float
+    origin: np.ndarray
+    stride: np.ndarray
+    trend: np.ndarray
+    name: str = ""
+    source: str = ""
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def frequency(self) -> float:
+        """Fundamental frequency of the selected cycles, Hz."""
+        return self.selection.frequency
+
+    @property
+    def cycles(self) -> int:
+        return self.selection.cycles
+
+    @property
+    def frame_range(self) -> tuple[int, int]:
+        return self.selection.frame_range
+
+    @property
+    def num_joints(self) -> int:
+        return self.skeleton.num_joints
+
+    @property
+    def harmonics(self) -> int:
+        """Highest whole harmonic of the fundamental the grid holds."""
+        return (self.coeffs.shape[1] - 1) // self.cycles
+
+    def evaluate(self, phase: np.ndarray) -> np.ndarray:
+        """[L] phases (cycles from the range start) -> [L,C] channel values (for inspection and tests)."""
+        k = np.arange(self.coeffs.shape[1])
+        e = np.exp(2j * np.pi * np.outer(np.asarray(phase, dtype=np.float64), k) / self.cycles)
+        return (e @ self.coeffs.T).real
+
+
+def _name_of(motion: Motion, source: str) -> str:
+    meta = motion.metadata
+    for key in ("impression", "name", "style"):
+        if isinstance(meta.get(key), str) and meta[key]:
+            return meta[key]
+    return Path(source).stem if source else ""
+
+
+def analyze(
+    motion: Motion,
+    *,
+    cycles: int = 3,
+    frame_range: tuple[int, int] | None = None,
+    name: str | None = None,
+) -> Spectrum:
+    """Select `cycles` whole cycles of `motion` (within frame_range [start, end) when given) and compute
+    their spectra. Done once per input; the Spectrum is what synthesize() blends.
+
+    InputError (naming the source) when the motion has no stable period or holds too few cycles."""
+    source = str(motion.metadata.get("source", "")) or "motion"
+    f, j = motion.num_frames, motion.skeleton.num_joints
+    if f < 8:
+        raise InputError(f"too short to blend: {f} frames", source)
+    lo, hi = (0, f) if frame_range is None else (int(frame_range[0]), int(frame_range[1]))
+    if not (0 <= lo < hi <= f):
+        raise InputError(f"frame range {lo}:{hi} is outside the motion's frames 0:{f}", source)
+
+    # Detection on rotation channels relative to the mean over the searched range.
+    quats = motion.rotations
+    rot_all = rotation_channels(quats[lo:hi], mean_rotations(quats[lo:hi])).reshape(hi - lo, 3 * j)
+    moving = rot_all.std(axis=0) > 1e-4
+    if not moving.any():
+        raise InputError("no stable period: no joint rotates", source)
+    det = np.zeros((f, int(moving.sum())))
+    det[lo:hi] = rot_all[:, moving]
+    sel = select_cycles(det, motion.fps, cycles=cycles, frame_range=(lo, hi), source=source)
+
+    # Channels over the frames the selected range needs (one frame beyond its end for the spline).
+    a = sel.start
+    b = min(int(np.ceil(sel.end)) + 2, f)
+    a0 = max(a - 2, 0)
+    mean = mean_rotations(quats[a:b])
+    rot = rotation_channels(quats[a0:b], mean)
+    trans = motion.translations[a0:b].copy()
+    m = _grid_size(sel.period)
+    g = sel.cycles * m
+    grid = sel.start + np.arange(g + 1) * (sel.period / m)  # + the end point, for the stride
+    frames = np.arange(a0, b, dtype=np.float64)
+    values = np.concatenate([rot.reshape(b - a0, 3 * j), trans.reshape(b - a0, 3 * j)], axis=1)
+    varies = np.ptp(values, axis=0) > 0
+    sampled = np.repeat(values[:1], len(grid), axis=0)
+    sampled[:, varies] = CubicSpline(frames, values[:, varies], axis=0)(grid)
+
+    # Canonical root: origin and heading out, stride out of its horizontal position.
+    r = moving_root(motion)
+    cx, cz = 3 * j + 3 * r, 3 * j + 3 * r + 2
+    origin = sampled[0, 3 * j + 3 * r : 3 * j + 3 * r + 3].copy()
+    travel = (sampled[g, [cx, cz]] - sampled[0, [cx, cz]]) / sel.cycles
+    heading = heading_of(travel)
+    turn = yaw(-heading)
+    hor = sampled[:, [cx, cz]] - origin[[0, 2]]
+    hor3 = np.stack([hor[:, 0], np.zeros(len(hor)), hor[:, 1]], axis=1)
+    hor = turn.apply(hor3)[:, [0, 2]]
+    sampled[:, cx], sampled[:, cz] = hor[:, 0], hor[:, 1]
+    # Per-cycle drift of every channel over the range (for the root's x, z: its stride). Taking it
+    # out makes each channel continuous at the seam of the window, so the Fourier series has no jump
+    # to ring at; it is blended linearly and added back (travel) or spread (loops) at synthesis.
+    trend = (sampled[g] - sampled[0]) / sel.cycles
+    phase = np.arange(g + 1) / m
+    sampled = sampled - phase[:, None] * trend
+    stride = trend[[cx, cz]].copy()
+    mean = mean.copy()
+    mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
+
+    spec = np.fft.rfft(sampled[:g], axis=0).T / g  # [C,K]
+    spec[:, 1:] *= 2.0
+    if g % 2 == 0:
+        spec[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
+    active = np.abs(spec[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
+    src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
+    return Spectrum(
+        skeleton=motion.skeleton,
+        fps=motion.fps,
+        selection=sel,
+        samples_per_cycle=m,
+        coeffs=spec,
+        active=active,
+        mean_rotations=mean,
+        root=r,
+        heading=heading,
+        origin=origin,
+        stride=stride,
+        trend=trend,
+        name=src_name,
+        source=source if source != "motion" else "",
+        metadata=dict(motion.metadata),
+    )
+
+
+def source_label(spectrum: Spectrum) -> str:
+    """The spectrum's source path (or name) for messages."""
+    return spectrum.source or spectrum.name or "motion"
+

@@ -1,0 +1,351 @@
+"""Weighted synthesis in the frequency domain: interpolation and extrapolation of motions.
+
+    F = F_std + sum_i w_i (F_i - F_std)
+
+per channel and per bin, with amplitudes and phases combined separately and each phase difference
+wrapped to (-pi, pi] (the paper's "careful operation of the phases"); the mean of each channel (bin 0)
+is blended as a signed value. The fundamental frequency, the per-joint mean rotations, the root's
+stride, heading and start point are blended the same way, so every quantity is linear in the weights
+and w = 0 / w = 1 give back the standard / the comparison through the same code as every other weight.
+
+Each comparison is first aligned to the standard by one time shift (the same for all joints, so the
+coordination between them is kept) that maximises the correlation of their rotation channels; the
+output then runs at the weighted shift, so that w = 1 is the comparison in its own timing.
+
+Output: a loop of a whole number of cycles (`cycles`, by default the analysed count) whose length is
+rounded to whole frames and whose tempo is adjusted to fit exactly (seamless at the seam; the tempo
+changes by at most half a frame over the loop); or exactly `frames` frames at the blended tempo (a
+clip; seamless only when it happens to hold whole windows). A loop of a number of cycles that is not
+a multiple of the analysed count keeps only the whole harmonics (the mean cycle), since the
+cycle-to-cycle variation repeats only over the analysed window.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from pipeline.errors import InputError
+from pipeline.motion import Motion
+from pipeline.spectral.channels import qconj, qexp, qlog, qmul, rotations_from_channels, wrap_angle
+from pipeline.spectral.limits import clamp_to_limits
+from pipeline.spectral.spectra import Spectrum, analyze, source_label
+
+NEGLIGIBLE = 1e-12  # amplitude below which a bin's phase carries no information
+
+
+@dataclass(frozen=True, eq=False)
+class BlendResult:
+    """A synthesised motion and the facts about how it was made (JSON-compatible `info`, whose keys
+    include every ImpressionAPI field: see pipeline.usd.impression.IMPRESSION_FIELDS)."""
+
+    motion: Motion
+    info: dict
+
+
+def _check(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
+    for spec, w in comps:
+        if not isinstance(spec, Spectrum):
+            raise TypeError(f"comparisons must be (Spectrum, weight) pairs, got {type(spec).__name__}")
+        if not np.isfinite(w):
+            raise InputError(f"weight {w} is not a number", source_label(spec))
+        if not spec.skeleton.same_topology(standard.skeleton):
+            a, b = standard.skeleton, spec.skeleton
+            raise InputError(
+                f"skeleton differs from the standard's ({b.num_joints} joints vs {a.num_joints}"
+                + _first_difference(a.names, b.names)
+                + f"; standard {source_label(standard)})",
+                source_label(spec),
+            )
+        if spec.root != standard.root:
+            names = standard.skeleton.names
+            raise InputError(
+                f"travels with joint {names[spec.root]!r} but the standard with {names[standard.root]!r}",
+                source_label(spec),
+            )
+        if spec.cycles != standard.cycles:
+            raise InputError(
+                f"analysed over {spec.cycles} cycles but the standard over {standard.cycles}: "
+                "analyse every input with the same number of cycles",
+                source_label(spec),
+            )
+
+
+def _first_difference(a: Sequence[str], b: Sequence[str]) -> str:
+    for i, (x, y) in enumerate(zip(a, b, strict=False)):
+        if x != y:
+            return f", joint {i} is {y!r} not {x!r}"
+    return ", different parents" if len(a) == len(b) else ""
+
+
+def time_shift(standard: Spectrum, comparison: Spectrum) -> float:
+    """Shift in cycles, in [-0.5, 0.5), that best aligns `comparison` to `standard`: the delta that
+    maximises the correlation of x_std(phase) with x_cmp(phase + delta) summed over all rotation
+    channels, from their whole harmonics (on a grid of 1/256 cycle, then refined by Newton steps)."""
+    n = standard.cycles
+    j3 = 3 * standard.num_joints
+    k = min(standard.coeffs.shape[1], comparison.coeffs.shape[1])
+    bins = np.arange(n, k, n)
+    if bins.size == 0:
+        return 0.0
+    harm = bins // n
+    cross = (standard.coeffs[:j3, bins] * comparison.coeffs[:j3, bins].conj()).sum(axis=0)  # [H]
+    # R(d) = sum_h Re(cross_h exp(-2 pi i h d)); on the grid d = m / 256 this is one FFT.
+    size = max(256, 2 * int(harm[-1]) + 2)
+    z = np.zeros(size, dtype=np.complex128)
+    z[harm] = cross
+    r = np.fft.fft(z).real
+    d = int(np.argmax(r)) / size
+    om = 2 * np.pi * harm
+    for _ in range(4):
+        e = cross * np.exp(-1j * om * d)
+        g1 = float((om * e.imag).sum())  # R'(d)
+        g2 = float(-(om * om * e.real).sum())  # R''(d)
+        if g2 >= 0:
+            break
+        d += float(np.clip(-g1 / g2, -1.0 / size, 1.0 / size))
+    return float((d + 0.5) % 1.0 - 0.5)
+
+
+def _length(
+    f_blend: float, fps_out: float, n_cyc: int, frames: int | None, cycles: int | None, loop: bool
+) -> tuple[int, float, float]:
+    """(frames, frequency used, output cycles) for a loop or a clip."""
+    if frames is not None and cycles is not None:
+        raise InputError("give the output length as frames or as cycles, not both")
+    if frames is not None and int(frames) < 1:
+        raise InputError(f"frames must be at least 1, not {frames}")
+    if cycles is not None and int(cycles) < 1:
+        raise InputError(f"cycles must be at least 1, not {cycles}")
+    if loop:
+        # A whole number of cycles in a whole number of frames: the tempo is adjusted to fit.
+        if frames is not None:
+            n_frames = int(frames)
+            n_out = max(1, int(round(n_frames * f_blend / fps_out)))
+        else:
+            n_out = n_cyc if cycles is None else int(cycles)
+            n_frames = max(2, int(round(n_out * fps_out / f_blend)))
+        return n_frames, n_out * fps_out / n_frames, float(n_out)
+    n_frames = int(frames) if frames is not None else max(2, int(round((cycles or n_cyc) * fps_out / f_blend)))
+    return n_frames, f_blend, n_frames * f_blend / fps_out
+
+
+def synthesize(
+    standard: Spectrum,
+    comparisons: Sequence[tuple[Spectrum, float]],
+    *,
+    fps: float | None = None,
+    frames: int | None = None,
+    cycles: int | None = None,
+    harmonics: int | None = None,
+    loop: bool = True,
+) -> BlendResult:
+    """Blend the spectra: standard + sum_i w_i (comparison_i - standard), for any number of
+    comparisons and any weights (negative or above 1 extrapolate). See the module docstring for the
+    output length (`cycles` or `frames`), `loop` (a seamless loop, the default, or a clip at the exact
+    blended tempo that reproduces the inputs' own frames), `fps` (default the standard's) and
+    `harmonics` (keep harmonics 1..H of the fundamental; default all)."""
+    comps = [(s, float(w)) for s, w in comparisons]
+    _check(standard, comps)
+    fps_out = float(fps or standard.fps)
+    if not np.isfinite(fps_out) or fps_out <= 0:
+        raise InputError(f"output frame rate must be positive, not {fps}")
+    n_cyc = standard.cycles
+    j = standard.num_joints
+    specs = [standard] + [s for s, _ in comps]
+    w = np.array([wt for _, wt in comps], dtype=np.float64)
+    n_in = len(specs)
+
+    # ---- tempo and output length ----------------------------------------------------------------------
+    freqs = np.array([s.frequency for s in specs])
+    f_blend = float(freqs[0] + w @ (freqs[1:] - freqs[0]))
+    if not f_blend > 0:
+        raise InputError(
+            f"the blended fundamental frequency is {f_blend:.3f} Hz: these weights extrapolate too far "
+            f"(standard {freqs[0]:.3f} Hz, comparisons {', '.join(f'{f:.3f}' for f in freqs[1:])} Hz)"
+        )
+    n_frames, f_used, out_cycles = _length(f_blend, fps_out, n_cyc, frames, cycles, loop)
+    variation = not loop or int(out_cycles) % n_cyc == 0
+    seamless = loop
+    if not loop:
+        windows = out_cycles / n_cyc
+        seamless = bool(round(windows) >= 1 and abs(windows - round(windows)) < 1e-9)
+
+    # ---- alignment, and the coefficients of the channels that move in any input ----------------------
+    deltas = np.array([time_shift(standard, s) for s in specs[1:]], dtype=np.float64)
+    delta_out = float(w @ deltas)
+    k_all = max(s.coeffs.shape[1] for s in specs)
+    h_avail = (k_all - 1) // n_cyc
+    h_keep = h_avail if harmonics is None else int(harmonics)
+    if h_keep < 1:
+        raise InputError(f"harmonics must be at least 1, not {harmonics}")
+    h_keep = min(h_keep, h_avail)
+    k_use = h_keep * n_cyc + 1  # bins 0 .. k_use-1
+    active = np.logical_or.reduce([s.active for s in specs])
+    rows = np.flatnonzero(active)
+    kk = np.arange(1, k_use)
+    ac = np.zeros((n_in, rows.size, k_use - 1), dtype=np.complex128)
+    for i, s in enumerate(specs):
+        k = min(s.coeffs.shape[1], k_use)
+        ac[i, :, : k - 1] = s.coeffs[rows, 1:k]
+        if i > 0:
+            ac[i] *= np.exp((2j * np.pi * deltas[i - 1] / n_cyc) * kk)
+
+    # ---- the blend, per bin: signed means, amplitudes and wrapped phases separately --------------------
+    dc = np.stack([s.coeffs[:, 0].real for s in specs])
+    dc_out = dc[0] + w @ (dc[1:] - dc[0])
+    amp = np.abs(ac)
+    ph = np.angle(ac)
+    # A bin without amplitude has no phase: it takes the standard's (or, for the standard, the first
+    # comparison's), so that it does not drag the others' phases.
+    if n_in > 1:
+        ph[0] = np.where(amp[0] > NEGLIGIBLE, ph[0], ph[1])
+        ph[1:] = np.where(amp[1:] > NEGLIGIBLE, ph[1:], ph[0])
+    wb = w[:, None, None]
+    amp_out = amp[0] + (wb * (amp[1:] - amp[0])).sum(axis=0)
+    ph_out = ph[0] + (wb * wrap_angle(ph[1:] - ph[0])).sum(axis=0)
+    out = amp_out * np.exp(1j * ph_out)  # [R, k_use-1], bins 1..k_use-1
+    if not variation:
+        out[:, kk % n_cyc != 0] = 0.0
+
+    # ---- evaluate the series at the output frames --------------------------------------------------
+    u = np.arange(n_frames) * (f_used / fps_out)  # cycles since the start
+    x = np.repeat(dc_out[None, :], n_frames, axis=0)
+    if rows.size:
+        x[:, rows] += _evaluate(out, n_cyc, delta_out, n_frames, f_used / fps_out, out_cycles if loop else None)
+
+    # Drift: the root's travel goes on (the walk walks); every other channel's drift is spread over
+    # the window for a loop (its seam closes; the mean is kept) or repeats with each window for a clip
+    # (as the data itself does).
+    trends = np.stack([s.trend for s in specs])
+    trend = trends[0] + w @ (trends[1:] - trends[0])
+    travel = np.zeros(dc_out.size, dtype=bool)
+    r = standard.root
+    travel[[3 * j + 3 * r, 3 * j + 3 * r + 2]] = True
+    x[:, travel] += np.outer(u, trend[travel])
+    if loop:
+        x[:, ~travel] += trend[~travel] * (n_cyc / 2.0)
+    else:
+        x[:, ~travel] += np.outer(np.mod(u, n_cyc), trend[~travel])
+
+    motion, clamped = _to_motion(standard, comps, w, x, fps_out, j)
+    info = _info(standard, comps, w, deltas, f_blend, f_used, n_frames, out_cycles, h_keep, clamped,
+                 seamless, variation, fps_out, motion)
+    return BlendResult(motion=motion, info=info)
+
+
+def _evaluate(
+    coeffs: np.ndarray, n_cyc: int, delta: float, n_frames: int, step: float, loop_cycles: float | None
+) -> np.ndarray:
+    """[R,K'] one-sided coefficients of bins 1..K' -> [L,R] values Re sum_k b_k e^{2 pi i k (n step -
+    delta) / N} at frames n = 0..L-1. A loop of whole cycles puts every bin on a whole number of turns
+    per L frames, so the sum is one inverse FFT of length L (bins folded modulo L, which is what
+    sampling does); a clip evaluates the series directly."""
+    kk = np.arange(1, coeffs.shape[1] + 1)
+    shifted = coeffs * np.exp((-2j * np.pi * delta / n_cyc) * kk)
+    if loop_cycles is not None:
+        n_out = int(round(loop_cycles))
+        turns = kk * n_out  # turns of bin k over the loop, times N
+        keep = turns % n_cyc == 0
+        idx = turns[keep] // n_cyc
+        size = -(-(int(idx[-1]) + 1) // n_frames) * n_frames if idx.size else n_frames
+        z = np.zeros((coeffs.shape[0], size), dtype=np.complex128)
+        z[:, idx] = shifted[:, keep]
+        z = z.reshape(coeffs.shape[0], -1, n_frames).sum(axis=1)
+        return (np.fft.ifft(z, axis=1) * n_frames).real.T
+    phase = np.arange(n_frames) * step
+    e = np.exp((2j * np.pi / n_cyc) * np.outer(phase, kk))
+    return (e @ shifted.T).real
+
+
+def _to_motion(
+    standard: Spectrum, comps: Sequence[tuple[Spectrum, float]], w: np.ndarray, x: np.ndarray, fps_out: float, j: int
+) -> tuple[Motion, int]:
+    """Channel values [L,C] back to a Motion over the standard's skeleton."""
+    n = x.shape[0]
+    r = standard.root
+    specs = [s for s, _ in comps]
+
+    # Mean rotations: standard * exp(sum w_i log(standard^-1 comparison_i)), per joint.
+    mean0 = standard.mean_rotations
+    if specs:
+        rel = np.stack([qlog(qmul(qconj(mean0), s.mean_rotations)) for s in specs])  # [n,J,3]
+        mean = qmul(mean0, qexp(np.einsum("i,ijk->jk", w, rel)))
+    else:
+        mean = mean0
+
+    # Root travel: start point and heading blended (the stride is in the channels' drift).
+    heading = float(standard.heading)
+    origin = standard.origin
+    if specs:
+        heading += float(w @ wrap_angle(np.array([s.heading for s in specs]) - standard.heading))
+        origin = origin + w @ (np.stack([s.origin for s in specs]) - origin)
+
+    quats = rotations_from_channels(x[:, : 3 * j].reshape(n, j, 3), mean)
+    c, s_ = np.cos(heading / 2), np.sin(heading / 2)
+    quats[:, r] = qmul(np.array([0.0, s_, 0.0, c]), quats[:, r])
+
+    trans = x[:, 3 * j :].reshape(n, j, 3).copy()
+    ch, sh = np.cos(heading), np.sin(heading)
+    hx, hz = trans[:, r, 0].copy(), trans[:, r, 2].copy()
+    trans[:, r, 0] = origin[0] + ch * hx + sh * hz
+    trans[:, r, 2] = origin[2] - sh * hx + ch * hz
+
+    quats, clamped = clamp_to_limits(quats, standard.skeleton.limits)
+    meta = {k: v for k, v in standard.metadata.items() if k in ("units",)}
+    meta["blend"] = True
+    return Motion(standard.skeleton, fps_out, trans, quats, metadata=meta), clamped
+
+
+def _info(standard, comps, w, deltas, f_blend, f_used, n_frames, out_cycles, h_keep, clamped, seamless,
+          variation, fps_out, motion) -> dict:
+    specs = [s for s, _ in comps]
+    speed = float(np.hypot(*np.diff(motion.translations[[0, -1], standard.root][:, [0, 2]], axis=0)[0])
+                  / max(motion.duration, 1e-12))
+    return {
+        "names": [s.name for s in specs],
+        "weights": [float(v) for v in w],
+        "standard": standard.source,
+        "standard_name": standard.name,
+        "comparisons": [s.source for s in specs],
+        "standard_range": list(standard.frame_range),
+        "comparison_ranges": [list(s.frame_range) for s in specs],
+        "standard_frequency": float(standard.frequency),
+        "comparison_frequencies": [float(s.frequency) for s in specs],
+        "blended_frequency": float(f_blend),
+        "frequency": float(f_used),
+        "cycles": int(standard.cycles),
+        "output_cycles": float(out_cycles),
+        "frames": int(n_frames),
+        "fps": float(fps_out),
+        "harmonics": int(h_keep),
+        "clamped_samples": int(clamped),
+        "periodicity": [float(standard.selection.periodicity_deg)]
+        + [float(s.selection.periodicity_deg) for s in specs],
+        "time_shifts": [float(d) for d in deltas],
+        "seamless": bool(seamless),
+        "cycle_variation": bool(variation),
+        "root": standard.skeleton.names[standard.root],
+        "speed": speed,
+    }
+
+
+def blend(
+    standard: Motion,
+    comparisons: Sequence[tuple[Motion, float]],
+    *,
+    cycles: int = 3,
+    frame_range: tuple[int, int] | None = None,
+    comparison_ranges: Sequence[tuple[int, int] | None] | None = None,
+    **kw,
+) -> BlendResult:
+    """analyze() every motion (`cycles` cycles; the standard within frame_range, comparison i within
+    comparison_ranges[i]) and synthesize() them; remaining keywords go to synthesize()."""
+    ranges = list(comparison_ranges) if comparison_ranges is not None else [None] * len(comparisons)
+    if len(ranges) != len(comparisons):
+        raise ValueError("one comparison range per comparison")
+    std = analyze(standard, cycles=cycles, frame_range=frame_range)
+    specs = [(analyze(m, cycles=cycles, frame_range=rg), w) for (m, w), rg in zip(comparisons, ranges, strict=True)]
+    return synthesize(std, specs, **kw)
