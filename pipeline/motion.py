@@ -260,33 +260,24 @@ def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
     """
     angles = np.asarray(angles_deg, dtype=np.float64)
     n = angles.shape[0]
-    q = np.zeros((n, 4))
-    q[:, 3] = 1.0
-    half = np.deg2rad(angles) * 0.5
+    if not order:
+        return np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
+    half = np.deg2rad(angles).T * 0.5  # [k, N]: contiguous rows per axis
     c, s = np.cos(half), np.sin(half)
-    for k, axis in enumerate(order.upper()):
-        a = "XYZ".index(axis)
-        # q <- q * (s e_axis, c): Hamilton product with an elementary rotation, all rows at once
-        b = np.zeros((n, 4))
-        b[:, a] = s[:, k]
-        b[:, 3] = c[:, k]
-        q = _quat_mul(q, b)
-    return q
-
-
-def _quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product of (x, y, z, w) quaternion arrays."""
-    px, py, pz, pw = np.moveaxis(p, -1, 0)
-    qx, qy, qz, qw = np.moveaxis(q, -1, 0)
-    return np.stack(
-        (
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-            pw * qw - px * qx - py * qy - pz * qz,
-        ),
-        axis=-1,
-    )
+    axes = ["XYZ".index(a) for a in order.upper()]
+    comp = [np.zeros(n), np.zeros(n), np.zeros(n), c[0]]  # x, y, z, w as contiguous vectors
+    comp[axes[0]] = s[0]
+    for k, a in enumerate(axes[1:], start=1):
+        # q <- q (c + s e_a) = c q + s (q e_a), where q e_a is a signed permutation of q's components
+        x, y, z, w = comp
+        if a == 0:
+            qe = (w, z, -y, -x)
+        elif a == 1:
+            qe = (-z, w, x, -y)
+        else:
+            qe = (y, -x, w, -z)
+        comp = [c[k] * comp[i] + s[k] * qe[i] for i in range(4)]
+    return np.stack(comp, axis=1)
 
 
 def quat_to_euler(quats: np.ndarray, order: str) -> np.ndarray:

@@ -18,7 +18,6 @@ from __future__ import annotations
 import io
 import os
 import re
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -243,16 +242,32 @@ def _parse_hierarchy(header: str, source: str):
 
 
 def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, first_line: int) -> np.ndarray:
-    """[F, C] floats of the MOTION block, checked line by line for count and finiteness (vectorised)."""
+    """[F, C] floats of the MOTION block. The fast path is numpy's C text reader; anything it refuses, or
+    a table of the wrong shape or with non-finite values, goes to _diagnose, which names the line."""
+    try:
+        values = np.loadtxt(io.BytesIO(body), dtype=np.float64, ndmin=2, comments=None)
+    except ValueError:
+        values = None
+    if (
+        values is None
+        or values.shape != (num_frames, num_channels)
+        or not np.isfinite(values).all()
+    ):
+        _diagnose(body, num_frames, num_channels, source, first_line)
+        raise BVHError("MOTION data could not be read as numbers", source, f"line {first_line}")
+    return values
+
+
+def _diagnose(body: bytes, num_frames: int, num_channels: int, source: str, first_line: int) -> None:
+    """Raise the BVHError that says where the MOTION block goes wrong (vectorised, error path only)."""
     buf = np.frombuffer(body, dtype=np.uint8)
-    # Token and line structure without a Python loop: a token starts where a non-space follows a space
-    # (or the start); its line is the number of newlines before it.
+    # A token starts where a non-space follows a space (or the start); its line is the number of
+    # newlines before it.
     space = buf <= 32  # space, tab, CR, LF, VT, FF (and other control bytes, which no number holds)
     starts = np.flatnonzero(~space & np.concatenate(([True], space[:-1]))) if buf.size else np.zeros(0, np.int64)
     newlines = np.flatnonzero(buf == 10)
     token_lines = np.searchsorted(newlines, starts)  # 0-based line index within body
-    n_lines_total = newlines.size + 1
-    counts = np.bincount(token_lines, minlength=n_lines_total)
+    counts = np.bincount(token_lines, minlength=newlines.size + 1)
     data_lines = np.flatnonzero(counts)  # lines that hold any token (blank lines are tolerated)
     if data_lines.size < num_frames:
         where = first_line + (int(data_lines[-1]) + 1 if data_lines.size else 0)
@@ -266,24 +281,14 @@ def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, 
         line = int(data_lines[wrong[0]])
         raise BVHError(f"frame {wrong[0]} has {counts[line]} values, the hierarchy declares {num_channels} channels",
                        source, f"line {first_line + line}")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            values = np.fromstring(body, dtype=np.float64, sep=" ")  # text mode: the fast C parser
-    except ValueError:
-        values = np.zeros(0)
-    if values.size != num_frames * num_channels or not np.all(np.isfinite(values)):
-        # Error path only: find the first token that is not a finite number.
-        for k, tok in enumerate(body.split()):
-            try:
-                ok = np.isfinite(float(tok))
-            except ValueError:
-                ok = False
-            if not ok:
-                raise BVHError(f"value {tok[:24].decode(errors='replace')!r} is not a finite number", source,
-                               f"line {first_line + int(token_lines[k])}")
-        raise BVHError("MOTION data could not be read as numbers", source, f"line {first_line}")
-    return values.reshape(num_frames, num_channels)
+    for k, tok in enumerate(body.split()):
+        try:
+            ok = np.isfinite(float(tok))
+        except ValueError:
+            ok = False
+        if not ok:
+            raise BVHError(f"value {tok[:24].decode(errors='replace')!r} is not a finite number", source,
+                           f"line {first_line + int(token_lines[k])}")
 
 
 def _channels_to_arrays(skeleton: Skeleton, values: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:

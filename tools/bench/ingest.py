@@ -50,6 +50,15 @@ def baseline_parse(path: Path) -> np.ndarray:
     return np.array(rows)
 
 
+def baseline_parse_bulk(path: Path) -> np.ndarray:
+    """The PyPI `bvh` package at its fastest: its parsed `frames` (lists of strings) to one float array."""
+    import bvh as pypi_bvh
+
+    with open(path) as fh:
+        mocap = pypi_bvh.Bvh(fh.read())
+    return np.array(mocap.frames, dtype=np.float64)
+
+
 def tiled_take(path: Path, frames: int) -> bytes:
     text = path.read_bytes()
     head, _, body = text.partition(b"MOTION")
@@ -72,11 +81,13 @@ def main() -> None:
         path = sample_data.bvh_file(rel)
         ours_t, motion = timed(lambda p=path: our_bvh.read_bvh(p), args.repeat)
         base_t, table = timed(lambda p=path: baseline_parse(p), max(1, args.repeat // 2))
+        bulk_t, bulk = timed(lambda p=path: baseline_parse_bulk(p), args.repeat)
         ours_table = our_bvh.channel_table(our_bvh.read_bvh(path))
-        assert table.shape == ours_table.shape, (table.shape, ours_table.shape)
-        summary["parse"][path.name] = {"ours_s": ours_t, "pypi_bvh_s": base_t, "speedup": base_t / ours_t}
-        print(f"parse {path.name:42s} ours {ours_t * 1e3:8.1f} ms   pypi bvh {base_t * 1e3:8.1f} ms   "
-              f"speedup {base_t / ours_t:6.1f}x")
+        assert table.shape == ours_table.shape == bulk.shape, (table.shape, ours_table.shape)
+        summary["parse"][path.name] = {"ours_s": ours_t, "pypi_bvh_api_s": base_t, "pypi_bvh_frames_s": bulk_t,
+                                       "speedup_api": base_t / ours_t, "speedup_frames": bulk_t / ours_t}
+        print(f"parse {path.name:42s} ours {ours_t * 1e3:7.1f} ms | pypi bvh per-channel API {base_t * 1e3:8.1f} ms "
+              f"({base_t / ours_t:5.1f}x) | pypi bvh .frames -> float {bulk_t * 1e3:7.1f} ms ({bulk_t / ours_t:5.1f}x)")
 
     data = tiled_take(sample_data.bvh_file("cmu/131_02.bvh"), args.frames)
     with tempfile.TemporaryDirectory() as tmp:
