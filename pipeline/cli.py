@@ -64,6 +64,41 @@ def _add_demo(sub: argparse._SubParsersAction) -> None:
 
 
 # ---- later stages add their `_add_<name>` functions here, and to COMMANDS ---------------------------
+def _add_capture(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("capture", help="record a take from a magnetic tracker (and CyberGloves) over serial/TCP")
+    p.add_argument("--body", metavar="PORT", help="body tracker port URL (/dev/ttyUSB0, socket://host:port, ...)")
+    p.add_argument("--protocol", choices=("flock", "birdnet"), default="flock", help="body protocol (default flock)")
+    p.add_argument("--sensors", type=int, default=16, help="body sensors (default 16)")
+    p.add_argument("--baud", type=int, default=115200, help="serial baud rate (default 115200)")
+    p.add_argument("--format", default="POSITION/MATRIX",
+                   help="record format: POSITION/MATRIX (default), POSITION/ANGLES or POSITION/QUATERNION")
+    p.add_argument("--hemisphere", default="forward", help="Flock hemisphere (forward, aft, upper, lower, left, right)")
+    p.add_argument("--report-every", type=int, default=1, choices=(1, 2, 8, 32), help="Flock report rate divisor")
+    p.add_argument("--scale-in", type=float, help="position full scale in inches (144 for an extended range "
+                   "transmitter; default: ask the unit)")
+    p.add_argument("--rate", type=float, help="BIRDNET measurement rate to set, Hz (20..144)")
+    p.add_argument("--names", help="comma-separated sensor names in address order (default sensor01, ...)")
+    p.add_argument("--glove-left", metavar="PORT", help="left CyberGlove port URL")
+    p.add_argument("--glove-right", metavar="PORT", help="right CyberGlove port URL")
+    p.add_argument("--glove-baud", type=int, default=115200, help="CyberGlove baud rate (default 115200)")
+    p.add_argument("--glove-calibration", action="append", default=[], metavar="SIDE=FILE",
+                   help="per-sensor offset/gain JSON for a glove, e.g. left=cal_left.json")
+    p.add_argument("--duration", type=float, help="seconds to record (default: until Ctrl-C)")
+    p.add_argument("--settle", type=float, default=0.6, help="seconds to wait after Flock auto-configure")
+    p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for a device reply")
+    p.add_argument("--quiet", action="store_true", help="no progress line")
+    p.add_argument("-o", "--output", metavar="TAKE_DIR", help="the new take folder")
+    p.add_argument("--replay", metavar="TAKE_DIR", help="rebuild a take's arrays from its journal")
+
+    def run(a: argparse.Namespace) -> int:
+        from pipeline.capture.session import capture_from_args
+
+        print(capture_from_args(a))
+        return 0
+
+    p.set_defaults(func=run)
+
+
 def _add_calibrate(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("calibrate", help="calibration take -> CAL.json (joint centres, bone lengths, skeleton)")
     p.add_argument("take", help="the calibration take folder (every joint moved through its range)")
@@ -179,7 +214,8 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
 
 
 
-COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze, _add_calibrate]
+COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze, _add_calibrate,
+            _add_capture]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -1,0 +1,117 @@
+"""Capture sessions: the `impress capture` command, and an emulated stage (body tracker and gloves on
+ptys or a loopback socket, driven by a Motion) recorded through the real recorder path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from pipeline.capture.emulators.base import Faults
+from pipeline.capture.emulators.birdnet import BirdnetEmulator
+from pipeline.capture.emulators.flock import FlockEmulator
+from pipeline.capture.emulators.glove import GloveEmulator
+from pipeline.capture.recorder import BodyOptions, GloveOptions, record_take, replay_take
+from pipeline.capture.records import INCH
+from pipeline.errors import InputError
+from pipeline.formats.take import Take
+from pipeline.motion import Motion
+
+
+def summary(take: Take, folder: str | Path) -> str:
+    """One line for the terminal: frames, rate, sensors, drops, gloves."""
+    valid = take.valid.mean() * 100 if take.valid.size else 0.0
+    gl = ", ".join(f"glove {s} {g.time.shape[0]} records" for s, g in take.gloves.items())
+    drops = take.info.get("dropped", {})
+    return (f"{folder}: {take.num_frames} frames at {take.fps:g} Hz x {len(take.sensors)} sensors "
+            f"({valid:.2f}% valid), dropped {drops}" + (f"; {gl}" if gl else ""))
+
+
+def capture_from_args(a: argparse.Namespace) -> str:
+    """`impress capture` (argument checking and dispatch)."""
+    if a.replay:
+        if a.body or a.output:
+            raise InputError("--replay TAKE_DIR takes no --body or -o")
+        take = replay_take(a.replay)
+        return summary(take, a.replay)
+    if not a.body or not a.output:
+        raise InputError("needs --body PORT and -o TAKE_DIR (or --replay TAKE_DIR)")
+    if a.duration is not None and a.duration <= 0:
+        raise InputError(f"--duration {a.duration}: must be positive")
+    cal = {}
+    for item in a.glove_calibration:
+        side, _, path = item.partition("=")
+        if side not in ("left", "right") or not path:
+            raise InputError(f"--glove-calibration {item!r}: expected left=FILE or right=FILE")
+        cal[side] = path
+    names = [n.strip() for n in a.names.split(",")] if a.names else None
+    body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every, a.scale_in,
+                       a.rate, names, a.settle, a.timeout)
+    gloves = [GloveOptions(side, port, a.glove_baud, cal.get(side))
+              for side, port in (("left", a.glove_left), ("right", a.glove_right)) if port]
+    take = record_take(a.output, body, gloves, a.duration, progress=not a.quiet)
+    return summary(take, a.output)
+
+
+def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, noise: bool = True,
+                gloves: Sequence[str] = ("left", "right")):
+    """What the emulators are driven by: the default rig's sensors (simulate.BODY_SENSORS, strapped on
+    the paper's 15-joint rigid model of a Bandai skeleton, plus the room "reference" sensor) sampled
+    at the device rate, with the tracker noise; transmitter on the floor under the motion's centre.
+    Returns (names, position [F,S,3], rotation [F,S,3,3], {side: angles [F,18]})."""
+    from pipeline.capture.simulate import rigid_model, simulate_body_take
+
+    model = motion if "pelvis" in motion.skeleton.names else rigid_model(motion)
+    model = model.resample(rate)
+    root = model.root_translation
+    centre = np.array([(root[:, 0].min() + root[:, 0].max()) / 2, 0.0, (root[:, 2].min() + root[:, 2].max()) / 2])
+    take = simulate_body_take(model, noise=noise, seed=seed, gloves={s: True for s in gloves},
+                              transmitter=(centre, np.eye(3)), room_position=tuple(centre + [0.0, 1.0, 1.0]))
+    if not 1 <= sensors <= len(take.sensors):
+        raise ValueError(f"the default rig has {len(take.sensors)} sensors, asked for {sensors}")
+    keep = slice(0, sensors)
+    return (take.sensors[keep], take.position[:, keep], take.rotation[:, keep],
+            {s: g.angles for s, g in take.gloves.items()})
+
+
+def emulated_capture(motion: Motion, out_dir: str | Path, duration: float = 3.0, sensors: int = 16, *,
+                     protocol: str = "birdnet", rate: float = 100.0, gloves: Sequence[str] = ("left", "right"),
+                     seed: int = 0, noise: bool = True, faults: Faults | None = None, clock_scale: float = 1.0,
+                     progress: bool = False) -> Take:
+    """Start a body tracker emulator (BIRDNET on a loopback socket, or a Flock on a pty) and CyberGlove
+    emulators on ptys, all driven by `motion` through the default rig, record `duration` seconds into
+    `out_dir` with the real recorder (journal, decode, take folder) and stop them. Returns the take.
+
+    The Flock can only carry a body that stays within 144 inches of the transmitter; BIRDNET's
+    full scale is set to cover the motion."""
+    names, pos, rot, angles = stage_poses(motion, rate, sensors, seed, noise, gloves)
+    ems = []
+    try:
+        if protocol == "birdnet":
+            full = max(144, int(np.ceil(np.nanmax(np.abs(pos)) / INCH * 1.05)))
+            body_em = BirdnetEmulator(pos, rot, rate=rate, full_scale_in=full, clock_scale=clock_scale, faults=faults)
+            body_em.listen()
+        elif protocol == "flock":
+            if np.nanmax(np.abs(pos)) >= 144 * INCH:
+                raise ValueError("the motion leaves the Flock's 144-inch range; use protocol='birdnet'")
+            body_em = FlockEmulator(pos, rot, rate=rate, ert=True, clock_scale=clock_scale, faults=faults)
+            body_em.open_pty()
+        else:
+            raise ValueError(f"protocol {protocol!r}: flock or birdnet")
+        ems.append(body_em.start())
+        glove_opts = []
+        for side in gloves:
+            g = GloveEmulator(angles[side], rate=rate, clock_scale=clock_scale)
+            ems.append(g.start())
+            glove_opts.append(GloveOptions(side, g.address))
+        body = BodyOptions(body_em.address, protocol, sensors, 115200, "POSITION/MATRIX",
+                           pos_scale_in=144.0 if protocol == "flock" else None, names=names, settle_s=0.0)
+        return record_take(out_dir, body, glove_opts, duration / clock_scale, progress=progress)
+    finally:
+        for em in ems:
+            with contextlib.suppress(Exception):
+                em.stop()
