@@ -103,7 +103,7 @@ GOOD = (
         (GOOD.replace("    }\n  }\n}\n", "    }\n  }\n"), 15, "does not close"),
         (GOOD.replace("CHANNELS 3 Zrotation", "CHANNELS 4 Zrotation"), 9, "CHANNELS 4 lists 3"),
         (GOOD.replace("OFFSET 0 -40 0\n    CHANNELS", "OFFSET 0 -4O 0\n    CHANNELS"), 8, "OFFSET needs three"),
-        (GOOD.replace("Frames: 3", "Frames: three"), 17, "not an integer"),
+        (GOOD.replace("Frames: 3", "Frames: three"), 17, "is not an integer"),
         (GOOD.replace("Frame Time: 0.01", "Frame Time: 0"), 18, "not a positive number"),
         (GOOD.split("MOTION")[0], 16, "no MOTION"),
         (GOOD.replace("Yrotation\n  JOINT", "Wrotation\n  JOINT"), 5, "unknown channel"),

@@ -67,31 +67,14 @@ def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
 
     rest = data[m.end():]
     lines_iter = iter(rest.split(b"\n", 3)[1:])  # drop the remainder of the MOTION line
-    frames_line = next(lines_iter, b"")
-    fm = _FRAMES_RE.match(frames_line.rstrip(b"\r"))
-    if fm is None:
-        raise BVHError(f"expected 'Frames: N', found {frames_line[:40].decode(errors='replace')!r}", source,
-                       f"line {motion_line + 1}")
-    try:
-        num_frames = int(fm.group(1))
-    except ValueError:
-        raise BVHError(f"frame count {fm.group(1).decode(errors='replace')!r} is not an integer", source,
-                       f"line {motion_line + 1}") from None
-    time_line = next(lines_iter, b"")
-    tm = _FRAME_TIME_RE.match(time_line.rstrip(b"\r"))
-    if tm is None:
-        raise BVHError(f"expected 'Frame Time: T', found {time_line[:40].decode(errors='replace')!r}", source,
-                       f"line {motion_line + 2}")
-    try:
-        frame_time = float(tm.group(1))
-    except ValueError:
-        frame_time = float("nan")
-    if not np.isfinite(frame_time) or frame_time <= 0:
-        raise BVHError(f"frame time {tm.group(1).decode(errors='replace')!r} is not a positive number", source,
-                       f"line {motion_line + 2}")
+    num_frames = _header_value(next(lines_iter, b""), _FRAMES_RE, int, "Frames: N", source, motion_line + 1)
+    frame_time = _header_value(next(lines_iter, b""), _FRAME_TIME_RE, float, "Frame Time: T", source,
+                               motion_line + 2)
     if num_frames <= 0:
         raise BVHError(f"frame count is {num_frames}; a motion needs at least one frame", source,
                        f"line {motion_line + 1}")
+    if not np.isfinite(frame_time) or frame_time <= 0:
+        raise BVHError(f"frame time {frame_time!r} is not a positive number", source, f"line {motion_line + 2}")
     body = next(lines_iter, b"")
     first_data_line = motion_line + 3
     num_channels = sum(len(c) for c in channels)
@@ -113,6 +96,20 @@ def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
         rotations,
         metadata={"source": source, "units": units, "format": "bvh", "frame_time": frame_time},
     )
+
+
+def _header_value(line: bytes, pattern: re.Pattern, kind: type, expected: str, source: str, lineno: int):
+    """The value of a 'Frames:' or 'Frame Time:' line, as `kind`; BVHError naming the line otherwise."""
+    match = pattern.match(line.rstrip(b"\r"))
+    if match is None:
+        raise BVHError(f"expected '{expected}', found {line[:40].decode(errors='replace')!r}", source,
+                       f"line {lineno}")
+    text = match.group(1).decode(errors="replace")
+    try:
+        return kind(text)
+    except ValueError:
+        what = "an integer" if kind is int else "a number"
+        raise BVHError(f"{expected.split(':')[0].lower()} {text!r} is not {what}", source, f"line {lineno}") from None
 
 
 def _parse_hierarchy(header: str, source: str):
