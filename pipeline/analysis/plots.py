@@ -102,7 +102,7 @@ def plot_features_vs_weight(
                     ax.plot([s[1]], [_value(o, feat)], "*", color=colours[k % len(colours)], ms=12,
                             mec="k", mew=0.6, label=f"{imp} original", zorder=5)
         if math.isfinite(std_v):
-            ax.plot([0.0], [std_v], "s", color="k", ms=7, label="standard", zorder=6)
+            ax.plot([0.0], [std_v], "s", color="k", ms=5, label="standard", zorder=7)
         for o in originals:
             if not o.get("impressions"):
                 ax.plot([0.0], [_value(o, feat)], "*", color="k", mfc="w", ms=12, mew=1.0,
