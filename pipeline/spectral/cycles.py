@@ -84,7 +84,8 @@ def coarse_period(x: np.ndarray, fps: float, max_lag: int, source: str = "motion
     left, right = r[lags - 1], r[np.minimum(lags + 1, f - 1)]
     peaks = lags[(inner >= left) & (inner >= right) & (inner > 0)]
     if peaks.size == 0:
-        raise InputError(f"no stable period: the motion does not repeat within {max_lag / fps:.2f} s", source)
+        raise InputError(f"no stable period: the motion does not repeat within {max_lag / fps:.2f} s "
+                         f"({f} frames searched)", source)
     best = float(r[peaks].max())
     if best < MIN_SCORE:
         raise InputError(
@@ -134,9 +135,9 @@ def select_cycles(
     n = hi - lo
     if n < 8:
         raise InputError(f"too short to find a period: {n} frames", source)
-    # Search periods up to what repeats at least once and a half, so that "too few cycles" can be
-    # told apart from "no period".
-    lag, score = coarse_period(seg, fps, max_lag=int((n - 1) / 1.5), source=source)
+    # Search periods up to what overlaps itself by a quarter, so that "too few cycles" can be told
+    # apart from "no period".
+    lag, score = coarse_period(seg, fps, max_lag=int(0.75 * (n - 1)), source=source)
     # Refine on the channels that carry the motion (a tenth of the strongest's spread or more).
     spread = seg.std(axis=0)
     strong = spread >= 0.1 * spread.max()

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from pipeline.errors import InputError
-from pipeline.motion import Motion
+from pipeline.motion import Motion, Skeleton
 from pipeline.spectral.channels import qconj, qexp, qlog, qmul, rotations_from_channels, wrap_angle
 from pipeline.spectral.limits import clamp_to_limits
 from pipeline.spectral.spectra import Spectrum, analyze, source_label
@@ -51,14 +51,7 @@ def _check(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
             raise TypeError(f"comparisons must be (Spectrum, weight) pairs, got {type(spec).__name__}")
         if not np.isfinite(w):
             raise InputError(f"weight {w} is not a number", source_label(spec))
-        if not spec.skeleton.same_topology(standard.skeleton):
-            a, b = standard.skeleton, spec.skeleton
-            raise InputError(
-                f"skeleton differs from the standard's ({b.num_joints} joints vs {a.num_joints}"
-                + _first_difference(a.names, b.names)
-                + f"; standard {source_label(standard)})",
-                source_label(spec),
-            )
+        check_skeleton(standard.skeleton, spec.skeleton, source_label(standard), source_label(spec))
         if spec.root != standard.root:
             names = standard.skeleton.names
             raise InputError(
@@ -71,6 +64,17 @@ def _check(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
                 "analyse every input with the same number of cycles",
                 source_label(spec),
             )
+
+
+def check_skeleton(standard: Skeleton, other: Skeleton, standard_source: str, source: str) -> None:
+    """InputError naming `source` unless `other` has the standard's joints and parents."""
+    if not other.same_topology(standard):
+        raise InputError(
+            f"skeleton differs from the standard's ({other.num_joints} joints vs {standard.num_joints}"
+            + _first_difference(standard.names, other.names)
+            + f"; standard {standard_source})",
+            source,
+        )
 
 
 def _first_difference(a: Sequence[str], b: Sequence[str]) -> str:
@@ -346,6 +350,12 @@ def blend(
     ranges = list(comparison_ranges) if comparison_ranges is not None else [None] * len(comparisons)
     if len(ranges) != len(comparisons):
         raise ValueError("one comparison range per comparison")
+    for m, _ in comparisons:
+        check_skeleton(standard.skeleton, m.skeleton, _source(standard), _source(m))
     std = analyze(standard, cycles=cycles, frame_range=frame_range)
     specs = [(analyze(m, cycles=cycles, frame_range=rg), w) for (m, w), rg in zip(comparisons, ranges, strict=True)]
     return synthesize(std, specs, **kw)
+
+
+def _source(motion: Motion) -> str:
+    return str(motion.metadata.get("source", "")) or "motion"
