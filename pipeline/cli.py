@@ -213,9 +213,57 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def _add_blend(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("blend", help="interpolate/extrapolate motions in the frequency domain -> capture layer",
+                       description="Blend a standard motion with comparison motions: F = F_std + sum w_i (F_i - "
+                       "F_std) per harmonic (amplitudes and wrapped phases apart), fundamental frequency too. "
+                       "Inputs are BVH files or USD capture layers of the same skeleton.")
+    p.add_argument("standard", metavar="STANDARD", help="the standard motion (BVH or USD capture layer)")
+    p.add_argument("comparison", metavar="COMPARISON", nargs="?", help="one comparison motion (with -w)")
+    p.add_argument("-w", "--weight", type=float, help="weight of COMPARISON (0 = standard, 1 = comparison, "
+                   "<0 or >1 extrapolate)")
+    p.add_argument("--mix", action="append", default=[], metavar="PATH=W[@START:END]",
+                   help="a comparison and its weight (repeatable), optionally with its own frame range")
+    p.add_argument("-o", "--output", required=True, help="OUT.usdc or OUT.usda")
+    p.add_argument("--cycles", type=int, default=3, help="cycles to select in every input (default 3); the "
+                   "output loops as many unless --out-cycles or --frames")
+    p.add_argument("--range", dest="frame_range", metavar="START:END",
+                   help="frames of the standard to select the cycles from (END exclusive)")
+    p.add_argument("--out-cycles", type=int, help="cycles in the output loop")
+    p.add_argument("--frames", type=int, help="frames in the output (a loop of the nearest whole cycles)")
+    p.add_argument("--clip", action="store_true", help="no loop: the exact blended tempo and each window's own "
+                   "drift (reproduces the inputs' frames at weight 0 or 1)")
+    p.add_argument("--harmonics", type=int, help="keep harmonics 1..H of the fundamental (default all)")
+    p.add_argument("--fps", type=float, help="output frame rate (default the standard's)")
+    p.add_argument("--names", nargs="+", metavar="NAME", help="impression name of each comparison (default: stems)")
+    p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
+    p.add_argument("--units", choices=UNITS, default="cm", help="length unit of BVH inputs (default cm)")
+    p.add_argument("--json", action="store_true", help="print the blend's facts as JSON")
+
+    def run(a: argparse.Namespace) -> int:
+        import json
+
+        from pipeline.spectral.run import blend_files, parse_mix, parse_range, summary
+
+        comps = [parse_mix(m) for m in a.mix]
+        if a.comparison is not None:
+            if a.weight is None:
+                raise InputError("COMPARISON needs its weight: -w W")
+            comps.insert(0, (a.comparison, a.weight, None))
+        elif a.weight is not None:
+            raise InputError("-w W needs a COMPARISON (or use --mix PATH=W)")
+        rng = parse_range(a.frame_range) if a.frame_range else None
+        result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
+                             out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
+                             loop=not a.clip, names=a.names, name=a.name)
+        print(json.dumps(result.info, indent=1) if a.json else summary(result, a.output))
+        return 0
+
+    p.set_defaults(func=run)
+
 
 COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze, _add_calibrate,
-            _add_capture]
+            _add_capture, _add_blend]
 
 
 def build_parser() -> argparse.ArgumentParser:
