@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 from pipeline.atomic import write_text_atomic
 from pipeline.errors import InputError
 from pipeline.formats.take import Take, read_take
-from pipeline.solve.centres import SidePrior, solve_centre
+from pipeline.solve.centres import SidePrior, distance_scale2, solve_centre
 from pipeline.solve.fit import fit_skeleton, root_point
 from pipeline.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
 
@@ -53,14 +53,15 @@ def sensor_arrays(take: Take, rig: Rig, source: str | None = None) -> dict[str, 
     """segment -> (rotation [F,3,3], position [F,3], valid [F]) of its sensor; InputError naming the
     segment when the take lacks the sensor."""
     out = {}
+    finite = np.isfinite(take.position).all(-1) & np.isfinite(take.rotation).all((-1, -2)) & take.valid
     for seg in rig.segments.values():
         if seg.sensor not in take.sensors:
             raise InputError(f"segment {seg.name!r}: the take has no sensor {seg.sensor!r} "
                              f"(it has {', '.join(take.sensors)})", source)
         s = take.sensor_index(seg.sensor)
-        pos, rot = take.position[:, s], take.rotation[:, s]
-        valid = take.valid[:, s] & np.isfinite(pos).all(-1) & np.isfinite(rot).all((-1, -2))
-        out[seg.name] = (take.rotation[:, s], take.position[:, s], valid)
+        # Contiguous copies: every joint reads them several times (a strided view is 2-3x slower).
+        out[seg.name] = (np.ascontiguousarray(take.rotation[:, s]), np.ascontiguousarray(take.position[:, s]),
+                         finite[:, s].copy())
     return out
 
 
@@ -120,13 +121,15 @@ def calibrate(
             raise InputError(f"joint {j!r}: sensor {rig.segments[seg].sensor!r} (segment {seg!r}) has no valid "
                              "samples in the calibration take (it dropped out)", take_path)
     joints: dict[str, dict] = {}
+    scale2 = {seg: distance_scale2(np.where(valid[:, None], pos, 0.0)) for seg, (_, pos, valid) in arrays.items()}
     for j in rig.joints[1:]:
         rp, tp, vp = arrays[j.parent]
         rc, tc, vc = arrays[j.child]
         sp, sc = rig.segments[j.parent], rig.segments[j.child]
         try:
             fit = solve_centre(rp, tp, rc, tc, valid=vp & vc, name=j.name, sensors=(sp.sensor, sc.sensor),
-                               priors=(_prior(sp), _prior(sc)), prior_sd=prior_sd, robust=robust)
+                               priors=(_prior(sp), _prior(sc)), prior_sd=prior_sd, robust=robust,
+                               variance=scale2[j.parent] + scale2[j.child])
         except InputError as exc:
             raise InputError(exc.detail, take_path) from None
         joints[j.name] = {"parent": j.parent, "child": j.child, **fit.as_dict(), "dof": j.dof}

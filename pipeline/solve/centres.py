@@ -90,16 +90,21 @@ class CentreFit:
 def distance_variance(t_p: np.ndarray, t_c: np.ndarray, reference_distance: float = REFERENCE_DISTANCE) -> np.ndarray:
     """[n] relative noise variance of each frame's constraint: both sensors' position noise, each with an
     S.D. proportional to its distance from the transmitter (floored near it)."""
-    sp = np.maximum(np.linalg.norm(t_p, axis=-1), MIN_DISTANCE) / reference_distance
-    sc = np.maximum(np.linalg.norm(t_c, axis=-1), MIN_DISTANCE) / reference_distance
-    return sp * sp + sc * sc
+    return distance_scale2(t_p, reference_distance) + distance_scale2(t_c, reference_distance)
+
+
+def distance_scale2(t: np.ndarray, reference_distance: float = REFERENCE_DISTANCE) -> np.ndarray:
+    """[n] one sensor's relative noise variance: (distance / reference distance)^2, floored near the
+    transmitter."""
+    d2 = np.einsum("na,na->n", t, t)
+    return np.maximum(d2, MIN_DISTANCE**2) / reference_distance**2
 
 
 def _rotation_spread_deg(m: np.ndarray) -> float:
     """RMS angle (deg) of the rotations m [n,3,3] about their chordal mean."""
     u, _, vt = np.linalg.svd(m.mean(axis=0))
     mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-    cos = (np.einsum("ab,nab->n", mean, m) - 1.0) / 2.0
+    cos = (m.reshape(len(m), 9) @ mean.reshape(9) - 1.0) / 2.0
     ang = np.arccos(np.clip(cos, -1.0, 1.0))
     return float(np.rad2deg(np.sqrt(np.mean(ang * ang))))
 
@@ -118,28 +123,34 @@ def solve_centre(
     weak_sd: float = 0.001,
     hinge_condition: float = 20.0,
     robust: bool = True,
-    iterations: int = 8,
+    iterations: int = 6,
     min_range_deg: float = 2.0,
     reference_distance: float = REFERENCE_DISTANCE,
+    variance: np.ndarray | None = None,
 ) -> CentreFit:
     """Solve one joint centre from the two sensors' poses over a calibration take.
 
     r_p, r_c: [F,3,3] sensor -> transmitter rotations; t_p, t_c: [F,3] positions (m); valid: [F] frames
-    where both sensors are valid (NaNs are excluded too). priors: the bone-radius prior of the parent and
-    child side (or None). A direction whose data S.D. exceeds `weak_sd` (m) blends in the prior; one whose
-    condition (sqrt of the largest eigenvalue over its own) exceeds `hinge_condition` is a hinge's free
-    axis, where the data's estimate is biased by the noise in the rotations: it takes the prior alone.
+    where both sensors are valid and finite (default: where both poses are finite). priors: the
+    bone-radius prior of the parent and child side (or None). A direction whose data S.D. exceeds
+    `weak_sd` (m) blends in the prior; one whose condition (sqrt of the largest eigenvalue over its
+    own) exceeds `hinge_condition` is a hinge's free axis, where the data's estimate is biased by the
+    noise in the rotations: it takes the prior alone.
     """
     label = f"joint {name!r}"
-    ok = np.isfinite(t_p).all(-1) & np.isfinite(t_c).all(-1)
-    ok &= np.isfinite(r_p).all((-1, -2)) & np.isfinite(r_c).all((-1, -2))
-    if valid is not None:
-        ok &= np.asarray(valid, dtype=bool)
+    if valid is None:
+        ok = np.isfinite(t_p).all(-1) & np.isfinite(t_c).all(-1)
+        ok &= np.isfinite(r_p).all((-1, -2)) & np.isfinite(r_c).all((-1, -2))
+    else:
+        ok = np.asarray(valid, dtype=bool)
     n = int(ok.sum())
     if n < UNKNOWNS:
         raise InputError(f"{label}: only {n} frames where sensors {sensors[0]!r} and {sensors[1]!r} are both valid; "
                          f"its centre has {UNKNOWNS} unknowns and needs at least {UNKNOWNS} frames")
-    r_p, t_p, r_c, t_c = r_p[ok], t_p[ok], r_c[ok], t_c[ok]
+    if variance is None:
+        variance = distance_variance(t_p, t_c, reference_distance)
+    if n < len(ok):
+        r_p, t_p, r_c, t_c, variance = r_p[ok], t_p[ok], r_c[ok], t_c[ok], variance[ok]
     m = np.matmul(np.swapaxes(r_p, -1, -2), r_c)  # [n,3,3] child sensor -> parent sensor
     spread = _rotation_spread_deg(m)
     if spread < min_range_deg:
@@ -147,9 +158,9 @@ def solve_centre(
                          f"rotation (RMS {spread:.2f} deg over {n} frames); move it through its range in the "
                          "calibration take")
     dt = t_c - t_p
-    u = np.einsum("nba,nb->na", r_p, dt)  # R_p^T dt
-    v = np.einsum("nba,nb->na", r_c, dt)  # R_c^T dt = M^T u
-    base_w = 1.0 / distance_variance(t_p, t_c, reference_distance)
+    u = np.matmul(dt[:, None, :], r_p)[:, 0]  # R_p^T dt
+    v = np.matmul(dt[:, None, :], r_c)[:, 0]  # R_c^T dt = M^T u
+    base_w = 1.0 / variance
     mflat = m.reshape(n, 9)
 
     def normal(w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -163,7 +174,7 @@ def solve_centre(
         return big, np.concatenate([w @ u, -(w @ v)])
 
     def residuals(x: np.ndarray) -> np.ndarray:
-        return x[:3] - (m @ x[3:]) - u  # [n,3], parent sensor frame
+        return x[:3] - (m.reshape(-1, 3) @ x[3:]).reshape(n, 3) - u  # [n,3], parent sensor frame
 
     w = base_w
     big, g = normal(w)
@@ -176,7 +187,7 @@ def solve_centre(
         w = base_w * robust_w
         big, g = normal(w)
         x_new = np.linalg.lstsq(big, g, rcond=None)[0]
-        done = np.abs(x_new - x).max() < 1e-7
+        done = np.abs(x_new - x).max() < 1e-6
         x = x_new
         if done:
             break
