@@ -202,12 +202,15 @@ def _add_analyze(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", metavar="PLOT.png", help="also plot features against weight, one line per impression")
     p.add_argument("--feature", action="append", metavar="NAME",
                    help="feature to plot (repeatable; default: gait, speed and extent features present)")
+    p.add_argument("--trends", metavar="TRENDS.csv", help="also write, per impression, each feature's slope "
+                   "against weight, R2 and reach beyond the original (ranked; + TRENDS.json)")
     p.add_argument("--units", choices=UNITS, default="cm", help="length unit of BVH inputs (default cm)")
 
     def run(a: argparse.Namespace) -> int:
         from pipeline.analysis.command import run_analyze
 
-        print(run_analyze(a.inputs, a.output, as_json=a.json, plot=a.plot, features=a.feature, units=a.units))
+        print(run_analyze(a.inputs, a.output, as_json=a.json, plot=a.plot, features=a.feature, units=a.units,
+                          trends=a.trends))
         return 0
 
     p.set_defaults(func=run)

@@ -73,7 +73,9 @@ def test_fundamental_agrees_with_blend_and_is_linear_in_weight(library, rows):
         # ... and that is linear in the weights, f = f_std + sum_i w_i (f_i - f_std), up to the loop's
         # length being a whole number of frames (at most half a frame over the variant's frames)
         expected = fs + sum(w * (freqs[n] - fs) for n, w in zip(r["impressions"], r["weights"], strict=True))
-        assert r["fundamental_hz"] == pytest.approx(expected, rel=0.5 / r["frames"] + 0.001), r["variant"]
+        rounding = 0.5 / r["frames"]
+        assert r["fundamental_hz_recorded"] == pytest.approx(expected, rel=rounding + 1e-3), r["variant"]
+        assert r["fundamental_hz"] == pytest.approx(expected, rel=rounding + 0.005), r["variant"]
         assert r["cadence_steps_per_min"] == pytest.approx(120 * r["fundamental_hz"], rel=1e-9)
     sad = sorted((r["weights"][0], r["cadence_steps_per_min"]) for r in blended if r["impressions"] == ["sad"])
     assert [c for _, c in sad] == sorted((c for _, c in sad), reverse=True)  # sadder walks step slower
@@ -93,3 +95,32 @@ def test_library_features_files_and_plot(library, tmp_path, rows):
     assert img.shape[1] > img.shape[0] > 200  # two panels side by side
     # the asset root alone: one row per variant, no originals
     assert len(analyze_paths([root])) == len(json.loads((out / "library.json").read_text())["variants"])
+
+
+def test_trends_rank_what_moves_with_sad(library, rows, run_cli, tmp_path):
+    from pipeline.analysis.trends import feature_trends
+
+    sad = {t["feature"]: t for t in feature_trends(rows) if t["impression"] == "sad"}
+    cad = sad["cadence_steps_per_min"]
+    assert cad["slope_per_weight"] < 0 and cad["r2"] > 0.95 and cad["points"] == 4
+    assert cad["original"] == pytest.approx(next(r for r in rows if r["variant"] == "original:sad")[
+        "cadence_steps_per_min"])
+    out, _, _ = library
+    rc, stdout, err = run_cli("analyze", out / "walker.usda", "--trends", tmp_path / "trends.csv")
+    assert rc == 0, err
+    assert (tmp_path / "trends.csv").is_file() and (tmp_path / "trends.json").is_file()
+    assert any(line.startswith("sad: ") for line in stdout.splitlines())
+
+
+def test_trend_reach_beyond_the_original():
+    from pipeline.analysis.trends import feature_trends
+
+    def row(kind, imps, ws, x):
+        return {"kind": kind, "impressions": imps, "weights": ws, "x_m": x}
+
+    rows = [row("standard", [], [], 1.0), row("original", ["sad"], [1.0], 2.0)]
+    rows += [row("impression", ["sad"], [w], 1.0 + w) for w in (-0.5, 0.5, 1.0, 1.5)]
+    (t,) = feature_trends(rows)
+    assert t["slope_per_weight"] == pytest.approx(1.0) and t["r2"] == pytest.approx(1.0)
+    assert t["slope_pct_of_standard"] == pytest.approx(100.0)
+    assert t["farthest_weight"] == 1.5 and t["beyond_original"] == pytest.approx(0.5)

@@ -90,3 +90,16 @@ def test_cli_analyze_bad_input_is_one_line_and_writes_nothing(run_cli, tmp_path)
         assert rc == 2
         assert err.count("\n") == 1 and "Traceback" not in err and str(args[0]) in err
     assert list(tmp_path.glob("features*")) == [] and not list(tmp_path.glob(".features*"))
+
+
+def test_usd_capture_layer_gives_the_bvh_features(bvh_path, tmp_path, walk_rows):
+    from pipeline.ingest import load_motion
+    from pipeline.usd.skel import write_capture_layer
+
+    layer = write_capture_layer(load_motion(bvh_path(WALKS["normal"][0])), tmp_path / "normal.usdc")
+    (row,) = analyze_paths([layer])
+    ref = walk_rows["normal"]
+    assert row["kind"] == "motion" and row["frames"] == ref["frames"]
+    for col in ("fundamental_hz", "cadence_steps_per_min", "stride_length_m", "rom_deg:LowerArm_L",
+                "speed_peak_mps:Hand_R", "bbox_volume_m3", "lr_rom_asym_pct"):
+        assert row[col] == pytest.approx(ref[col], rel=1e-3), col  # float32 time samples in the layer

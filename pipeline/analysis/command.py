@@ -8,6 +8,7 @@ from collections.abc import Sequence
 from pipeline.analysis.plots import plot_features_vs_weight
 from pipeline.analysis.sources import analyze_paths
 from pipeline.analysis.table import format_csv, format_json, table_columns, write_table
+from pipeline.analysis.trends import TREND_DOCS, feature_trends, summary_lines
 
 
 def run_analyze(
@@ -18,10 +19,11 @@ def run_analyze(
     plot: str | os.PathLike | None = None,
     features: Sequence[str] | None = None,
     units: str = "cm",
+    trends: str | os.PathLike | None = None,
 ) -> str:
     """Analyse every input; write FEATURES.csv + FEATURES.json when `output` is given and the plot when
-    `plot` is. Returns what to print: the JSON table with `as_json`, else a summary line when files were
-    written, else the CSV table."""
+    `plot` is, and the per-impression feature trends (TRENDS.csv + .json) when `trends` is. Returns what to
+    print: the JSON table with `as_json`, else a summary when files were written, else the CSV table."""
     rows = analyze_paths(inputs, units=units)
     if features:
         known = set(table_columns(rows))
@@ -35,9 +37,14 @@ def run_analyze(
         written.extend(str(p) for p in write_table(rows, output) if p is not None)
     if plot is not None:
         written.append(str(plot_features_vs_weight(rows, features, plot)))
+    lines: list[str] = []
+    if trends is not None:
+        tr = feature_trends(rows)
+        written.extend(str(p) for p in write_table(tr, trends, docs=TREND_DOCS) if p is not None)
+        lines = summary_lines(tr)
     if as_json:
         return format_json(rows).rstrip("\n")
     if written:
         ncol = len(table_columns(rows))
-        return f"{len(rows)} rows x {ncol} columns: " + ", ".join(written)
+        return "\n".join([f"{len(rows)} rows x {ncol} columns: " + ", ".join(written), *lines])
     return format_csv(rows).rstrip("\n")

@@ -85,10 +85,16 @@ def format_csv(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None 
     return buf.getvalue()
 
 
-def format_json(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None) -> str:
-    """The table as JSON text: format tag, described columns, rows with null for missing values."""
+def format_json(
+    rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None, docs: Mapping[str, str] | None = None
+) -> str:
+    """The table as JSON text: format tag, described columns (`docs` adds or overrides descriptions),
+    rows with null for missing values."""
     cols = list(columns or table_columns(rows))
-    columns_doc = [{"name": c, "description": _META_DOC.get(c) or _weight_doc(c) or describe(c)} for c in cols]
+    docs = docs or {}
+    columns_doc = [
+        {"name": c, "description": docs.get(c) or _META_DOC.get(c) or _weight_doc(c) or describe(c)} for c in cols
+    ]
     body = [json.dumps({c: _jsonable(row.get(c)) for c in cols}, allow_nan=False) for row in rows]
     # one line per column and per row: readable, diffable, and small for wide tables
     return (
@@ -108,9 +114,11 @@ def write_table(
     rows: Sequence[Mapping[str, Any]],
     csv_path: str | os.PathLike,
     json_path: str | os.PathLike | None | bool = True,
+    docs: Mapping[str, str] | None = None,
 ) -> tuple[Path, Path | None]:
     """Write rows as CSV at csv_path and as JSON beside it (csv_path with .json; another path, or
-    False for none). Each file appears whole or not at all. Returns (csv path, json path or None)."""
+    False for none; `docs`: column descriptions for the JSON beyond the features' own). Each file
+    appears whole or not at all. Returns (csv path, json path or None)."""
     csv_path = Path(csv_path)
     cols = table_columns(rows)
     jp: Path | None
@@ -120,7 +128,7 @@ def write_table(
         jp = None
     else:
         jp = Path(json_path)  # type: ignore[arg-type]
-    csv_text, json_text = format_csv(rows, cols), format_json(rows, cols) if jp else None
+    csv_text, json_text = format_csv(rows, cols), format_json(rows, cols, docs) if jp else None
     write_text_atomic(csv_path, csv_text)
     if jp is not None and json_text is not None:
         write_text_atomic(jp, json_text)
