@@ -154,3 +154,27 @@ def test_rig_errors_name_the_key(tmp_path, run_cli):
     assert not (tmp_path / "cal.json").exists()
     with pytest.raises(InputError, match="dof"):
         parse_rig({"segments": {"a": {"sensor": "s"}}, "joints": {"r": {"child": "a", "dof": "XXY"}}})
+
+
+def test_gloves_drive_finger_joints_under_each_wrist(body):
+    from pipeline.capture.simulate import synthetic_glove_angles
+
+    walk, att, cal = body["walk"], body["att"], body["cal"]
+    angles = synthetic_glove_angles(walk.num_frames, walk.fps, seed=9)
+    take = simulate_body_take(walk, att, seed=10, gloves={"left": angles, "right": True})
+    motion = take_to_motion(take, cal)
+    sk = motion.skeleton
+    assert sk.num_joints == 15 + 2 * 11
+    assert motion.metadata["glove_joints"]["left"][0] == "thumb_cmc_l"
+    assert sk.names[sk.parents[sk.index("index_mcp_r")]] == "wrist_r"
+    # A PIP joint turns by its glove sensor's angle (the raw byte's 0.4-degree steps).
+    pip = Rotation.from_quat(motion.rotations[:, sk.index("index_pip_l")]).magnitude()
+    assert np.max(np.abs(pip - np.abs(angles[:, 5]))) < np.deg2rad(0.21)
+    # Fingers hang beyond the wrist along the forearm: the middle MCP is 8-11 cm from the wrist centre.
+    pos = motion.world_positions()
+    d = np.linalg.norm(pos[:, sk.index("middle_mcp_l")] - pos[:, sk.index("wrist_l")], axis=1)
+    assert np.all((d > 0.08) & (d < 0.11))
+    elbow_to_wrist = pos[:, sk.index("wrist_l")] - pos[:, sk.index("elbow_l")]
+    wrist_to_mcp = pos[:, sk.index("middle_mcp_l")] - pos[:, sk.index("wrist_l")]
+    cos = np.sum(elbow_to_wrist * wrist_to_mcp, axis=1) / np.linalg.norm(elbow_to_wrist, axis=1) / d
+    assert np.median(cos) > 0.7

@@ -18,8 +18,10 @@ Everything is vectorised over frames.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -442,3 +444,33 @@ def multilink(
     att = {"A": Attachment("link1", np.array([side, length - axial, 0.0])),
            "B": Attachment("link2", np.array([0.0, axial, side]))}
     return motion, att
+
+
+def write_demo_takes(
+    folder: str | os.PathLike,
+    bvh: str | os.PathLike,
+    *,
+    calibration_seconds: float = 60.0,
+    fps: float = 100.0,
+    gloves: bool = True,
+    seed: int = 0,
+) -> tuple[Path, Path]:
+    """A calibration take and a main take of the person in `bvh`, as take folders under `folder`
+    (`calib/` and `take/`): the BVH folded into the rigid 15-joint model (BANDAI_15, so a Bandai file),
+    the default rig's 16 sensors strapped on, a range-of-motion calibration take (starting still in the
+    BVH's first pose, near the transmitter) and the BVH's own motion as the main take, with
+    MotionStar-like noise and (optionally) two synthetic CyberGlove streams. Returns both folders.
+    Then: `impress calibrate calib -o cal.json` and `impress ingest take --calibration cal.json -o out.usdc`."""
+    from pipeline.formats.bvh import read_bvh
+    from pipeline.formats.take import write_take
+
+    folder = Path(folder)
+    body = rigid_model(read_bvh(bvh).resample(fps))
+    rom = range_of_motion(body.skeleton, calibration_seconds, fps, seed=seed + 1, rest=body, at=(0.0, 0.95, 1.0),
+                          amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
+                                         "knee_r": (70, 3, 3)})
+    att = strap_sensors(body)
+    calib = write_take(simulate_body_take(rom, att, seed=seed + 2), folder / "calib")
+    glove_spec = {"left": True, "right": True} if gloves else None
+    take = write_take(simulate_body_take(body, att, seed=seed + 3, gloves=glove_spec), folder / "take")
+    return calib, take
