@@ -134,6 +134,7 @@ class FlockDecoder:
     _last_start: int = -1  # absolute start of the last kept record
     _last_slot: int = -1
     _last_addr: int = 0
+    _last_len: int = 0  # length of the last piece scanned
 
     @property
     def length(self) -> int:
@@ -172,6 +173,13 @@ class FlockDecoder:
             tail = buf[np.maximum(ends - 1, 0)]
             merged &= (tail.astype(np.int64) == (last.astype(np.int64) % n) + 1)
             good = (good & addr_ok) | merged
+        # A garbage byte with bit 7 set right after a record's first byte splits it into a 1-byte piece and
+        # a piece of the right length that starts with the garbage: a forged record. Keep no record that
+        # follows a 1-byte piece (at worst an intact record after a lone garbage byte is dropped too).
+        prev_len = np.concatenate([[self._last_len], lengths[:-1]])
+        good &= prev_len != 1
+        if lengths.size:
+            self._last_len = int(lengths[-1])
         # discarded pieces, and the bytes of recovered merged pieces beyond their first record
         self.garbage += int(lengths[~good].sum()) + int((lengths[good] - L).sum())
         s = starts[good]
@@ -234,7 +242,9 @@ class FlockSettings:
 
     @property
     def fps(self) -> float:
-        return self.measurement_rate / self.report_every
+        """The nominal report rate (to 0.01 Hz; the unit's count gives e.g. 100.0016 Hz, kept in
+        measurement_rate, and the take's times follow the real clock)."""
+        return round(self.measurement_rate / self.report_every, 2)
 
     def to_dict(self) -> dict:
         return {"protocol": "flock", **self.__dict__, "fps": self.fps}

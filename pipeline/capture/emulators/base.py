@@ -24,8 +24,8 @@ import numpy as np
 @dataclass
 class Faults:
     """Line faults: each record is damaged with probability `damage` (one byte dropped, one garbage
-    byte inserted, or bit 7 of one byte flipped); `disconnect_after` device seconds the device drops
-    the line (the pty or socket closes)."""
+    byte inserted between two of its bytes, or bit 7 of one byte flipped); `disconnect_after` device
+    seconds the device drops the line (the pty or socket closes)."""
 
     damage: float = 0.0
     kinds: tuple[str, ...] = ("drop", "insert", "flip")
@@ -47,7 +47,7 @@ def damage_records(recs: np.ndarray, faults: Faults, rng: np.random.Generator) -
         if kind == "drop":
             del rec[int(rng.integers(length))]
         elif kind == "insert":
-            rec.insert(int(rng.integers(1, length + 1)), int(rng.integers(256)))
+            rec.insert(int(rng.integers(1, length)), int(rng.integers(256)))  # inside the record
         else:
             rec[int(rng.integers(length))] ^= 0x80
         pieces.append(recs[last:i].tobytes())

@@ -60,6 +60,7 @@ class FlockEmulator(LinkEmulator):
         self._cache: dict[tuple[str, float, bool], np.ndarray] = {}
         self.emitted: list[int] = []
         self.damaged: list[tuple[int, int]] = []
+        self.stream_starts: list[int] = []  # index into emitted where each '@' began
         self.commands: list[bytes] = []
 
     @property
@@ -119,6 +120,7 @@ class FlockEmulator(LinkEmulator):
         elif c == ord("@"):
             if not self.asleep:
                 self.streaming = True
+                self.stream_starts.append(len(self.emitted))
                 self._next_m = int(np.floor(self.device_time() * self.rate)) + 1
         elif c == ord("B"):
             if self.streaming:
@@ -265,8 +267,19 @@ class FlockEmulator(LinkEmulator):
         return self._next_m / self.rate if self.streaming else None
 
     # ---- ground truth for tests
-    def truth(self) -> tuple[np.ndarray, np.ndarray]:
-        """Poses of every emitted frame: position [K,S,3], rotation [K,S,3,3]."""
-        idx = np.asarray(self.emitted, dtype=np.int64)
+    def truth(self, streamed: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Poses of the frames emitted since the last '@' (every frame sent if not streamed):
+        position [K,S,3], rotation [K,S,3,3]."""
+        start = self.stream_starts[-1] if streamed and self.stream_starts else 0
+        idx = np.asarray(self.emitted[start:], dtype=np.int64)
         return self.position[idx], self.rotation[idx]
+
+    def damaged_mask(self, streamed: bool = True) -> np.ndarray:
+        """[K,S] bool: records of the frames in truth() that line faults touched."""
+        start = self.stream_starts[-1] if streamed and self.stream_starts else 0
+        mask = np.zeros((len(self.emitted) - start, self.birds), bool)
+        for frame, bird in self.damaged:
+            if frame >= start:
+                mask[frame - start, bird] = True
+        return mask
 
