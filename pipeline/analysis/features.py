@@ -279,9 +279,11 @@ def _window_mean(y: np.ndarray, start: float, length: float) -> np.ndarray:
 
 def _rom(q: np.ndarray, full_search: int = 4000, candidates: int = 64) -> np.ndarray:
     """[J] largest angle (radians) between any two frames' rotations of each joint, refined below a frame
-    at both ends by parabolas: 2A for a swing of amplitude A about one axis. Motions longer than
-    `full_search` frames are searched on every s-th frame first, then exhaustively within s frames of
-    each of the best `candidates` coarse pairs (linear cost instead of quadratic)."""
+    at both ends by parabolas: 2A for a swing of amplitude A about one axis (at most 180 degrees, the
+    largest angle between two rotations). The search is exhaustive up to `full_search` frames (a few
+    minutes at 30 fps); longer motions are searched on every s-th frame first, then exhaustively within
+    s frames of each of the best `candidates` coarse pairs, which can miss the exact pair by a few
+    degrees on fast motion."""
     f, j = q.shape[:2]
     out = np.zeros(j)
     if f < 2:

@@ -218,11 +218,14 @@ def _impression_info(stage: Any) -> dict[str, Any]:
 
 def _row_from_info(motion: Motion, input: str, variant: str, info: Mapping[str, Any]) -> dict[str, Any]:
     freq = info.get("frequency")
+    kind = info.get("kind")
+    if kind is None and info and not info.get("names"):
+        kind = "standard"  # a blend's output that carries no impression: the standard's resynthesis
     return make_row(
         motion,
         input=input,
         variant=variant,
-        kind=info.get("kind"),
+        kind=kind,
         impressions=info.get("names") or [],
         weights=info.get("weights") or [],
         recorded_hz=float(freq) if freq is not None else None,
