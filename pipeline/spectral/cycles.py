@@ -137,10 +137,10 @@ def select_cycles(
         raise InputError(f"too short to find a period: {n} frames", source)
     # Search periods up to what overlaps itself by a quarter, so that "too few cycles" can be told
     # apart from "no period".
-    lag, score = coarse_period(seg, fps, max_lag=int(0.75 * (n - 1)), source=source)
-    # Refine on the channels that carry the motion (a tenth of the strongest's spread or more).
+    # Detect and refine on the channels that carry the motion (a tenth of the strongest's spread or more).
     spread = seg.std(axis=0)
     strong = spread >= 0.1 * spread.max()
+    lag, score = coarse_period(seg[:, strong], fps, max_lag=int(0.75 * (n - 1)), source=source)
     xs = x[lo:hi][:, strong]
     spline = CubicSpline(np.arange(lo, hi, dtype=np.float64), xs, axis=0)
     last = hi - 1.0  # last frame with data
@@ -171,18 +171,24 @@ def select_cycles(
 
 def _best_start(spline: CubicSpline, lo: int, last: float, period: float, cycles: int) -> int:
     """The integer start frame whose range of cycles has the best-matching first and last cycles and
-    the smoothest seam (value and velocity, the velocity weighted by period / 2 pi)."""
-    starts = np.arange(lo, int(np.floor(last - cycles * period)) + 1, dtype=np.float64)
+    the smoothest seam (value and velocity, the velocity weighted by period / 2 pi).
+
+    Every candidate at once: the signal one range (and N-1 cycles) later is sampled once at every whole
+    frame, so the first-versus-last-cycle cost of each start is a running sum over one period."""
+    starts = np.arange(lo, int(np.floor(last - cycles * period)) + 1)
     length = cycles * period
-    u = np.linspace(0.0, period, 16, endpoint=False)
+    t = np.arange(lo, int(np.floor(last - (cycles - 1) * period)) + 1, dtype=np.float64)
     cost = np.zeros(len(starts))
     if cycles > 1:
-        first = spline(starts[:, None] + u)
-        final = spline(starts[:, None] + u + (cycles - 1) * period)
-        cost += np.mean((first - final) ** 2, axis=(1, 2))
-    dv = spline(starts + length) - spline(starts)
+        d = spline(t + (cycles - 1) * period) - spline(t)
+        e = np.concatenate([[0.0], np.cumsum(np.mean(d * d, axis=1))])
+        u = int(round(period))
+        i = starts - lo
+        cost += (e[np.minimum(i + u, len(e) - 1)] - e[i]) / u
+    s = starts.astype(np.float64)
+    dv = spline(s + length) - spline(s)
     vel = spline.derivative()
-    dd = (vel(starts + length) - vel(starts)) * (period / (2 * np.pi))
+    dd = (vel(s + length) - vel(s)) * (period / (2 * np.pi))
     cost += np.mean(dv * dv, axis=1) + np.mean(dd * dd, axis=1)
     return int(starts[int(np.argmin(cost))])
 

@@ -1,0 +1,173 @@
+"""Benchmark: one impression blend of 3 cycles of a 22-joint walk (Bandai normal vs sad), no file I/O.
+
+    .venv/bin/python tools/bench/blend.py [--repeat N]
+
+Runs on one core (affinity pinned, BLAS threads 1) and reports medians of:
+* synthesize        pipeline.spectral.synthesize on analysed inputs: the per-blend cost of a library
+                    (each input is analysed once and blended many times);
+* baseline          the same algorithm written channel by channel (one amplitude/phase blend and one
+                    series evaluation per channel, scipy Rotation per joint), in this process;
+* analyze           pipeline.spectral.analyze of one walk (cycles, channels, spectra);
+* blend             analyze both + synthesize: a blend from scratch;
+and where the time of synthesize goes (its steps timed one by one on the same inputs).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.spatial.transform import Rotation  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from pipeline.formats.bvh import read_bvh  # noqa: E402
+from pipeline.motion import Motion  # noqa: E402
+from pipeline.sample_data import bvh_file  # noqa: E402
+from pipeline.spectral import Spectrum, analyze, synthesize, time_shift  # noqa: E402
+
+
+def baseline_synthesize(std: Spectrum, cmp: Spectrum, w: float) -> Motion:
+    """The same blend as synthesize(std, [(cmp, w)]) (a loop of the analysed cycles), one channel at a
+    time: per channel, amplitude/phase blend and evaluation of its series at the output frames; per
+    joint, scipy rotations."""
+    n = std.cycles
+    j = std.num_joints
+    delta = time_shift(std, cmp)
+    f = std.frequency + w * (cmp.frequency - std.frequency)
+    frames = max(2, int(round(n * std.fps / f)))
+    phase = np.arange(frames) * (n / frames) - w * delta
+    k = max(std.coeffs.shape[1], cmp.coeffs.shape[1])
+    bins = np.arange(1, k)
+    e = np.exp(2j * np.pi * np.outer(phase, bins) / n)
+    out = np.empty((frames, std.coeffs.shape[0]))
+    for c in range(std.coeffs.shape[0]):
+        a = np.zeros(k, complex)
+        b = np.zeros(k, complex)
+        a[: std.coeffs.shape[1]] = std.coeffs[c]
+        b[: cmp.coeffs.shape[1]] = cmp.coeffs[c] * np.exp(2j * np.pi * np.arange(cmp.coeffs.shape[1]) * delta / n)
+        dc = a[0].real + w * (b[0].real - a[0].real)
+        pa, pb = np.angle(a[1:]), np.angle(b[1:])
+        pa = np.where(np.abs(a[1:]) > 1e-12, pa, pb)
+        pb = np.where(np.abs(b[1:]) > 1e-12, pb, pa)
+        amp = np.abs(a[1:]) + w * (np.abs(b[1:]) - np.abs(a[1:]))
+        ph = pa + w * (np.pi - np.mod(np.pi - (pb - pa), 2 * np.pi))
+        out[:, c] = dc + (e @ (amp * np.exp(1j * ph))).real
+        out[:, c] += (std.trend[c] + w * (cmp.trend[c] - std.trend[c])) * (n / 2.0)
+    quats = np.empty((frames, j, 4))
+    for jj in range(j):
+        m0 = Rotation.from_quat(std.mean_rotations[jj])
+        m1 = Rotation.from_quat(cmp.mean_rotations[jj])
+        mean = m0 * Rotation.from_rotvec(w * (m0.inv() * m1).as_rotvec())
+        quats[:, jj] = (mean * Rotation.from_rotvec(out[:, 3 * jj : 3 * jj + 3])).as_quat()
+    # the root: heading, start point and stride
+    r = std.root
+    dh = np.pi - np.mod(np.pi - (cmp.heading - std.heading), 2 * np.pi)
+    turn = Rotation.from_rotvec([0.0, std.heading + w * dh, 0.0])
+    quats[:, r] = (turn * Rotation.from_quat(quats[:, r])).as_quat()
+    trans = out[:, 3 * j :].reshape(frames, j, 3).copy()
+    u = np.arange(frames) * (n / frames)
+    stride = std.stride + w * (cmp.stride - std.stride)
+    hor = np.stack([trans[:, r, 0] - std.trend[3 * j + 3 * r] * n / 2 - w * (cmp.trend[3 * j + 3 * r]
+                    - std.trend[3 * j + 3 * r]) * n / 2 + u * stride[0], np.zeros(frames),
+                    trans[:, r, 2] - (std.trend[3 * j + 3 * r + 2] + w * (cmp.trend[3 * j + 3 * r + 2]
+                    - std.trend[3 * j + 3 * r + 2])) * n / 2 + u * stride[1]], axis=1)
+    origin = std.origin + w * (cmp.origin - std.origin)
+    trans[:, r, [0, 2]] = (turn.apply(hor) + origin)[:, [0, 2]]
+    return Motion(std.skeleton, std.fps, trans, quats)
+
+
+def median_ms(fn, repeat: int) -> float:
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=200)
+    args = ap.parse_args(argv)
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
+    sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
+    s_std, s_cmp = analyze(normal), analyze(sad)
+    res = synthesize(s_std, [(s_cmp, 0.5)])
+    base = baseline_synthesize(s_std, s_cmp, 0.5)
+    assert base.num_frames == res.motion.num_frames
+    dev = np.degrees((Rotation.from_quat(base.rotations.reshape(-1, 4)).inv()
+                      * Rotation.from_quat(res.motion.rotations.reshape(-1, 4))).magnitude()).max()
+    dev_t = np.abs(base.translations - res.motion.translations).max()
+    print(f"inputs: {normal.skeleton.num_joints} joints; normal {normal.num_frames} frames, sad {sad.num_frames}; "
+          f"3 cycles each ({s_std.frame_range}, {s_cmp.frame_range}); output {res.motion.num_frames} frames, "
+          f"{s_std.coeffs.shape[0]} channels ({int((s_std.active | s_cmp.active).sum())} moving), "
+          f"{max(s_std.coeffs.shape[1], s_cmp.coeffs.shape[1])} bins")
+    print(f"baseline agrees with synthesize to {dev:.1e} deg and {dev_t:.1e} m (max over joints and frames)")
+    r = args.repeat
+    t_syn = median_ms(lambda: synthesize(s_std, [(s_cmp, 0.5)]), r)
+    t_base = median_ms(lambda: baseline_synthesize(s_std, s_cmp, 0.5), max(r // 4, 10))
+    t_an_std = median_ms(lambda: analyze(normal), max(r // 4, 10))
+    t_an_cmp = median_ms(lambda: analyze(sad), max(r // 4, 10))
+    t_full = median_ms(lambda: synthesize(analyze(normal), [(analyze(sad), 0.5)]), max(r // 4, 10))
+    print(f"{'synthesize':<22}{t_syn:8.3f} ms  {1e3 / t_syn:8.0f} blends/s")
+    print(f"{'baseline (per channel)':<22}{t_base:8.3f} ms  {1e3 / t_base:8.0f} blends/s   "
+          f"synthesize is {t_base / t_syn:.1f}x faster")
+    print(f"{'analyze normal':<22}{t_an_std:8.3f} ms")
+    print(f"{'analyze sad':<22}{t_an_cmp:8.3f} ms")
+    print(f"{'blend from scratch':<22}{t_full:8.3f} ms  {1e3 / t_full:8.0f} blends/s (analyze x2 + synthesize)")
+
+    # Where synthesize's time goes: its steps, timed one by one on the same inputs.
+    from pipeline.spectral import synthesis as sy
+
+    w = np.array([0.5])
+    rows = int((s_std.active | s_cmp.active).sum())
+    k = max(s_std.coeffs.shape[1], s_cmp.coeffs.shape[1])
+    frames = res.motion.num_frames
+    rng = np.random.default_rng(0)
+    coeffs = rng.normal(size=(rows, k - 1)) + 1j * rng.normal(size=(rows, k - 1))
+    ac = rng.normal(size=(2, rows, k - 1)) + 1j * rng.normal(size=(2, rows, k - 1))
+    x = rng.normal(size=(frames, s_std.coeffs.shape[0])) * 0.1
+
+    def bins_blend():
+        amp, ph = np.abs(ac), np.angle(ac)
+        ph[0] = np.where(amp[0] > 1e-12, ph[0], ph[1])
+        ph[1:] = np.where(amp[1:] > 1e-12, ph[1:], ph[0])
+        amp_out = amp[0] + 0.5 * (amp[1] - amp[0])
+        ph_out = ph[0] + 0.5 * sy.wrap_angle(ph[1] - ph[0])
+        return amp_out * np.exp(1j * ph_out)
+
+    steps = [
+        ("alignment (time_shift)", lambda: sy.time_shift(s_std, s_cmp)),
+        ("amplitude/phase blend of the bins", bins_blend),
+        ("series at the output frames (inverse FFT)",
+         lambda: sy._evaluate(coeffs, s_std.cycles, 0.1, frames, s_std.cycles / frames, float(s_std.cycles))),
+        ("channels -> rotations, root travel, Motion", lambda: sy._to_motion(s_std, [(s_cmp, 0.5)], w, x, 30.0,
+                                                                              s_std.num_joints)),
+    ]
+    print("\nwhere synthesize's time goes (each step alone, median):")
+    seen = 0.0
+    for label, fn in steps:
+        ms = median_ms(fn, r)
+        seen += ms
+        print(f"  {label:<46}{ms:7.3f} ms  {100 * ms / t_syn:5.1f}%")
+    rest = t_syn - seen
+    print(f"  {'the rest (padding, drift, means, info)':<46}{rest:7.3f} ms  {100 * rest / t_syn:5.1f}%")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
