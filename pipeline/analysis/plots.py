@@ -4,7 +4,8 @@ beyond the originals does extrapolation take them?" as one PNG.
 One panel per feature; in each, one line per impression through its single-impression variants sorted by
 weight (the standard at weight 0 on every line), the standard marked by a black square, the original
 captures by stars (the standard's at 0, each impression's at 1), and the extrapolated ranges (w < 0,
-w > 1) shaded. Mixes (several impressions at once) have no single weight and are left out.
+w > 1) shaded. Mixes (several impressions at once) have no single weight and are left out; inputs
+with no weight at all (plain captures) are drawn side by side under their names instead.
 Matplotlib's Agg canvas is used directly, so no GUI backend or global pyplot state is involved.
 """
 
@@ -45,6 +46,10 @@ def _single(row: Mapping[str, Any]) -> tuple[str, float] | None:
     if len(names) == 1 and len(ws) == 1:
         return str(names[0]), float(ws[0])
     return None
+
+
+def _label(row: Mapping[str, Any]) -> str:
+    return str(row.get("variant") or Path(str(row.get("input", ""))).stem)
 
 
 def available_features(rows: Sequence[Mapping[str, Any]], wanted: Sequence[str] = DEFAULT_FEATURES) -> list[str]:
@@ -107,8 +112,16 @@ def plot_features_vs_weight(
             if not o.get("impressions"):
                 ax.plot([0.0], [_value(o, feat)], "*", color="k", mfc="w", ms=12, mew=1.0,
                         label="standard original", zorder=6)
+        unweighted = [r for r in rows if r.get("kind") == "motion"]
+        if unweighted and not lines:
+            # plain captures have no weight: show them side by side, named
+            ax.plot(range(len(unweighted)), [_value(r, feat) for r in unweighted], "o", color="tab:gray",
+                    label="motion")
+            ax.set_xticks(range(len(unweighted)), [_label(r) for r in unweighted], rotation=30, ha="right",
+                          fontsize=7)
+        else:
+            ax.set_xlabel("weight")
         ax.set_title(feat, fontsize=10)
-        ax.set_xlabel("weight")
         ax.grid(True, lw=0.3)
         if not any(math.isfinite(_value(r, feat)) for r in rows):
             ax.text(0.5, 0.5, "no values", transform=ax.transAxes, ha="center", va="center", color="0.5")
