@@ -154,3 +154,17 @@ def test_mismatched_skeletons_and_short_ranges_are_refused(walks, spectra, bvh_p
     sp = analyze(walks["sad"], cycles=2, frame_range=(100, 250))
     a, b = sp.frame_range
     assert 100 <= a and b <= 250 and sp.cycles == 2
+
+
+def test_clip_defaults_to_the_selected_frames_and_any_frame_rate(walks, spectra):
+    std, sad = spectra["normal"], spectra["sad"]
+    a, b = std.frame_range
+    clip = synthesize(std, [(sad, 0.0)], loop=False).motion
+    assert clip.num_frames == b - a
+    assert _angle_rms(clip.rotations, walks["normal"][a:b].rotations) < 0.05
+    # at 60 fps, every other frame is the 30 fps frame; the ones between are interpolated by the series
+    fast = synthesize(std, [(sad, 0.0)], loop=False, fps=60.0, frames=2 * (b - a) - 1).motion
+    assert fast.fps == 60.0
+    assert _angle_rms(fast.rotations[::2], walks["normal"][a:b].rotations) < 0.05
+    mid = walks["normal"].sample((np.arange(a, b - 1) + 0.5) / 30.0)
+    assert _angle_rms(fast.rotations[1::2], mid.rotations) < 0.5

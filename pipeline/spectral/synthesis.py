@@ -132,7 +132,8 @@ def _length(
             n_out = n_cyc if cycles is None else int(cycles)
             n_frames = max(2, int(round(n_out * fps_out / f_blend)))
         return n_frames, n_out * fps_out / n_frames, float(n_out)
-    n_frames = int(frames) if frames is not None else max(2, int(round((cycles or n_cyc) * fps_out / f_blend)))
+    # A clip: every frame whose time falls within the cycles (as the selected range's frames do).
+    n_frames = int(frames) if frames is not None else int(np.floor((cycles or n_cyc) * fps_out / f_blend - 1e-9)) + 1
     return n_frames, f_blend, n_frames * f_blend / fps_out
 
 
