@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pipeline.analysis.plots import plot_features_vs_weight
 from pipeline.analysis.sources import analyze_paths
 from pipeline.analysis.table import format_csv, format_json, table_columns, write_table
-from pipeline.analysis.trends import TREND_DOCS, feature_trends, summary_lines
+from pipeline.analysis.trends import TREND_DOCS, TRENDS_FORMAT, feature_trends, summary_lines
 
 
 def run_analyze(
@@ -40,7 +40,7 @@ def run_analyze(
     lines: list[str] = []
     if trends is not None:
         tr = feature_trends(rows)
-        written.extend(str(p) for p in write_table(tr, trends, docs=TREND_DOCS) if p is not None)
+        written.extend(str(p) for p in write_table(tr, trends, docs=TREND_DOCS, fmt=TRENDS_FORMAT) if p is not None)
         lines = summary_lines(tr)
     if as_json:
         return format_json(rows).rstrip("\n")

@@ -86,7 +86,10 @@ def format_csv(rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None 
 
 
 def format_json(
-    rows: Sequence[Mapping[str, Any]], columns: Sequence[str] | None = None, docs: Mapping[str, str] | None = None
+    rows: Sequence[Mapping[str, Any]],
+    columns: Sequence[str] | None = None,
+    docs: Mapping[str, str] | None = None,
+    fmt: str = FORMAT,
 ) -> str:
     """The table as JSON text: format tag, described columns (`docs` adds or overrides descriptions),
     rows with null for missing values."""
@@ -98,7 +101,7 @@ def format_json(
     body = [json.dumps({c: _jsonable(row.get(c)) for c in cols}, allow_nan=False) for row in rows]
     # one line per column and per row: readable, diffable, and small for wide tables
     return (
-        f'{{"format": "{FORMAT}",\n "columns": [\n  '
+        f'{{"format": {json.dumps(fmt)},\n "columns": [\n  '
         + ",\n  ".join(json.dumps(c) for c in columns_doc)
         + '\n ],\n "rows": [\n  '
         + ",\n  ".join(body)
@@ -115,9 +118,11 @@ def write_table(
     csv_path: str | os.PathLike,
     json_path: str | os.PathLike | None | bool = True,
     docs: Mapping[str, str] | None = None,
+    fmt: str = FORMAT,
 ) -> tuple[Path, Path | None]:
     """Write rows as CSV at csv_path and as JSON beside it (csv_path with .json; another path, or
-    False for none; `docs`: column descriptions for the JSON beyond the features' own). Each file
+    False for none; `docs`: column descriptions for the JSON beyond the features' own; `fmt`: its format
+    tag). Each file
     appears whole or not at all. Returns (csv path, json path or None)."""
     csv_path = Path(csv_path)
     cols = table_columns(rows)
@@ -128,7 +133,7 @@ def write_table(
         jp = None
     else:
         jp = Path(json_path)  # type: ignore[arg-type]
-    csv_text, json_text = format_csv(rows, cols), format_json(rows, cols, docs) if jp else None
+    csv_text, json_text = format_csv(rows, cols), format_json(rows, cols, docs, fmt) if jp else None
     write_text_atomic(csv_path, csv_text)
     if jp is not None and json_text is not None:
         write_text_atomic(jp, json_text)

@@ -33,6 +33,7 @@ TREND_DOCS = {
     "beyond_original": "(farthest - original) / (original - standard): how far extrapolation goes beyond the original",
 }
 TREND_COLUMNS = tuple(TREND_DOCS)
+TRENDS_FORMAT = "impress-feature-trends/1"
 
 
 def _num(v: Any) -> float:
