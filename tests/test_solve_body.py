@@ -178,3 +178,21 @@ def test_gloves_drive_finger_joints_under_each_wrist(body):
     wrist_to_mcp = pos[:, sk.index("middle_mcp_l")] - pos[:, sk.index("wrist_l")]
     cos = np.sum(elbow_to_wrist * wrist_to_mcp, axis=1) / np.linalg.norm(elbow_to_wrist, axis=1) / d
     assert np.median(cos) > 0.7
+
+
+def test_the_real_walk_alone_calibrates_limbs_within_1cm(body):
+    """No range-of-motion take at all: the walk's own 6.5 s (hinge-like knees and elbows, up to 4 m from
+    the transmitter) still gives every limb joint's centre within 1 cm, thanks to the noise weights and
+    the bone-radius prior; the spine, which a walk hardly bends, is flagged instead of trusted."""
+    walk, att = body["walk"], body["att"]
+    cal = calibrate(simulate_body_take(walk, att, seed=11), reference_frames=1)
+    sk = walk.skeleton
+    flagged = {w.split("'")[1] for w in cal["warnings"]}
+    assert {"backbone", "neck"} <= flagged
+    for name, c in cal["joints"].items():
+        if name in ("backbone", "neck"):
+            continue
+        k = sk.index(name)
+        ap, ac = att[_sensor_of(att, sk.names[sk.parents[k]])], att[_sensor_of(att, name)]
+        assert np.linalg.norm(np.array(c["center_in_parent"]) - ap.rotation.T @ (sk.offsets[k] - ap.offset)) < 0.01
+        assert np.linalg.norm(np.array(c["center_in_child"]) + ac.rotation.T @ np.asarray(ac.offset)) < 0.01

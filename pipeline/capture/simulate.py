@@ -222,7 +222,7 @@ BANDAI_15: dict[str, tuple[str | None, str, str]] = {
 # "down", "front", "back", "left", "right" (`along` is then metres). The sixteenth sensor,
 # "reference", is fixed in the room on a stand (no joint), watching the transmitter field for drift.
 BODY_SENSORS: dict[str, tuple[str, str, float, str, float]] = {
-    "pelvis": ("pelvis", "up", 0.0, "back", 0.10),
+    "pelvis": ("pelvis", "backbone", 0.0, "back", 0.10),
     "torso": ("backbone", "neck", 0.6, "back", 0.10),
     "head": ("neck", "up", 0.10, "back", 0.08),
     "upperarm_l": ("shoulder_l", "elbow_l", 0.5, "left", 0.045),

@@ -33,6 +33,7 @@ from pipeline.solve.fit import fit_skeleton, root_point
 from pipeline.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
 
 FORMAT = "impress-calibration/1"
+LOW_RANGE_DEG = 10.0  # a joint that moved less than this (RMS) gets a warning in CAL.json
 
 
 def _as_take(take: Take | str | os.PathLike) -> tuple[Take, str | None]:
@@ -89,6 +90,8 @@ def rig_to_dict(rig: Rig) -> dict:
             d["parent"] = j.parent
         if j.limits is not None:
             d["limits"] = np.rad2deg(j.limits).tolist()
+        if j.prior is not None:
+            d["prior"] = list(j.prior)
         joints[j.name] = d
     out = {"name": rig.name, "root": rig.root.name, "root_at": list(rig.root_at),
            "room_sensors": list(rig.room_sensors), "segments": segs, "joints": joints, "gloves": rig.gloves}
@@ -126,13 +129,19 @@ def calibrate(
         rp, tp, vp = arrays[j.parent]
         rc, tc, vc = arrays[j.child]
         sp, sc = rig.segments[j.parent], rig.segments[j.child]
+        sides = rig.prior_sides(j)
+        priors = (_prior(sp) if "parent" in sides else None, _prior(sc) if "child" in sides else None)
         try:
             fit = solve_centre(rp, tp, rc, tc, valid=vp & vc, name=j.name, sensors=(sp.sensor, sc.sensor),
-                               priors=(_prior(sp), _prior(sc)), prior_sd=prior_sd, robust=robust,
+                               priors=priors, prior_sd=prior_sd, robust=robust,
                                variance=scale2[j.parent] + scale2[j.child])
         except InputError as exc:
             raise InputError(exc.detail, take_path) from None
-        joints[j.name] = {"parent": j.parent, "child": j.child, **fit.as_dict(), "dof": j.dof}
+        joints[j.name] = {"parent": j.parent, "child": j.child, **fit.as_dict(), "dof": j.dof,
+                          "prior_sides": list(sides)}
+    warnings = [f"joint {name!r} moved only {j['rotation_range_deg']:.1f} deg RMS in the calibration take "
+                f"(uncertainty {j['uncertainty'] * 1000:.1f} mm along its weakest direction); move it through its "
+                "range for a reliable centre" for name, j in joints.items() if j["rotation_range_deg"] < LOW_RANGE_DEG]
     alignments = {name: _alignment(arrays[name][0], arrays[name][2], reference_frames, name) for name in rig.segments}
     root = root_point(rig, joints)
     skeleton, bones = fit_skeleton(rig, joints, alignments, root)
@@ -164,6 +173,7 @@ def calibrate(
                      "offsets": skeleton.offsets.tolist(), "channels": [list(c) for c in skeleton.channels],
                      "limits_deg": limits},
         "room_sensors": room,
+        "warnings": warnings,
     }
 
 
@@ -218,4 +228,5 @@ def summary(cal: Mapping, path: str | os.PathLike | None = None) -> str:
     lines.append(f"  bones (cm): {bones}")
     for name, r in cal.get("room_sensors", {}).items():
         lines.append(f"  room sensor {name}: drift {r['drift_mm']:.2f} mm, S.D. {r['sd_mm']:.2f} mm")
+    lines.extend(f"  warning: {w}" for w in cal.get("warnings", ()))
     return "\n".join(lines)

@@ -220,7 +220,9 @@ def solve_centre(
         # min over y in the weak subspace: data (y - y0)^T L (y - y0) + |P (x_s + B y) - q|^2 / prior_sd^2
         y0 = basis.T @ x
         x_strong = x - basis @ y0
-        lw = np.diag(np.where(hinge[weak], 0.0, lam[weak]))
+        # A hinge's free axis ignores the data (1e-6 of its weight: where the prior says nothing either,
+        # the data's estimate stands).
+        lw = np.diag(np.where(hinge[weak], 1e-6, 1.0) * lam[weak])
         pb = p @ basis
         lhs = lw + pb.T @ pb / prior_sd**2
         rhs = lw @ y0 + pb.T @ (q - p @ x_strong) / prior_sd**2

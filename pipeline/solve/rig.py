@@ -8,6 +8,8 @@
     thigh_l = { sensor = "thigh_l", strap = 0.44, inward = "-z", along = "x" }   # or radius = 0.07
     [joints]
     knee_l = { parent = "thigh_l", child = "shank_l", dof = "XZY", limits = [[-5, 150], [-15, 15], [-30, 30]] }
+    # optional per joint: prior = ["parent", "child"] (sides taking the bone-radius prior; default: see
+    # Rig.prior_sides)
     [gloves.left]
     wrist = "wrist_l"
 
@@ -54,6 +56,7 @@ class Joint:
     child: str
     dof: str
     limits: np.ndarray | None = None
+    prior: tuple[str, ...] | None = None  # sides taking the bone-radius prior; None: the rig decides
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,16 @@ class Rig:
             if j.name == name:
                 return j
         raise KeyError(f"rig {self.name!r} has no joint {name!r}")
+
+    def prior_sides(self, joint: Joint) -> tuple[str, ...]:
+        """Which sides of `joint` take the bone-radius prior: the joint's own `prior` list, else the child
+        side always (a segment's proximal joint lies on its bone axis) and the parent side when the
+        parent segment is a limb (exactly one distal joint: the thigh to the knee, not the pelvis to a
+        hip, whose centre is far off any axis under the pelvis sensor)."""
+        if joint.prior is not None:
+            return joint.prior
+        distal = [j for j in self.joints if j.parent == joint.parent]
+        return ("parent", "child") if len(distal) == 1 else ("child",)
 
     def joint_moving(self, segment: str) -> Joint:
         """The joint whose child is `segment`."""
@@ -147,7 +160,13 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
             if lim.shape != (len(dof), 2) or np.any(lim[:, 0] > lim[:, 1]):
                 raise InputError(f"limits must be {len(dof)} [low, high] pairs in degrees", source, where)
             limits = np.deg2rad(lim)
-        joints.append(Joint(str(name), None if parent is None else str(parent), child, dof, limits))
+        prior = j.get("prior")
+        if prior is not None:
+            prior = (prior,) if isinstance(prior, str) else tuple(prior)
+            if set(prior) - {"parent", "child"}:
+                raise InputError(f"prior lists sides 'parent' and/or 'child', not {list(prior)}", source,
+                                 f"{where}.prior")
+        joints.append(Joint(str(name), None if parent is None else str(parent), child, dof, limits, prior))
     roots = [j for j in joints if j.parent is None]
     if len(roots) != 1:
         raise InputError(f"needs exactly one root joint (no parent), found {len(roots)}", source, "joints")
