@@ -47,15 +47,20 @@ def _angles(t: np.ndarray, f: float, means, amps, phases) -> np.ndarray:
     return means[None] + (amps[None] * np.cos(arg)).sum(axis=2)
 
 
-def _motion(f: float, params, frames: int, speed: float) -> Motion:
-    t = np.arange(frames) / FPS
-    ang = np.radians(_angles(t, f, *params))
-    rotvec = ang[..., None] * AXES[None]
+def _motion_at(t: np.ndarray, f: float, params, speed: float):
     from scipy.spatial.transform import Rotation
 
-    quats = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_quat().reshape(frames, J, 4)
+    ang = np.radians(_angles(t, f, *params))
+    quats = Rotation.from_rotvec((ang[..., None] * AXES[None]).reshape(-1, 3)).as_quat().reshape(len(t), J, 4)
     root = np.stack([0.02 * np.sin(2 * np.pi * f * t), 0.9 + 0.03 * np.cos(4 * np.pi * f * t), speed * t], axis=1)
-    return Motion.from_rotations(_skeleton(), FPS, root, quats)
+    trans = np.broadcast_to(_skeleton().offsets, (len(t), J, 3)).copy()
+    trans[:, 0] = root
+    return trans, quats
+
+
+def _motion(f: float, params, frames: int, speed: float) -> Motion:
+    trans, quats = _motion_at(np.arange(frames) / FPS, f, params, speed)
+    return Motion(_skeleton(), FPS, trans, quats)
 
 
 F1, F2 = FPS / 31.37, FPS / 47.91  # periods of 31.37 and 47.91 frames
@@ -90,6 +95,21 @@ def _analytic(w: float, t: np.ndarray) -> np.ndarray:
     return _angles(t, f, m, a, p)
 
 
+def _analytic_error(motion: Motion, w: float) -> float:
+    """RMS (degrees) between a blend and the analytic answer for w, after the best time shift."""
+    f = F1 + w * (F2 - F1)
+    got = _rotation_angles(motion)
+    t = np.arange(motion.num_frames) / motion.fps
+
+    def err(tau: float) -> float:
+        return float(np.sqrt(np.mean((got - _analytic(w, t + tau)) ** 2)))
+
+    grid = np.linspace(0, 1 / f, 200, endpoint=False)
+    tau0 = grid[int(np.argmin([err(x) for x in grid]))]
+    best = minimize_scalar(err, bounds=(tau0 - 0.01, tau0 + 0.01), method="bounded", options={"xatol": 1e-7})
+    return float(best.fun)
+
+
 def test_detects_fractional_periods(spectra):
     s1, s2 = spectra
     assert s1.frequency == pytest.approx(F1, rel=2e-4)
@@ -103,16 +123,8 @@ def test_blend_matches_analytic_answer(spectra, w):
     f = F1 + w * (F2 - F1)
     res = synthesize(s1, [(s2, w)], frames=int(3 * FPS / f), loop=False)
     assert res.info["frequency"] == pytest.approx(f, rel=3e-4)
-    got = _rotation_angles(res.motion)
-    t = np.arange(res.motion.num_frames) / FPS
-
-    def err(tau: float) -> float:
-        return float(np.sqrt(np.mean((got - _analytic(w, t + tau)) ** 2)))
-
-    grid = np.linspace(0, 1 / f, 200, endpoint=False)
-    tau0 = grid[int(np.argmin([err(x) for x in grid]))]
-    best = minimize_scalar(err, bounds=(tau0 - 0.01, tau0 + 0.01), method="bounded", options={"xatol": 1e-7})
-    assert best.fun < 0.1, f"w={w}: {best.fun:.4f} deg RMS from the analytic answer"
+    err = _analytic_error(res.motion, w)
+    assert err < 0.1, f"w={w}: {err:.4f} deg RMS from the analytic answer"
     # The root walks at the blended stride and cadence (stride per cycle linear in w).
     stride = (1.2 / F1) + w * (0.8 / F2 - 1.2 / F1)
     travel = res.motion.root_translation[-1, 2] - res.motion.root_translation[0, 2]
@@ -212,3 +224,28 @@ def test_too_few_cycles_and_bad_weights(spectra):
         synthesize(s1, [(s2, 3.0)])
     with pytest.raises(InputError, match="analysed over"):
         synthesize(s1, [(analyze(CMP, cycles=2), 0.5)])
+
+
+def test_comparison_at_another_frame_rate(spectra):
+    """A comparison captured at 60 fps blends as the same motion at 30 fps does."""
+    s1, _ = spectra
+    trans, quats = _motion_at(np.arange(520) / 60.0, F2, P2, 0.8)
+    fast = Motion(_skeleton(), 60.0, trans, quats)
+    s60 = analyze(fast)
+    assert s60.frequency == pytest.approx(F2, rel=2e-4)
+    b = synthesize(s1, [(s60, 0.5)], frames=150, loop=False).motion
+    assert b.fps == 30.0
+    assert _analytic_error(b, 0.5) < 0.1
+
+
+def test_a_spinning_joint_is_refused():
+    frames = 200
+    t = np.arange(frames) / FPS
+    ang = np.radians(175) * np.sin(2 * np.pi * F1 * t)  # swings through almost a full turn
+    from scipy.spatial.transform import Rotation
+
+    rv = np.zeros((frames, J, 3))
+    rv[:, 2, 1] = ang
+    quats = Rotation.from_rotvec(rv.reshape(-1, 3)).as_quat().reshape(frames, J, 4)
+    with pytest.raises(InputError, match="'j2' turns"):
+        analyze(Motion.from_rotations(_skeleton(), FPS, np.zeros((frames, 3)), quats))

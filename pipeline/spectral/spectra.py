@@ -43,6 +43,7 @@ from pipeline.spectral.cycles import CycleSelection, select_cycles
 
 MIN_SAMPLES_PER_CYCLE = 64
 OVERSAMPLE = 2.0  # grid samples per source frame, at least
+MAX_TURN = np.radians(170.0)  # beyond this from its mean a joint's rotation vector could wrap at 180
 STATIC_AMPLITUDE = 1e-9  # channels whose harmonics are all below this are evaluated as constants
 
 
@@ -164,6 +165,15 @@ def analyze(
     a0 = max(a - 2, 0)
     mean = mean_rotations(quats[a:b])
     rot = rotation_channels(quats[a0:b], mean)
+    turn_max = np.linalg.norm(rot, axis=-1).max(axis=0)  # [J] farthest from the mean, radians
+    if turn_max.max() > MAX_TURN:
+        jj = int(np.argmax(turn_max))
+        raise InputError(
+            f"joint {motion.skeleton.names[jj]!r} turns {np.degrees(turn_max[jj]):.0f} degrees away from its "
+            f"mean rotation in frames {sel.frame_range[0]}:{sel.frame_range[1]}: a spin or a turn, not a "
+            "periodic swing, cannot be blended as one",
+            source,
+        )
     trans = motion.translations[a0:b].copy()
     m = _grid_size(sel.period)
     g = sel.cycles * m

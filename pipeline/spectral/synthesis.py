@@ -344,10 +344,12 @@ def blend(
     cycles: int = 3,
     frame_range: tuple[int, int] | None = None,
     comparison_ranges: Sequence[tuple[int, int] | None] | None = None,
+    out_cycles: int | None = None,
     **kw,
 ) -> BlendResult:
     """analyze() every motion (`cycles` cycles; the standard within frame_range, comparison i within
-    comparison_ranges[i]) and synthesize() them; remaining keywords go to synthesize()."""
+    comparison_ranges[i]) and synthesize() them: `out_cycles` is synthesize's `cycles` (the output
+    loop's), remaining keywords (fps, frames, harmonics, loop) go to synthesize() as they are."""
     ranges = list(comparison_ranges) if comparison_ranges is not None else [None] * len(comparisons)
     if len(ranges) != len(comparisons):
         raise ValueError("one comparison range per comparison")
@@ -355,7 +357,7 @@ def blend(
         check_skeleton(standard.skeleton, m.skeleton, _source(standard), _source(m))
     std = analyze(standard, cycles=cycles, frame_range=frame_range)
     specs = [(analyze(m, cycles=cycles, frame_range=rg), w) for (m, w), rg in zip(comparisons, ranges, strict=True)]
-    return synthesize(std, specs, **kw)
+    return synthesize(std, specs, cycles=out_cycles, **kw)
 
 
 def _source(motion: Motion) -> str:
