@@ -1,7 +1,7 @@
 """Cycle detection: the fundamental period of an approximately periodic motion, and the selection of
 a range of a whole number of cycles in it.
 
-1. The normalised autocorrelation of all rotation channels together gives the period to a frame: the
+1. The normalised autocorrelation of the rotation channels together gives the period to a frame: the
    shortest lag whose correlation is within 10% of the best one (so that twice the period, which
    correlates as well, is not taken for it). A best correlation below 0.5 means the motion does not
    repeat: it is refused with a message, not blended into garbage.
@@ -10,8 +10,9 @@ a range of a whole number of cycles in it.
 3. Among all start frames, the range of N cycles is the one whose first and last cycles agree best and
    whose end joins its start most smoothly (value and velocity): the seam of the loop made from it.
    The period is then refined once more on that range alone.
-4. Periodicity is reported as the RMS difference (degrees, over all rotation channels) between the
-   first and the last selected cycle.
+4. Periodicity is reported as the RMS difference (degrees) between the first and the last selected
+   cycle, over the rotation channels that carry the motion (those whose spread is at least a tenth of
+   the largest; the same channels steps 1-3 use).
 """
 
 from __future__ import annotations
@@ -90,7 +91,8 @@ def coarse_period(x: np.ndarray, fps: float, max_lag: int, source: str = "motion
     if best < MIN_SCORE:
         raise InputError(
             f"no stable period: the motion does not repeat (best autocorrelation {best:.2f} at "
-            f"{peaks[np.argmax(r[peaks])] / fps:.2f} s; at least {MIN_SCORE} needed)",
+            f"{peaks[np.argmax(r[peaks])] / fps:.2f} s; at least {MIN_SCORE} needed; a periodic part of it "
+            "can be chosen by its frame range)",
             source,
         )
     lag = int(peaks[np.flatnonzero(r[peaks] >= 0.9 * best)[0]])
