@@ -84,14 +84,15 @@ def test_bone_lengths_within_1cm(body):
         assert abs(length - true) < 0.01, (name, length, true)
 
 
-def _true_local(walk, rom, joint):
-    """Truth in the rig's convention: segment frames aligned with the world in the reference pose."""
+def _true_local(walk, rom, joint, world):
+    """Truth in the rig's convention: segment frames aligned with the calibration's world (`world` =
+    world_from_transmitter) in the reference pose, the first frame of `rom`."""
     sk = walk.skeleton
     k, p = sk.index(joint), sk.parents[sk.index(joint)]
     r0 = rom.world_transforms()[0][0]
     rw = walk.world_transforms()[0]
-    seg = rw[:, k] @ r0[k].T
-    return seg if p < 0 else np.swapaxes(rw[:, p] @ r0[p].T, -1, -2) @ seg
+    seg = world @ rw[:, k] @ r0[k].T @ world.T
+    return seg if p < 0 else np.swapaxes(world @ rw[:, p] @ r0[p].T @ world.T, -1, -2) @ seg
 
 
 def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
@@ -110,7 +111,8 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
     rig = default_rig()
     for j in rig.joints:
         full = (j.dof + "".join(a for a in "XYZ" if a not in j.dof))[:3]
-        true = Rotation.from_matrix(_true_local(walk, rom, j.name)).as_euler(full, degrees=True)[:, : len(j.dof)]
+        local = _true_local(walk, rom, j.name, np.array(cal["world"]["rotation"]))
+        true = Rotation.from_matrix(local).as_euler(full, degrees=True)[:, : len(j.dof)]
         est = Rotation.from_quat(motion.rotations[:, motion.skeleton.index(j.name)]).as_euler(full, degrees=True)
         diff = (est[:, : len(j.dof)] - true + 180) % 360 - 180
         rms = np.sqrt((diff**2).mean(axis=0))
@@ -118,6 +120,7 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
     # The root follows the pelvis: the midpoint of the true hip joints, within 1 cm.
     pos = walk.world_positions()
     mid = (pos[:, walk.skeleton.index("hip_l")] + pos[:, walk.skeleton.index("hip_r")]) / 2
+    mid = mid @ np.array(cal["world"]["rotation"]).T
     assert np.sqrt(np.mean(np.sum((motion.root_translation - mid) ** 2, axis=1))) < 0.01
     # ... and the CLI writes the capture layer with CaptureAPI filled in.
     usd = tmp_path / "walk.usdc"
@@ -196,3 +199,20 @@ def test_the_real_walk_alone_calibrates_limbs_within_1cm(body):
         ap, ac = att[_sensor_of(att, sk.names[sk.parents[k]])], att[_sensor_of(att, name)]
         assert np.linalg.norm(np.array(c["center_in_parent"]) - ap.rotation.T @ (sk.offsets[k] - ap.offset)) < 0.01
         assert np.linalg.norm(np.array(c["center_in_child"]) + ac.rotation.T @ np.asarray(ac.offset)) < 0.01
+
+
+def test_output_does_not_depend_on_how_the_transmitter_is_mounted(body):
+    """A transmitter mounted Z-down and turned (as MotionStar's often is) gives the same Y-up motion: the
+    world comes from the body in the reference pose, not from the transmitter's axes."""
+    walk, rom, att = body["walk"], body["rom"][:1500], body["att"]
+    turned = (np.array([1.0, 2.5, -0.5]), Rotation.from_euler("xz", [180, 30], degrees=True).as_matrix())
+    out = []
+    for tx in (None, turned):
+        cal = calibrate(simulate_body_take(rom, att, noise=False, transmitter=tx))
+        out.append(take_to_motion(simulate_body_take(walk[:200], att, noise=False, transmitter=tx), cal))
+    a, b = out
+    angle = (Rotation.from_quat(a.rotations.reshape(-1, 4)).inv() * Rotation.from_quat(b.rotations.reshape(-1, 4)))
+    assert np.max(angle.magnitude()) < 1e-6
+    shift = b.root_translation - a.root_translation  # only the origin (the transmitter) differs
+    assert np.max(np.ptp(shift, axis=0)) < 1e-6
+    np.testing.assert_allclose(a.skeleton.offsets, b.skeleton.offsets, atol=1e-6)

@@ -36,8 +36,9 @@ def skeleton_from_calibration(cal: Mapping) -> Skeleton:
 
 
 def take_to_motion(take: Take | str | os.PathLike, calibration: Mapping | str | os.PathLike) -> Motion:
-    """The main take as a Motion of the calibration's fitted skeleton (metres, the transmitter frame as
-    the world). Metadata: device, sensor_count, residuals (joint -> calibration RMS residual, m), take,
+    """The main take as a Motion of the calibration's fitted skeleton (metres, in the calibration's world:
+    Y up and facing +Z in the reference pose, origin at the transmitter). Metadata: device, sensor_count,
+    residuals (joint -> calibration RMS residual, m), take,
     calibration, gaps (sensor -> filled frame ranges), limit_violations (joint -> frames)."""
     from pipeline.solve.angles import solve_angles
     from pipeline.solve.gloves import add_gloves
@@ -50,7 +51,8 @@ def take_to_motion(take: Take | str | os.PathLike, calibration: Mapping | str | 
     skeleton = skeleton_from_calibration(cal)
     joints = [(j.name, j.parent, j.child, j.dof) for j in rig.joints]
     motion, facts = solve_angles(take, cal["segments"], skeleton, joints,
-                                 np.asarray(cal["root"]["center_in_segment"], dtype=np.float64), take_path)
+                                 np.asarray(cal["root"]["center_in_segment"], dtype=np.float64), take_path,
+                                 world=np.asarray(cal.get("world", {}).get("rotation", np.eye(3)), dtype=np.float64))
     if rig.gloves and take.gloves:
         motion, glove_facts = add_gloves(motion, take, rig, cal)
         facts.update(glove_facts)

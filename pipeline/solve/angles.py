@@ -1,7 +1,8 @@
 """Joint angles: the main take's sensor frames + the calibration -> a Motion of the fitted skeleton.
 
 Per frame (vectorised over all frames): each segment's frame is its sensor's frame turned by the
-calibration's alignment; a joint's rotation is its child segment's rotation relative to its parent's,
+calibration's alignment, in the calibration's world (Y up, facing +Z in the reference pose); a joint's
+rotation is its child segment's rotation relative to its parent's,
 restricted to the joint's DOF (the Euler decomposition on its axes with the dropped axes' angles set to
 zero); the root joint sits at its solved centre in the root sensor's frame. Samples a sensor marked
 invalid (or NaN) are filled by interpolating that sensor's pose between its neighbouring valid samples
@@ -67,13 +68,16 @@ def solve_angles(
     joints: list[tuple[str, str | None, str, str]],
     root_center: np.ndarray,
     source: str | None = None,
+    world: np.ndarray | None = None,
 ) -> tuple[Motion, dict]:
     """The Motion of `skeleton` for `take`.
 
     segments: segment -> {"sensor": name, "alignment": 3x3}; joints: (joint, parent segment or None,
-    child segment, dof) in skeleton order; root_center: the root joint in the root sensor's frame.
+    child segment, dof) in skeleton order; root_center: the root joint in the root sensor's frame;
+    world: world_from_transmitter [3,3] (default identity).
     Returns the Motion and facts for its metadata (gaps, limit violations)."""
     f = take.num_frames
+    w = np.eye(3) if world is None else np.asarray(world, dtype=np.float64)
     seg_rot, seg_pos, gaps = {}, {}, {}
     for name, s in segments.items():
         if s["sensor"] not in take.sensors:
@@ -88,10 +92,11 @@ def solve_angles(
             gaps[s["sensor"]] = gap_ranges(valid)
             rot, pos = fill_gaps(np.where(valid[:, None, None], rot, np.eye(3)), np.where(valid[:, None], pos, 0.0),
                                  valid)
-        seg_rot[name] = rot @ np.asarray(s["alignment"], dtype=np.float64)
-        seg_pos[name] = pos
+        seg_rot[name] = w @ rot @ np.asarray(s["alignment"], dtype=np.float64)
+        seg_pos[name] = pos @ w.T
     quats = np.empty((f, len(joints), 4))
     root_seg = joints[0][2]
+    # R_segment = W R_sensor A, so W R_sensor c = R_segment A^T c.
     root_pos = seg_pos[root_seg] + seg_rot[root_seg] @ (np.asarray(segments[root_seg]["alignment"]).T @ root_center)
     violations = {}
     limits = skeleton.limits

@@ -7,12 +7,15 @@ CAL.json (metres; `center_in_parent` in the parent segment's sensor frame):
                        "center_in_child": [x, y, z], "rms_residual": r, "condition": k, ...}},
      "bones": {"<parent joint>-<joint>": length},
      "root": {"joint", "segment", "center_in_segment"},
-     "segments": {SEG: {"sensor": name, "alignment": 3x3}},   # R_segment = R_sensor @ alignment
+     "world": {"rotation": 3x3, ...},                          # world_from_transmitter
+     "segments": {SEG: {"sensor": name, "alignment": 3x3}},   # R_segment = world @ R_sensor @ alignment
      "skeleton": {"names", "parents", "offsets", "channels", "limits_deg"},
      "room_sensors": {name: {"drift_mm", "sd_mm"}}, "take", "device", "sensor_count", "fps", "frames"}
 
-The calibration take starts in the reference pose (standing, arms down, facing +Z of the transmitter
-frame, +Y up): its first `reference_frames` frames define the segment frames (see pipeline.solve.fit).
+The calibration take starts in the reference pose (standing still, arms down): its first
+`reference_frames` frames define the world (with the rig's [world] table: +Y from the pelvis to the
+neck, +X from the right hip to the left, +Z forward) and the segment frames, which are aligned with the
+world in that pose (see pipeline.solve.fit).
 """
 
 from __future__ import annotations
@@ -70,13 +73,40 @@ def _prior(seg: Segment) -> SidePrior | None:
     return None if seg.radius is None else SidePrior(seg.radius, seg.inward, seg.along)
 
 
-def _alignment(rot: np.ndarray, valid: np.ndarray, frames: int, name: str) -> np.ndarray:
-    """A = R_sensor(reference)^T: the mean sensor rotation over the first `frames` valid frames."""
+def _reference_pose(rot: np.ndarray, pos: np.ndarray, valid: np.ndarray, frames: int,
+                    name: str) -> tuple[np.ndarray, np.ndarray]:
+    """The sensor's mean rotation and position over the first `frames` valid frames (the reference pose)."""
     idx = np.flatnonzero(valid)[:frames]
     if idx.size == 0:
         raise InputError(f"segment {name!r}: its sensor has no valid sample to define the reference pose")
-    mean = Rotation.from_matrix(rot[idx]).mean().as_matrix()
-    return mean.T
+    return Rotation.from_matrix(rot[idx]).mean().as_matrix(), pos[idx].mean(axis=0)
+
+
+def _world_rotation(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
+                    reference: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
+    """world_from_transmitter [3,3]: the body's axes in the reference pose (rig [world]: +Y along `up`, +X
+    along `left`, +Z forward), so the output is Y-up and faces +Z however the transmitter is mounted;
+    identity when the rig has no [world] table (the transmitter frame is the world)."""
+    if not rig.world:
+        return np.eye(3)
+
+    def at(joint: str) -> np.ndarray:
+        if joint == rig.root.name:
+            r, p = reference[rig.root.child]
+            return p + r @ root
+        j = rig.joint(joint)
+        r, p = reference[j.parent]
+        return p + r @ np.asarray(joints[joint]["center_in_parent"], dtype=np.float64)
+
+    up = at(rig.world["up"][1]) - at(rig.world["up"][0])
+    left = at(rig.world["left"][1]) - at(rig.world["left"][0])
+    y = up / np.linalg.norm(up)
+    x = left - y * (y @ left)
+    if np.linalg.norm(x) < 1e-6:
+        raise InputError(f"rig [world]: 'up' and 'left' are parallel in the reference pose ({rig.source})")
+    x /= np.linalg.norm(x)
+    q = np.stack([x, y, np.cross(x, y)], axis=1)  # body axes in transmitter coordinates
+    return q.T
 
 
 def rig_to_dict(rig: Rig) -> dict:
@@ -95,6 +125,8 @@ def rig_to_dict(rig: Rig) -> dict:
         joints[j.name] = d
     out = {"name": rig.name, "root": rig.root.name, "root_at": list(rig.root_at),
            "room_sensors": list(rig.room_sensors), "segments": segs, "joints": joints, "gloves": rig.gloves}
+    if rig.world:
+        out["world"] = dict(rig.world)
     if rig.device:
         out["device"] = rig.device
     return out
@@ -142,8 +174,11 @@ def calibrate(
     warnings = [f"joint {name!r} moved only {j['rotation_range_deg']:.1f} deg RMS in the calibration take "
                 f"(uncertainty {j['uncertainty'] * 1000:.1f} mm along its weakest direction); move it through its "
                 "range for a reliable centre" for name, j in joints.items() if j["rotation_range_deg"] < LOW_RANGE_DEG]
-    alignments = {name: _alignment(arrays[name][0], arrays[name][2], reference_frames, name) for name in rig.segments}
     root = root_point(rig, joints)
+    reference = {name: _reference_pose(arrays[name][0], arrays[name][1], arrays[name][2], reference_frames, name)
+                 for name in rig.segments}
+    world = _world_rotation(rig, joints, root, reference)
+    alignments = {name: reference[name][0].T @ world.T for name in rig.segments}
     skeleton, bones = fit_skeleton(rig, joints, alignments, root)
     room = {}
     for s in rig.room_sensors:
@@ -167,6 +202,8 @@ def calibrate(
         "joints": joints,
         "bones": bones,
         "root": {"joint": rig.root.name, "segment": rig.root.child, "center_in_segment": root.tolist()},
+        "world": {"rotation": world.tolist(), "from": "body" if rig.world else "transmitter",
+                  **({k: list(v) for k, v in rig.world.items()} if rig.world else {})},
         "segments": {name: {"sensor": seg.sensor, "alignment": alignments[name].tolist()}
                      for name, seg in rig.segments.items()},
         "skeleton": {"names": list(skeleton.names), "parents": skeleton.parents.tolist(),

@@ -198,7 +198,7 @@ def solve_centre(
     sigma2 = max(float((w * e2).sum()) / dof, 1e-12)
     info = big / sigma2
     lam, vec = np.linalg.eigh(info)
-    lam = np.maximum(lam, 1e-300)
+    lam = np.maximum(lam, lam[-1] * 1e-16)  # exact (noise-free) data: a condition of 1e8 at most
     condition = float(np.sqrt(lam[-1] / lam[0]))
     data_sd = 1.0 / np.sqrt(lam)
     hinge = np.sqrt(lam[-1] / lam) > hinge_condition

@@ -4,6 +4,9 @@
     root = "pelvis"                      # the root joint (its child segment is the root segment)
     root_at = ["hip_l", "hip_r"]         # the root joint sits at the midpoint of these joint centres
     room_sensors = ["reference"]         # sensors fixed in the room, not on the body
+    [world]                              # the output world from the body in the reference pose:
+    up = ["pelvis", "neck"]              #   +Y from the first joint to the second,
+    left = ["hip_r", "hip_l"]            #   +X likewise (made square to +Y), +Z forward
     [segments]
     thigh_l = { sensor = "thigh_l", strap = 0.44, inward = "-z", along = "x" }   # or radius = 0.07
     [joints]
@@ -69,6 +72,7 @@ class Rig:
     gloves: dict[str, dict] = field(default_factory=dict)  # side -> {"wrist": joint name, ...}
     device: str | None = None
     source: str | None = None
+    world: dict[str, tuple[str, str]] | None = None  # {"up": (from, to), "left": (from, to)} joint names
 
     @property
     def root(self) -> Joint:
@@ -202,8 +206,17 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
     for s in room:
         if s in used:
             raise InputError(f"room sensor {s!r} is also on segment {used[s]!r}", source, "room_sensors")
+    world = None
+    if data.get("world") is not None:
+        w = data["world"]
+        world = {}
+        for key in ("up", "left"):
+            pair = w.get(key) if isinstance(w, dict) else None
+            if not isinstance(pair, list | tuple) or len(pair) != 2 or any(n not in names for n in pair):
+                raise InputError("must be two joint names [from, to]", source, f"world.{key}")
+            world[key] = (str(pair[0]), str(pair[1]))
     return Rig(str(data.get("name", Path(source).stem)), segments, ordered, root_at, room, gloves,
-               data.get("device"), source)
+               data.get("device"), source, world)
 
 
 def load_rig(path: str | os.PathLike) -> Rig:
