@@ -102,3 +102,37 @@ def test_capture_round_trip_and_errors():
     assert got["residual_joints"] == ["LeftKnee", "RightKnee"]
     with pytest.raises(TypeError, match="no field"):
         apply_impression(prim, weight=0.5)
+
+
+def test_importing_pipeline_is_what_registers_them():
+    """In a fresh interpreter USD alone does not know the plugin; `import pipeline` registers it, and
+    the schema registry (built on first use, so after the import) then knows both APIs."""
+    code = (
+        "from pxr import Plug\n"
+        "before = Plug.Registry().GetPluginWithName('impress') is not None\n"
+        "import pipeline\n"
+        "from pxr import Usd\n"
+        "after = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('ImpressionAPI') is not None\n"
+        "stage = Usd.Stage.CreateInMemory()\n"
+        "prim = stage.DefinePrim('/A', 'SkelAnimation')\n"
+        "print(before, after, prim.ApplyAPI('CaptureAPI'), prim.HasAPI('CaptureAPI'))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    assert out == ["False", "True", "True", "True"]
+
+
+def test_a_registry_built_before_the_import_is_named_in_the_error():
+    """USD builds its schema registry once; a stage opened before `import pipeline` cannot learn the
+    schemas later, and the helpers say so instead of failing obscurely."""
+    code = (
+        "from pxr import Usd\n"
+        "stage = Usd.Stage.CreateInMemory()\n"
+        "prim = stage.DefinePrim('/A', 'SkelAnimation')\n"
+        "from pipeline.usd.impression import apply_impression\n"
+        "try:\n"
+        "    apply_impression(prim, weights=[0.5])\n"
+        "except RuntimeError as exc:\n"
+        "    print(exc)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    assert "import pipeline before" in out

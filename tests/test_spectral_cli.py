@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from pxr import Usd, UsdSkel
+from pxr import Usd, UsdSkel, UsdValidation
 
 from pipeline.formats.bvh import read_bvh
 from pipeline.spectral import analyze, synthesize
@@ -42,6 +42,10 @@ def test_blend_writes_a_capture_layer_with_impression(run_cli, bvh_path, tmp_pat
     assert len(info["periodicity"]) == 2 and info["harmonics"] >= 10
     a, b = info["standard_range"]
     assert b - a > 90
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    errors = [e.GetMessage() for e in UsdValidation.ValidationContext(validators).Validate(stage)
+              if e.GetType() == UsdValidation.ValidationErrorType.Error]
+    assert errors == []
 
 
 def test_mix_with_usd_input_ranges_and_json(run_cli, bvh_path, tmp_path):

@@ -57,11 +57,21 @@ CAPTURE_FIELDS: dict[str, str] = {
 
 
 def _schema_types(api: str) -> dict[str, Any]:
-    """Attribute name -> Sdf.ValueTypeName as the registered schema declares it."""
+    """Attribute name -> Sdf.ValueTypeName as the registered schema declares it.
+
+    USD builds its schema registry once, on first use: `import pipeline` (which registers
+    schemas/plugInfo.json) must come before any stage is opened, or the registry never learns these."""
     from pxr import Usd
 
     prim_def = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition(api)
     if prim_def is None:
+        from pxr import Plug
+
+        if Plug.Registry().GetPluginWithName("impress") is not None:
+            raise RuntimeError(
+                f"USD schema {api} is registered but USD built its schema registry before that (a stage was "
+                "used before `import pipeline`): import pipeline before opening any USD stage"
+            )
         raise RuntimeError(f"USD schema {api} is not registered (schemas/plugInfo.json not found)")
     out = {}
     for name in prim_def.GetPropertyNames():
@@ -121,9 +131,9 @@ def _apply(prim: Any, api: str, fields: Mapping[str, str], values: Mapping[str, 
     unknown = sorted(set(values) - set(fields))
     if unknown:
         raise TypeError(f"{api} has no field {', '.join(unknown)} (known: {', '.join(fields)})")
+    types = _schema_types(api)  # first: it explains a registry that does not know the schema
     if not prim.ApplyAPI(api):
         raise RuntimeError(f"cannot apply {api} to {prim.GetPath()}")
-    types = _schema_types(api)
     for key, value in values.items():
         if value is None:
             continue
@@ -135,9 +145,9 @@ def _apply(prim: Any, api: str, fields: Mapping[str, str], values: Mapping[str, 
 
 
 def _read(prim: Any, api: str, fields: Mapping[str, str]) -> dict[str, Any]:
+    types = _schema_types(api)
     if not prim.HasAPI(api):
         raise InputError(f"prim {prim.GetPath()} has no {api} applied")
-    types = _schema_types(api)
     out = {}
     for key, name in fields.items():
         attr = prim.GetAttribute(name)
