@@ -216,3 +216,26 @@ def test_output_does_not_depend_on_how_the_transmitter_is_mounted(body):
     shift = b.root_translation - a.root_translation  # only the origin (the transmitter) differs
     assert np.max(np.ptp(shift, axis=0)) < 1e-6
     np.testing.assert_allclose(a.skeleton.offsets, b.skeleton.offsets, atol=1e-6)
+
+
+def test_emulated_devices_to_calibrate_to_ingest(body, tmp_path, run_cli):
+    """The whole chain with the real drivers: BIRDNET and CyberGlove emulators driven by the simulated
+    body, the journaled recorder, `impress calibrate` and `impress ingest` on the recorded folders."""
+    from pipeline.capture.session import emulated_capture
+
+    walk, rom, att = body["walk"], body["rom"], body["att"]
+    emulated_capture(rom[:2000], tmp_path / "calib", duration=20.0, protocol="birdnet", gloves=(),
+                     attachments=att, clock_scale=10.0)
+    emulated_capture(walk, tmp_path / "take", duration=3.0, protocol="birdnet", attachments=att, clock_scale=3.0)
+    rc, out, err = run_cli("calibrate", tmp_path / "calib", "-o", tmp_path / "cal.json")
+    assert rc == 0, err
+    cal = json.loads((tmp_path / "cal.json").read_text())
+    sk = rom.skeleton
+    for name, c in cal["joints"].items():
+        k = sk.index(name)
+        ap = att[_sensor_of(att, sk.names[sk.parents[k]])]
+        assert np.linalg.norm(np.array(c["center_in_parent"]) - ap.rotation.T @ (sk.offsets[k] - ap.offset)) < 0.01
+    rc, out, err = run_cli("ingest", tmp_path / "take", "--calibration", tmp_path / "cal.json", "-o",
+                           tmp_path / "take.usdc")
+    assert rc == 0, err
+    assert "37 joints" in out  # 15 body joints + 11 finger joints under each wrist
