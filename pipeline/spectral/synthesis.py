@@ -18,6 +18,11 @@ changes by at most half a frame over the loop); or exactly `frames` frames at th
 clip; seamless only when it happens to hold whole windows). A loop of a number of cycles that is not
 a multiple of the analysed count keeps only the whole harmonics (the mean cycle), since the
 cycle-to-cycle variation repeats only over the analysed window.
+
+Bins above the output's Nyquist frequency are kept: sampled at the output frames they fold back just
+as they did when the inputs were sampled, which is what lets weights 0 and 1 give the inputs' own
+frames back (to ~0.005 degrees). Only a blend much faster than an input folds some of that input's
+fast (> fps/4, small) content; `harmonics` truncates it when that matters.
 """
 
 from __future__ import annotations
