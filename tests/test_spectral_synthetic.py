@@ -249,3 +249,18 @@ def test_a_spinning_joint_is_refused():
     quats = Rotation.from_rotvec(rv.reshape(-1, 3)).as_quat().reshape(frames, J, 4)
     with pytest.raises(InputError, match="'j2' turns"):
         analyze(Motion.from_rotations(_skeleton(), FPS, np.zeros((frames, 3)), quats))
+
+
+def test_blend_remembers_analyses_by_content(spectra):
+    """blend() analyses a motion once however many weights it is blended at, and never serves the
+    analysis of one motion for another with different content."""
+    from pipeline.spectral import synthesis
+
+    synthesis._CACHE.clear()
+    blend(STD, [(CMP, 0.1)])
+    blend(STD, [(CMP, 0.9)])
+    assert len(synthesis._CACHE) == 2
+    slower = _motion(F1 * 0.9, P1, 220, 1.2)
+    res = blend(STD, [(slower, 1.0)])
+    assert len(synthesis._CACHE) == 3
+    assert res.info["comparison_frequencies"][0] == pytest.approx(F1 * 0.9, rel=2e-4)

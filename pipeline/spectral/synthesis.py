@@ -27,6 +27,8 @@ fast (> fps/4, small) content; `harmonics` truncates it when that matters.
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -353,16 +355,42 @@ def blend(
     **kw,
 ) -> BlendResult:
     """analyze() every motion (`cycles` cycles; the standard within frame_range, comparison i within
-    comparison_ranges[i]) and synthesize() them: `out_cycles` is synthesize's `cycles` (the output
+    comparison_ranges[i]; each analysis remembered by the motion's content, so that blending the same
+    motions at many weights analyses them once) and synthesize() them: `out_cycles` is synthesize's `cycles` (the output
     loop's), remaining keywords (fps, frames, harmonics, loop) go to synthesize() as they are."""
     ranges = list(comparison_ranges) if comparison_ranges is not None else [None] * len(comparisons)
     if len(ranges) != len(comparisons):
         raise ValueError("one comparison range per comparison")
     for m, _ in comparisons:
         check_skeleton(standard.skeleton, m.skeleton, _source(standard), _source(m))
-    std = analyze(standard, cycles=cycles, frame_range=frame_range)
-    specs = [(analyze(m, cycles=cycles, frame_range=rg), w) for (m, w), rg in zip(comparisons, ranges, strict=True)]
+    std = _analysis(standard, cycles, frame_range)
+    specs = [(_analysis(m, cycles, rg), w) for (m, w), rg in zip(comparisons, ranges, strict=True)]
     return synthesize(std, specs, cycles=out_cycles, **kw)
+
+
+_CACHE: OrderedDict[tuple, Spectrum] = OrderedDict()
+_CACHE_SIZE = 32
+
+
+def _analysis(motion: Motion, cycles: int, frame_range: tuple[int, int] | None) -> Spectrum:
+    """analyze(), remembered by the motion's content (a digest of its arrays, frame rate and skeleton),
+    so that blending the same motions at many weights analyses each of them once."""
+    h = hashlib.blake2b(digest_size=16)
+    for a in (motion.translations, motion.rotations, motion.skeleton.offsets, motion.skeleton.parents):
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr((motion.fps, motion.skeleton.names, str(motion.metadata.get("source", "")))).encode())
+    if motion.skeleton.limits is not None:
+        h.update(np.ascontiguousarray(motion.skeleton.limits).tobytes())
+    key = (h.digest(), int(cycles), None if frame_range is None else tuple(int(v) for v in frame_range))
+    spec = _CACHE.get(key)
+    if spec is None:
+        spec = analyze(motion, cycles=cycles, frame_range=frame_range)
+        _CACHE[key] = spec
+        if len(_CACHE) > _CACHE_SIZE:
+            _CACHE.popitem(last=False)
+    else:
+        _CACHE.move_to_end(key)
+    return spec
 
 
 def _source(motion: Motion) -> str:

@@ -9,6 +9,7 @@ Runs on one core (affinity pinned, BLAS threads 1) and reports medians of:
                     series evaluation per channel, scipy Rotation per joint), in this process;
 * analyze           pipeline.spectral.analyze of one walk (cycles, channels, spectra);
 * blend             analyze both + synthesize: a blend from scratch;
+* blend()           pipeline.spectral.blend on the same two motions again (analyses remembered);
 and where the time of synthesize goes (its steps timed one by one on the same inputs).
 """
 
@@ -33,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from pipeline.formats.bvh import read_bvh  # noqa: E402
 from pipeline.motion import Motion  # noqa: E402
 from pipeline.sample_data import bvh_file  # noqa: E402
-from pipeline.spectral import Spectrum, analyze, synthesize, time_shift  # noqa: E402
+from pipeline.spectral import Spectrum, analyze, blend, synthesize, time_shift  # noqa: E402
 
 
 def baseline_synthesize(std: Spectrum, cmp: Spectrum, w: float) -> Motion:
@@ -123,12 +124,15 @@ def main(argv: list[str] | None = None) -> int:
     t_an_std = median_ms(lambda: analyze(normal), max(r // 4, 10))
     t_an_cmp = median_ms(lambda: analyze(sad), max(r // 4, 10))
     t_full = median_ms(lambda: synthesize(analyze(normal), [(analyze(sad), 0.5)]), max(r // 4, 10))
+    t_blend = median_ms(lambda: blend(normal, [(sad, 0.5)]), r)
     print(f"{'synthesize':<22}{t_syn:8.3f} ms  {1e3 / t_syn:8.0f} blends/s")
     print(f"{'baseline (per channel)':<22}{t_base:8.3f} ms  {1e3 / t_base:8.0f} blends/s   "
           f"synthesize is {t_base / t_syn:.1f}x faster")
     print(f"{'analyze normal':<22}{t_an_std:8.3f} ms")
     print(f"{'analyze sad':<22}{t_an_cmp:8.3f} ms")
     print(f"{'blend from scratch':<22}{t_full:8.3f} ms  {1e3 / t_full:8.0f} blends/s (analyze x2 + synthesize)")
+    print(f"{'blend() same motions':<22}{t_blend:8.3f} ms  {1e3 / t_blend:8.0f} blends/s (analyses remembered by "
+          "content digest)")
 
     # Where synthesize's time goes: its steps, timed one by one on the same inputs.
     from pipeline.spectral import synthesis as sy
