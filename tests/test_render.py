@@ -248,3 +248,28 @@ def test_renderer_is_llvmpipe_or_a_gpu():
     finally:
         r.delete()
     assert info["renderer"]  # e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)' here, the GPU's name on a GPU
+
+
+def test_deleting_one_renderer_leaves_the_others_working(walk):
+    # pyrender's EGL delete terminates the display every context shares; ours must not
+    a = gl.offscreen_renderer(16, 16)
+    with Turntable(walk[::20], size=16, steps=1) as tt:  # makes and deletes its own renderer
+        tt.render(0)
+    with Turntable(walk[::20], size=16, steps=1, renderer=a) as tt:
+        color, _ = tt.render(0)
+    assert color.shape == (16, 16, 3)
+    a.delete()
+
+
+def test_turntables_sharing_a_renderer_draw_what_they_would_alone(walk):
+    # Two scenes in one renderer, alternating: pyrender drops and re-adds each scene's meshes from the
+    # context, and the figure's all-frames instance buffer must come back each time.
+    a, b = walk[:60], walk[60:120]
+    with Turntable(a, size=48, steps=3) as ta, Turntable(b, size=48, steps=3) as tb:
+        alone = [ta.render(k)[0] for k in range(3)]
+        mixed = []
+        for k in range(3):
+            tb.render(k)
+            mixed.append(ta.render(k)[0])
+    for x, y in zip(alone, mixed, strict=True):
+        assert (np.abs(x.astype(int) - y).max(axis=-1) > 2).mean() < 0.002

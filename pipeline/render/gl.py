@@ -12,6 +12,7 @@ raises GLContextError, one line saying what to install; the CLI prints it and ex
 from __future__ import annotations
 
 import os
+import threading
 
 import numpy as np
 
@@ -41,10 +42,54 @@ def offscreen_renderer(width: int, height: int):
     try:
         import pyrender
 
-        return pyrender.OffscreenRenderer(int(width), int(height))
+        renderer = pyrender.OffscreenRenderer(int(width), int(height))
     except Exception as exc:  # EGL/Mesa missing or broken: ImportError, ValueError, RuntimeError, GLError
         detail = " ".join(str(exc).split())[:160] or type(exc).__name__
         raise GLContextError(f"no GL context could be made on EGL ({detail}); {SETUP_HINT}") from None
+    _keep_display_alive(renderer._platform)
+    return renderer
+
+
+_shared = threading.local()
+
+
+def shared_renderer(width: int, height: int):
+    """This thread's renderer of width x height, made once and kept: a turntable after the first pays
+    no context creation and no shader compilation (pyrender caches its programs per renderer). An EGL
+    context is current in one thread at a time, hence one per thread. Free them with release_shared()."""
+    pool = getattr(_shared, "pool", None)
+    if pool is None:
+        pool = _shared.pool = {}
+    key = (int(width), int(height))
+    if key not in pool:
+        pool[key] = offscreen_renderer(*key)
+    return pool[key]
+
+
+def release_shared() -> None:
+    """Delete this thread's shared renderers (their GL contexts)."""
+    pool = getattr(_shared, "pool", None) or {}
+    while pool:
+        _, r = pool.popitem()
+        r.delete()
+
+
+def _keep_display_alive(platform) -> None:
+    """pyrender's EGLPlatform.delete_context calls eglTerminate on the EGL display, which every
+    context of the process shares: deleting one renderer would kill all the others (EGL_BAD_DISPLAY
+    on their next render). Make delete destroy only this renderer's own context."""
+
+    def delete_context() -> None:
+        from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+
+        if platform._egl_display is not None and platform._egl_context is not None:
+            eglMakeCurrent(platform._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+            eglDestroyContext(platform._egl_display, platform._egl_context)
+        platform._egl_context = None
+        platform._egl_display = None
+
+    if hasattr(platform, "_egl_display"):
+        platform.delete_context = delete_context
 
 
 def renderer_info(renderer) -> dict[str, str]:

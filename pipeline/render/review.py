@@ -136,7 +136,6 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     index.html, sheet.png, turntables/<variant>.gif, stills/<variant>.png, plots/<impression>.png.
     Turntables the library already rendered (renders/<variant>.gif) are reused; the others are
     rendered here at `size` with `steps` camera positions. Returns the path of index.html."""
-    from pipeline.render import gl
     from pipeline.render.plots import busiest_joints, plot_joint_angles
     from pipeline.render.sheet import contact_sheet
     from pipeline.render.turntable import Turntable, parse_size
@@ -154,31 +153,26 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
 
     for sub in ("turntables", "stills", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
-    renderer = None
-    try:
-        for v in lib.variants:
-            gif = out / "turntables" / f"{v.name}.gif"
-            still = out / "stills" / f"{v.name}.png"
-            rendered_gif = lib.dir / "renders" / f"{v.name}.gif"
-            rendered_still = lib.dir / "renders" / v.name / "frame_0000.png"
-            if rendered_gif.is_file():
-                _copy(rendered_gif, gif)
-            if rendered_still.is_file():
-                _copy(rendered_still, still)
-            if gif.is_file() and still.is_file() and rendered_gif.is_file():
-                continue
-            if renderer is None:
-                renderer = gl.offscreen_renderer(width, height)
-            meta = {"library": lib.name, "variant": v.name, "impressions": v.impressions, "weights": v.weights}
-            with Turntable(motions[v.name], size=(width, height), steps=steps, renderer=renderer) as tt:
-                frames = [tt.render(k)[0] for k in range(tt.steps)]
-                _write_still(still, frames[0], {**meta, **tt.step_meta(0)})
-            from pipeline.render.images import write_gif
+    from pipeline.render.images import write_gif
 
+    for v in lib.variants:
+        gif = out / "turntables" / f"{v.name}.gif"
+        still = out / "stills" / f"{v.name}.png"
+        rendered_gif = lib.dir / "renders" / f"{v.name}.gif"
+        rendered_still = lib.dir / "renders" / v.name / "frame_0000.png"
+        if rendered_gif.is_file():
+            _copy(rendered_gif, gif)
+        if rendered_still.is_file():
+            _copy(rendered_still, still)
+        if rendered_gif.is_file() and rendered_still.is_file():
+            continue
+        meta = {"library": lib.name, "variant": v.name, "impressions": v.impressions, "weights": v.weights}
+        with Turntable(motions[v.name], size=(width, height), steps=steps) as tt:  # the thread's shared renderer
+            frames = [tt.render(k)[0] for k in range(tt.steps)]
+            if not rendered_still.is_file():
+                _write_still(still, frames[0], {**meta, **tt.step_meta(0)})
+        if not rendered_gif.is_file():
             write_gif(gif, frames, gif_fps, meta=meta)
-    finally:
-        if renderer is not None:
-            renderer.delete()
 
     rows, cols, grid = sheet_grid(lib)
     cells = [[(out / "stills" / f"{v.name}.png", _cell_label(v)) if v is not None else None for v in row]

@@ -5,12 +5,14 @@ Cheap on purpose, so llvmpipe can turn it around at hundreds of pixels a side: e
 instance of a single unit cylinder and every joint one instance of a single unit sphere (a capsule is a
 cylinder capped by the spheres at its two joints), so the figure is two instanced draw calls whatever
 the skeleton. All instance transforms of all frames are computed up front in a few vectorised numpy
-passes (`FigureGeometry`); posing a frame uploads two small instance buffers (glBufferSubData), no
-Python loop over joints. Lights ride with the camera, as on a turntable stage.
+passes (`FigureGeometry`) and uploaded once; posing a frame points the two instanced draws at that
+frame's slice (`InstanceFrames`), no upload and no Python loop over joints. Lights ride with the
+camera, as on a turntable stage.
 """
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 
 import numpy as np
@@ -194,6 +196,8 @@ class SkeletonScene:
         self.bone_node = scene.add(self.bones, name="bones")
         self.joint_node = scene.add(self.joints, name="joints")
         self.figure_nodes = (self.bone_node, self.joint_node)
+        self._instances = (InstanceFrames(self.bones.primitives[0], geo.bones),
+                           InstanceFrames(self.joints.primitives[0], geo.joints))
 
         # The stage is sized to the whole motion's ground footprint plus a margin.
         lo = geo.root_xz.min(axis=0) - geo.reach - 1.0
@@ -249,12 +253,12 @@ class SkeletonScene:
 
     # ---- per image -----------------------------------------------------------------------------------
     def pose(self, frame: int) -> None:
-        """Pose the figure at motion frame `frame` (uploads its two instance buffers)."""
+        """Pose the figure at motion frame `frame` (the renderer's context must be current)."""
         frame = int(frame)
         if frame == self._frame:
             return
-        _set_instances(self.bones.primitives[0], self.geo.bones[frame])
-        _set_instances(self.joints.primitives[0], self.geo.joints[frame])
+        for inst in self._instances:
+            inst.show(frame)
         self._frame = frame
 
     def aim(self, camera_pose: np.ndarray) -> None:
@@ -309,15 +313,43 @@ def _smooth(xz: np.ndarray, half: int) -> np.ndarray:
     return np.stack([np.convolve(padded[:, i], k, mode="valid") for i in range(xz.shape[1])], axis=-1)
 
 
-def _set_instances(primitive, poses: np.ndarray) -> None:
-    """Replace an instanced primitive's transforms, and when it already lives in a GL context, rewrite
-    its instance buffer in place (pyrender 0.1.45 keeps it as the primitive's second buffer, column
-    major). The instance count never changes, so the buffer's size does not either."""
-    primitive.poses = poses
-    if primitive._in_context():
+class InstanceFrames:
+    """Every frame's instance transforms of one instanced primitive, uploaded to the GPU once; showing
+    frame f only moves the primitive's instance attribute pointers to that frame's slice.
+
+    Why not rewrite the instance buffer each frame (glBufferSubData)? On llvmpipe, writing a buffer
+    that the previous draw used flushes the pending scene: a full store and reload of the multisampled
+    framebuffer's tiles, about a quarter of a 512x512 frame. Moving attribute pointers is VAO state,
+    not a buffer write, and costs nothing measurable. Relies on pyrender 0.1.45's primitive layout
+    (its second buffer holds the instance matrices, column major, at attribute locations right after
+    the vertex attributes) and needs the primitive's context current.
+    """
+
+    def __init__(self, primitive, frames: np.ndarray) -> None:
+        self.primitive = primitive
+        self.frames = np.ascontiguousarray(frames, dtype=np.float32)  # [F,N,4,4]
+        self.count = self.frames.shape[1]
+        self.location = 1 + sum(a is not None for a in (primitive.normals, primitive.tangents,
+                                                       primitive.texcoord_0, primitive.texcoord_1,
+                                                       primitive.color_0))
+
+    def show(self, frame: int) -> None:
         from OpenGL import GL
 
-        data = np.ascontiguousarray(np.transpose(primitive.poses, (0, 2, 1)), dtype=np.float32)
-        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, primitive._buffers[1])
-        GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)
+        p = self.primitive
+        p.poses = self.frames[frame]  # bounds and instance count, for pyrender's own bookkeeping
+        if not p._in_context():
+            return  # not uploaded yet: pyrender uploads p.poses (this frame) on its first render
+        GL.glBindBuffer(GL.GL_ARRAY_BUFFER, p._buffers[1])
+        # pyrender (re)creates the buffer holding one frame whenever it (re)adds the primitive to a
+        # context (first render, or after rendering another scene): then it needs all frames again.
+        if int(GL.glGetBufferParameteriv(GL.GL_ARRAY_BUFFER, GL.GL_BUFFER_SIZE)) != self.frames.nbytes:
+            data = np.ascontiguousarray(np.transpose(self.frames, (0, 1, 3, 2)))
+            GL.glBufferData(GL.GL_ARRAY_BUFFER, data.nbytes, data, GL.GL_STATIC_DRAW)
+        GL.glBindVertexArray(p._vaid)
+        base = int(frame) * self.count * 64
+        for i in range(4):
+            GL.glVertexAttribPointer(self.location + i, 4, GL.GL_FLOAT, GL.GL_FALSE, 64,
+                                     ctypes.c_void_p(base + 16 * i))
+        GL.glBindVertexArray(0)
         GL.glBindBuffer(GL.GL_ARRAY_BUFFER, 0)

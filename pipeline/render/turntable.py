@@ -47,9 +47,9 @@ class Turntable:
 
     steps: camera positions around the figure; frame: hold this motion frame (overrides play);
     play: sample the motion along the orbit (else hold frame 0); start_deg: azimuth of step 0
-    (0 = looking from +z). Use as a context manager, or call close(), to free the GL context.
-    renderer: an OffscreenRenderer of the same size to share (gl.offscreen_renderer); it is then
-    left open on close, for the next turntable.
+    (0 = looking from +z). renderer: an OffscreenRenderer of the same size to draw with; by default
+    the thread's shared one of that size (gl.shared_renderer), made on first use and kept, so the
+    next turntable starts without a new GL context or shader compilation.
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
@@ -75,7 +75,6 @@ class Turntable:
         self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height)
         self.camera_poses = self.scene.orbit(self.frames, self.angles)
         self._renderer = renderer
-        self._owns_renderer = renderer is None
         if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
             raise ValueError("a shared renderer must have the turntable's size")
 
@@ -83,12 +82,11 @@ class Turntable:
     @property
     def renderer(self):
         if self._renderer is None:
-            self._renderer = gl.offscreen_renderer(self.width, self.height)
+            self._renderer = gl.shared_renderer(self.width, self.height)
         return self._renderer
 
     def close(self) -> None:
-        if self._renderer is not None and self._owns_renderer:
-            self._renderer.delete()
+        """Let go of the renderer (the thread's shared one, or the one given, stays alive for reuse)."""
         self._renderer = None
 
     def __enter__(self) -> Turntable:
