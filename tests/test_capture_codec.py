@@ -245,3 +245,28 @@ def test_fuzz_glove_decoder_never_crashes(data):
     batch, dec = cyberglove.decode_stream(data)
     assert batch.raw.shape == (len(batch.end), 18)
     assert np.all(batch.raw > 0)
+
+
+def test_birdnet_stream_decoder_fast_and_slow_paths_agree():
+    fmt = FORMATS["POSITION/QUATERNION"]
+    n, frames = 4, 30
+    pos, rot = _poses(n * frames, seed=4, reach=3.0)
+    rec = birdnet.encode_records(pose_to_fractions(fmt, pos, rot, 144 * INCH), fmt,
+                                 np.tile(np.arange(1, n + 1), frames)).reshape(frames, -1)
+    packets = [birdnet.Packet(k + 1, 0, k, birdnet.DATA_PACKET_MULTI, data=row.tobytes()).pack()
+               for k, row in enumerate(rec)]
+    bad = bytearray(packets[7])
+    bad[16 + 2 * (2 + 2 * fmt.words)] = 0  # third record's address: 0, so that packet keeps two
+    packets[7] = bytes(bad)
+    del packets[12]  # a lost packet: its sequence number is missing
+    data = b"\x00junk" + b"".join(packets[:20]) + birdnet.message(birdnet.RSP_STOP_DATA) + b"".join(packets[20:])
+    dec = birdnet.BirdnetDecoder(n)
+    cut = len(data) // 2
+    a, b = dec.feed(data[:cut]), dec.feed(data[cut:])
+    slot = np.concatenate([a.slot, b.slot])
+    expect = [s for s in range(n * frames) if s // n != 12 and s not in (7 * n + 2, 7 * n + 3)]
+    assert slot.tolist() == expect
+    words = np.concatenate([a.words, b.words])[:, : fmt.words]
+    got = fractions_to_pose(fmt, birdnet.words_to_fractions(words, fmt), 144 * INCH)
+    assert np.abs(got.position - pos[slot]).max() <= 144 * INCH / 32767
+    assert dec.dropped == n + 2 and dec.replies == [birdnet.RSP_STOP_DATA] and dec.garbage == 5

@@ -29,7 +29,7 @@ def stage(bvh_path):
     from pipeline.formats.bvh import read_bvh
 
     motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))
-    return stage_poses(motion, 100.0, 16, seed=1)
+    return stage_poses(motion, 100.0, 16, seed=1, transmitter="centre")
 
 
 def _random_poses(frames, sensors, reach=0.85, seed=0):

@@ -27,7 +27,7 @@ def stage16(bvh_path):
     from pipeline.formats.bvh import read_bvh
 
     motion = read_bvh(bvh_path("bandai/dataset-1_walk_happy_001.bvh"))
-    names, pos, rot, _ = stage_poses(motion, 100.0, 16, seed=2, gloves=())
+    names, pos, rot, _ = stage_poses(motion, 100.0, 16, seed=2, gloves=(), transmitter="centre")
     keep = np.all(np.abs(pos) < 140 * INCH, axis=(1, 2))
     return names, pos[keep], rot[keep]
 

@@ -213,8 +213,8 @@ class BirdnetDecoder:
         self._pending += data
         buf = self._pending
         pos, n = 0, len(buf)
-        ends, slots, codes, words, times = [], [], [], [], []
-        while n - pos >= HEADER.size:
+        pk_start, pk_len, pk_frame, pk_time, pk_end = [], [], [], [], []
+        while n - pos >= HEADER.size:  # headers one by one (cheap); records below, vectorised
             seq, ms, tt, kind, _x, proto, _e, _ee, nbytes = HEADER.unpack_from(buf, pos)
             if proto != PROTOCOL or kind not in TYPES or nbytes > MAX_DATA or ms > 999:
                 pos += 1
@@ -222,8 +222,8 @@ class BirdnetDecoder:
                 continue
             if n - pos < HEADER.size + nbytes:
                 break
-            body = bytes(buf[pos + HEADER.size : pos + HEADER.size + nbytes])
-            pos += HEADER.size + nbytes
+            start = pos + HEADER.size
+            pos = start + nbytes
             if kind != DATA_PACKET_MULTI:
                 self.replies.append(kind)
                 continue
@@ -236,16 +236,66 @@ class BirdnetDecoder:
                     continue
                 self._frame += step
                 self._last_seq = seq
-            got = self._records(body, self._frame, int.from_bytes(tt, "big") + ms / 1000.0,
-                                self._at + pos, ends, slots, codes, words, times)
-            self.dropped += self.sensors - got
+                self.dropped += (step - 1) * self.sensors  # whole packets lost
+            pk_start.append(start)
+            pk_len.append(nbytes)
+            pk_frame.append(self._frame)
+            pk_time.append(int.from_bytes(tt, "big") + ms / 1000.0)
+            pk_end.append(self._at + pos)
+        arr = np.frombuffer(bytes(buf[:pos]), dtype=np.uint8)
         del self._pending[:pos]
         self._at += pos
-        if not slots:
+        parts = self._vectorised(arr, pk_start, pk_len, pk_frame, pk_time, pk_end)
+        if not parts:
             return DataBatch(np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64),
                              np.zeros((0, 12), np.int16), np.zeros(0))
-        return DataBatch(np.asarray(ends, np.int64), np.asarray(slots, np.int64), np.asarray(codes, np.int64),
-                         np.stack(words), np.asarray(times))
+        order = np.argsort(np.concatenate([p[0] for p in parts]), kind="stable")
+        cols = [np.concatenate([p[i] for p in parts])[order] for i in range(1, 6)]
+        return DataBatch(cols[0], cols[1], cols[2], cols[3], cols[4])
+
+    def _vectorised(self, arr, pk_start, pk_len, pk_frame, pk_time, pk_end) -> list[tuple]:
+        """Packets of one size whose records all share the first record's format are decoded as one
+        [K, records, bytes] array; any other packet goes record by record. Returns parts of
+        (sort key, end, slot, format code, words, time, unused)."""
+        parts = []
+        if not pk_start:
+            return parts
+        starts, lens = np.asarray(pk_start), np.asarray(pk_len)
+        frames, tms, ends = np.asarray(pk_frame), np.asarray(pk_time), np.asarray(pk_end)
+        slow = np.ones(len(starts), bool)
+        for size in np.unique(lens):
+            idx = np.flatnonzero(lens == size)
+            fmt = parse_data_info(int(arr[starts[idx[0]] + 1])) if size >= 2 else None
+            if fmt is None or size % (2 + 2 * fmt.words):
+                continue
+            rl = 2 + 2 * fmt.words
+            k, r = len(idx), size // rl
+            block = arr[starts[idx][:, None] + np.arange(size)].reshape(k, r, rl)
+            addr = block[:, :, 0] & 0x7F
+            fine = np.all(block[:, :, 1] == data_info(fmt), axis=1) & np.all((addr >= 1) & (addr <= self.sensors), 1)
+            if not fine.any():
+                continue
+            good = idx[fine]
+            slow[good] = False
+            b = block[fine]
+            words = np.zeros((len(good), r, 12), np.int16)
+            words[:, :, : fmt.words] = b[:, :, 2:].copy().view(">i2").astype(np.int16)
+            key = (good[:, None] * 4096 + np.arange(r)).ravel()
+            slot = (frames[good][:, None] * self.sensors + addr[fine].astype(np.int64) - 1).ravel()
+            m = len(key)
+            parts.append((key, np.repeat(ends[good], r), slot, np.full(m, fmt.code), words.reshape(m, 12),
+                          np.repeat(tms[good], r), None))
+            self.records += m
+            self.dropped += int(np.sum(self.sensors - r))
+        for i in np.flatnonzero(slow):
+            e, sl, cd, wd, tm = [], [], [], [], []
+            body = arr[starts[i] : starts[i] + lens[i]].tobytes()
+            got = self._records(body, int(frames[i]), float(tms[i]), int(ends[i]), e, sl, cd, wd, tm)
+            self.dropped += self.sensors - got
+            if got:
+                parts.append((i * 4096 + np.arange(got), np.asarray(e, np.int64), np.asarray(sl, np.int64),
+                              np.asarray(cd, np.int64), np.stack(wd), np.asarray(tm), None))
+        return parts
 
     def _records(self, body: bytes, frame: int, t: float, end: int, ends, slots, codes, words, times) -> int:
         pos, got = 0, 0

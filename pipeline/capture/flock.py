@@ -134,7 +134,8 @@ class FlockDecoder:
     _last_start: int = -1  # absolute start of the last kept record
     _last_slot: int = -1
     _last_addr: int = 0
-    _last_len: int = 0  # length of the last piece scanned
+    _last_len: tuple[int, int] = (0, 0)  # lengths of the last two pieces scanned
+    _last_byte: int = 0  # first byte of the last piece scanned
 
     @property
     def length(self) -> int:
@@ -167,19 +168,28 @@ class FlockDecoder:
         if self.group:
             last = buf[np.minimum(starts + L - 1, buf.size - 1)]
             addr_ok = (last >= 1) & (last <= n)
-            # A lost or cleared phasing bit merges a record with the next: recover the first when both
-            # address bytes are where they belong and in sequence.
-            merged = ((lengths == 2 * L - 1) | (lengths == 2 * L)) & addr_ok
-            tail = buf[np.maximum(ends - 1, 0)]
-            merged &= (tail.astype(np.int64) == (last.astype(np.int64) % n) + 1)
+            # A lost or cleared phasing bit merges a record with the next one(s): recover the first when
+            # its address byte and the piece's last byte are valid addresses the right distance apart.
+            tail = buf[np.maximum(ends - 1, 0)].astype(np.int64)
+            follow = np.rint((lengths - L) / L).astype(np.int64)
+            merged = (lengths >= 2 * L - 1) & addr_ok & (tail >= 1) & (tail <= n)
+            merged &= (tail - last.astype(np.int64)) % n == follow % n
             good = (good & addr_ok) | merged
         # A garbage byte with bit 7 set right after a record's first byte splits it into a 1-byte piece and
         # a piece of the right length that starts with the garbage: a forged record. Keep no record that
-        # follows a 1-byte piece (at worst an intact record after a lone garbage byte is dropped too).
-        prev_len = np.concatenate([[self._last_len], lengths[:-1]])
-        good &= prev_len != 1
+        # follows a 1-byte piece, unless the two pieces before it make one record whose address byte got
+        # bit 7 set (L-1 bytes, then the address). At worst an intact record after a lone garbage byte
+        # is dropped too.
+        prev_len = np.concatenate([[self._last_len[1]], lengths[:-1]])
+        prev2_len = np.concatenate([self._last_len, lengths[:-2]])[: lengths.size]
+        exempt = prev2_len == L - 1
+        if self.group:  # ... and the lone byte, less bit 7, is the address of the bird before
+            lone = np.concatenate([[self._last_byte], buf[starts[:-1]]]).astype(np.int64) & 0x7F
+            exempt &= lone == (buf[np.minimum(starts + L - 1, buf.size - 1)].astype(np.int64) - 2) % n + 1
+        good &= (prev_len != 1) | exempt
         if lengths.size:
-            self._last_len = int(lengths[-1])
+            self._last_len = (self._last_len + tuple(int(x) for x in lengths[-2:]))[-2:]
+            self._last_byte = int(buf[starts[-1]])
         # discarded pieces, and the bytes of recovered merged pieces beyond their first record
         self.garbage += int(lengths[~good].sum()) + int((lengths[good] - L).sum())
         s = starts[good]

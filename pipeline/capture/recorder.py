@@ -88,9 +88,17 @@ class _Reader:
 
 
 def sensor_names(n: int, names: Sequence[str] | None) -> list[str]:
+    """Names in address order: given, "default-rig" (the default rig's sensors, simulate.BODY_SENSORS:
+    pelvis, torso, head, ..., reference), or sensor01, sensor02, ..."""
     if names is None:
         return [f"sensor{i + 1:02d}" for i in range(n)]
     names = [str(x) for x in names]
+    if names == ["default-rig"]:
+        from pipeline.capture.simulate import BODY_SENSORS
+
+        if n > len(BODY_SENSORS):
+            raise InputError(f"the default rig names {len(BODY_SENSORS)} sensors, --sensors is {n}")
+        return list(BODY_SENSORS)[:n]
     if len(names) != n or len(set(names)) != n:
         raise InputError(f"{len(names)} distinct sensor names given for {n} sensors")
     return names

@@ -125,18 +125,39 @@ def fractions_to_pose(fmt: RecordFormat, frac: np.ndarray, pos_scale_m: float) -
     return Decoded(position, rotation, raw, ok)
 
 
-def orthonormalize(m: np.ndarray, iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
-    """Nearest rotations to nearly orthogonal matrices [N,3,3] by Newton-Schulz polar iteration
-    (vectorised, far cheaper than a batched SVD); ok[N] is False where the input was no rotation."""
-    x = m
-    eye = np.eye(3)
+def orthonormalize(m: np.ndarray, iterations: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """Nearest rotations to nearly orthogonal matrices [N,3,3] by Newton-Schulz polar iteration,
+    X <- X (3I - X^T X) / 2, which converges quadratically from a quantised rotation (error 1e-4 ->
+    1e-8 -> 1e-16). Computed on [3,3,N] component planes, far cheaper than einsum or a batched SVD.
+    ok[N] is False where the input was no rotation (damaged beyond what framing can see)."""
+    n = len(m)
+    if n == 0:
+        return np.zeros((0, 3, 3)), np.zeros(0, bool)
+    x0 = np.ascontiguousarray(np.moveaxis(m, 0, -1))  # [3,3,N]: nine contiguous planes
+    x = x0
+    three_i = 3.0 * np.eye(3)
     for _ in range(iterations):
-        xtx = np.einsum("nji,njk->nik", x, x)
-        x = 0.5 * np.einsum("nij,njk->nik", x, 3.0 * eye - xtx)
-    err = np.abs(np.einsum("nji,njk->nik", x, x) - eye).max(axis=(1, 2)) if len(x) else np.zeros(0)
-    det = np.linalg.det(x) if len(x) else np.zeros(0)
-    ok = (err < 1e-6) & (det > 0) & (np.abs(m - x).max(axis=(1, 2), initial=0.0) < 0.05)
-    return x, ok
+        b = -_mul_planes(x.transpose(1, 0, 2), x)
+        for i in range(3):
+            b[i, i] += three_i[i, i]
+        x = 0.5 * _mul_planes(x, b)
+    xtx = _mul_planes(x.transpose(1, 0, 2), x)
+    for i in range(3):
+        xtx[i, i] -= 1.0
+    err = np.abs(xtx).max(axis=(0, 1))
+    det = (x[0, 0] * (x[1, 1] * x[2, 2] - x[1, 2] * x[2, 1]) - x[0, 1] * (x[1, 0] * x[2, 2] - x[1, 2] * x[2, 0])
+           + x[0, 2] * (x[1, 0] * x[2, 1] - x[1, 1] * x[2, 0]))
+    ok = (err < 1e-6) & (det > 0) & (np.abs(x0 - x).max(axis=(0, 1)) < 0.05)
+    return np.moveaxis(x, -1, 0), ok
+
+
+def _mul_planes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Batched 3x3 products on [3,3,N] planes: out[i,j] = sum_k a[i,k] b[k,j]."""
+    out = np.empty((3, 3, a.shape[2]))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = a[i, 0] * b[0, j] + a[i, 1] * b[1, j] + a[i, 2] * b[2, j]
+    return out
 
 
 def _zyx_matrices(zyx: np.ndarray) -> np.ndarray:

@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -58,19 +58,32 @@ def capture_from_args(a: argparse.Namespace) -> str:
 
 
 def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, noise: bool = True,
-                gloves: Sequence[str] = ("left", "right")):
-    """What the emulators are driven by: the default rig's sensors (simulate.BODY_SENSORS, strapped on
-    the paper's 15-joint rigid model of a Bandai skeleton, plus the room "reference" sensor) sampled
-    at the device rate, with the tracker noise; transmitter on the floor under the motion's centre.
+                gloves: Sequence[str] = ("left", "right"), attachments: Mapping | None = None,
+                transmitter: tuple[np.ndarray, np.ndarray] | str | None = None):
+    """What the emulators are driven by: the default rig's 16 sensors (simulate.BODY_SENSORS strapped on
+    the paper's 15-joint rigid model of a Bandai skeleton, the 16th the room "reference" sensor), sampled
+    at the device rate, with the tracker noise, and synthetic finger motion for the gloves.
+
+    motion: a Bandai BVH motion (folded with simulate.rigid_model) or a rigid-model motion already
+    (e.g. simulate.range_of_motion). attachments: from simulate.strap_sensors (default: strapped on this
+    motion's first frame; pass the same ones for a calibration take and the takes it calibrates).
+    transmitter: (position, rotation) in the world, None for the world origin (as simulate.py does),
+    or "centre" for the floor under the middle of the motion's path.
     Returns (names, position [F,S,3], rotation [F,S,3,3], {side: angles [F,18]})."""
     from pipeline.capture.simulate import rigid_model, simulate_body_take
 
     model = motion if "pelvis" in motion.skeleton.names else rigid_model(motion)
     model = model.resample(rate)
-    root = model.root_translation
-    centre = np.array([(root[:, 0].min() + root[:, 0].max()) / 2, 0.0, (root[:, 2].min() + root[:, 2].max()) / 2])
-    take = simulate_body_take(model, noise=noise, seed=seed, gloves={s: True for s in gloves},
-                              transmitter=(centre, np.eye(3)), room_position=tuple(centre + [0.0, 1.0, 1.0]))
+    room = {}
+    if isinstance(transmitter, str):
+        if transmitter != "centre":
+            raise ValueError(f"transmitter {transmitter!r}: (position, rotation), None or 'centre'")
+        root = model.root_translation
+        centre = np.array([(root[:, 0].min() + root[:, 0].max()) / 2, 0.0, (root[:, 2].min() + root[:, 2].max()) / 2])
+        transmitter = (centre, np.eye(3))
+        room = {"room_position": tuple(centre + [0.0, 1.0, 1.0])}
+    take = simulate_body_take(model, attachments, noise=noise, seed=seed, gloves={s: True for s in gloves},
+                              transmitter=transmitter, **room)
     if not 1 <= sensors <= len(take.sensors):
         raise ValueError(f"the default rig has {len(take.sensors)} sensors, asked for {sensors}")
     keep = slice(0, sensors)
@@ -81,14 +94,16 @@ def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, n
 def emulated_capture(motion: Motion, out_dir: str | Path, duration: float = 3.0, sensors: int = 16, *,
                      protocol: str = "birdnet", rate: float = 100.0, gloves: Sequence[str] = ("left", "right"),
                      seed: int = 0, noise: bool = True, faults: Faults | None = None, clock_scale: float = 1.0,
-                     progress: bool = False) -> Take:
+                     attachments: Mapping | None = None, transmitter=None, progress: bool = False) -> Take:
     """Start a body tracker emulator (BIRDNET on a loopback socket, or a Flock on a pty) and CyberGlove
     emulators on ptys, all driven by `motion` through the default rig, record `duration` seconds into
     `out_dir` with the real recorder (journal, decode, take folder) and stop them. Returns the take.
 
-    The Flock can only carry a body that stays within 144 inches of the transmitter; BIRDNET's
-    full scale is set to cover the motion."""
-    names, pos, rot, angles = stage_poses(motion, rate, sensors, seed, noise, gloves)
+    The motion loops if `duration` (device seconds) is longer than it. clock_scale > 1 runs the devices'
+    clocks that much faster (a take of `duration` device seconds in duration / clock_scale wall
+    seconds). See stage_poses for motion, attachments and transmitter. The Flock can only carry a body
+    that stays within 144 inches of the transmitter; BIRDNET's full scale is set to cover the motion."""
+    names, pos, rot, angles = stage_poses(motion, rate, sensors, seed, noise, gloves, attachments, transmitter)
     ems = []
     try:
         if protocol == "birdnet":

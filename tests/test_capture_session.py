@@ -1,0 +1,44 @@
+"""The emulated stage the demo uses: a calibration take and a performance recorded through the real
+recorder from emulators driven by a real Bandai motion, then solved by the solve stage."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pipeline.capture.session import emulated_capture
+from pipeline.capture.simulate import BODY_SENSORS, range_of_motion, rigid_model, simulate_body_take, strap_sensors
+from pipeline.formats.take import read_take
+
+
+@pytest.fixture(scope="module")
+def body(bvh_path):
+    from pipeline.formats.bvh import read_bvh
+
+    return rigid_model(read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh")).resample(100.0))
+
+
+def test_emulated_calibration_take_calibrates_like_the_simulation(tmp_path, body):
+    from pipeline.solve.calibration import calibrate
+
+    rom = range_of_motion(body.skeleton, 15.0, 100.0, seed=1, rest=body, at=(0.0, 0.95, 1.0),
+                          amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
+                                         "knee_r": (70, 3, 3)})
+    att = strap_sensors(body)
+    take = emulated_capture(rom, tmp_path / "calib", duration=14.5, clock_scale=10.0, attachments=att, gloves=(),
+                            protocol="flock", seed=4)
+    assert take.sensors == list(BODY_SENSORS) and take.valid.all() and take.num_frames >= 1400
+    got = calibrate(tmp_path / "calib")
+    direct = calibrate(simulate_body_take(rom, att, seed=4))
+    for name, joint in direct["joints"].items():
+        assert got["joints"][name]["rms_residual"] == pytest.approx(joint["rms_residual"], abs=2e-4), name
+        np.testing.assert_allclose(got["joints"][name]["center_in_parent"], joint["center_in_parent"], atol=2e-3)
+
+
+def test_emulated_performance_with_gloves(tmp_path, body):
+    take = emulated_capture(body, tmp_path / "take", duration=1.0, clock_scale=2.0)
+    again = read_take(tmp_path / "take")
+    assert again.sensors == list(BODY_SENSORS) and again.valid.all() and again.num_frames >= 90
+    assert set(again.gloves) == {"left", "right"} and len(again.gloves["left"].time) >= 90
+    assert again.info["devices"]["body"]["protocol"] == "birdnet"
+    assert take.num_frames == again.num_frames
