@@ -168,3 +168,17 @@ def test_clip_defaults_to_the_selected_frames_and_any_frame_rate(walks, spectra)
     assert _angle_rms(fast.rotations[::2], walks["normal"][a:b].rotations) < 0.05
     mid = walks["normal"].sample((np.arange(a, b - 1) + 0.5) / 30.0)
     assert _angle_rms(fast.rotations[1::2], mid.rotations) < 0.5
+
+
+def test_spectrum_evaluates_to_its_selected_frames(walks, spectra):
+    """The spectrum plus its drift is the selected range itself: each rotation channel at the phases
+    of the range's own frames equals the rotation vector of the frame relative to the joint's mean."""
+    from pipeline.spectral.channels import rotation_channels
+
+    sp = spectra["sad"]
+    a, b = sp.frame_range
+    phase = (np.arange(a, b) - sp.selection.start) / sp.selection.period
+    got = sp.evaluate(phase)[:, : 3 * sp.num_joints].reshape(b - a, -1, 3)
+    want = rotation_channels(walks["sad"].rotations[a:b], sp.mean_rotations)
+    others = [i for i in range(sp.num_joints) if i != sp.root]  # the root's mean is in its canonical heading
+    assert np.degrees(np.abs(got[:, others] - want[:, others]).max()) < 0.2

@@ -75,6 +75,8 @@ class Spectrum:
     trend: [C] per-cycle drift of each channel over the range (taken out before the FFT; the root's
         canonical x, z entries are its stride).
     selection: the CycleSelection (start frame, period, cycles, score, periodicity).
+    samples_per_cycle: M, the phase grid's samples per cycle (even, >= 64 and >= twice the frames per
+        cycle); name, source, metadata: the impression name, the file and the motion's metadata.
     """
 
     skeleton: Skeleton
@@ -116,10 +118,13 @@ class Spectrum:
         return (self.coeffs.shape[1] - 1) // self.cycles
 
     def evaluate(self, phase: np.ndarray) -> np.ndarray:
-        """[L] phases (cycles from the range start) -> [L,C] channel values (for inspection and tests)."""
+        """[L] phases (cycles from the range start, 0 <= phase < N) -> [L,C] channel values: the series
+        plus the drift, i.e. the channels of the selected range itself (for inspection and plots; the
+        root's x, z in its canonical frame, relative to its start)."""
+        phase = np.asarray(phase, dtype=np.float64)
         k = np.arange(self.coeffs.shape[1])
-        e = np.exp(2j * np.pi * np.outer(np.asarray(phase, dtype=np.float64), k) / self.cycles)
-        return (e @ self.coeffs.T).real
+        e = np.exp(2j * np.pi * np.outer(phase, k) / self.cycles)
+        return (e @ self.coeffs.T).real + np.outer(phase, self.trend)
 
 
 def _name_of(motion: Motion, source: str) -> str:
