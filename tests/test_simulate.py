@@ -11,6 +11,7 @@ from pipeline.capture.simulate import (
     BODY_SENSORS,
     Attachment,
     add_tracker_noise,
+    neutral_pose,
     rigid_model,
     sensor_poses,
     simulate_body_take,
@@ -96,3 +97,20 @@ def test_noise_free_take_is_exact(walk):
     pos, rot = sensor_poses(walk, att)
     np.testing.assert_array_equal(take.position, pos)
     np.testing.assert_array_equal(take.rotation, rot)
+
+
+def test_neutral_pose_stands_with_limbs_hanging(walk):
+    pose = neutral_pose(walk)
+    pos = pose.world_positions()[0]
+    sk = pose.skeleton
+
+    def direction(a, b):
+        v = pos[sk.index(b)] - pos[sk.index(a)]
+        return v / np.linalg.norm(v)
+
+    for a, b in (("hip_l", "knee_l"), ("knee_r", "ankle_r"), ("shoulder_l", "elbow_l"), ("elbow_r", "wrist_r")):
+        np.testing.assert_allclose(direction(a, b), [0, -1, 0], atol=1e-9)
+    np.testing.assert_allclose(direction("backbone", "neck"), [0, 1, 0], atol=1e-9)
+    # bone lengths are the model's
+    np.testing.assert_allclose(np.linalg.norm(pos[sk.index("knee_l")] - pos[sk.index("hip_l")]),
+                               np.linalg.norm(sk.offsets[sk.index("knee_l")]))

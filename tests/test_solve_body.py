@@ -12,6 +12,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.capture.simulate import (
     BODY_SENSORS,
+    neutral_pose,
     range_of_motion,
     rigid_model,
     simulate_body_take,
@@ -30,7 +31,7 @@ ROM_AMPLITUDE = {"elbow_l": (70, 40, 3), "elbow_r": (70, 0, 0), "knee_l": (70, 3
 @pytest.fixture(scope="module")
 def body(bvh_path, tmp_path_factory):
     walk = rigid_model(read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh")).resample(100.0))
-    rom = range_of_motion(walk.skeleton, 40.0, 100.0, seed=1, rest=walk, amplitude_deg=ROM_AMPLITUDE,
+    rom = range_of_motion(walk.skeleton, 40.0, 100.0, seed=1, rest=neutral_pose(walk), amplitude_deg=ROM_AMPLITUDE,
                           at=(0.0, 0.95, 1.0))
     att = strap_sensors(walk)
     root = tmp_path_factory.mktemp("body")
@@ -117,6 +118,11 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
         diff = (est[:, : len(j.dof)] - true + 180) % 360 - 180
         rms = np.sqrt((diff**2).mean(axis=0))
         assert np.all(rms < 2.0), (j.name, rms)
+    # Angles are anatomical (relative to the standing reference pose): a walk flexes the knee 50-80
+    # degrees (+X), stays within the rig's limits, and the gap in forearm_r was filled, not dropped.
+    knee = Rotation.from_quat(motion.rotations[:, motion.skeleton.index("knee_l")]).as_euler("XZY", degrees=True)
+    assert 50 < knee[:, 0].max() < 80 and knee[:, 0].min() > -5
+    assert motion.metadata["limit_violations"] == {}
     # The root follows the pelvis: the midpoint of the true hip joints, within 1 cm.
     pos = walk.world_positions()
     mid = (pos[:, walk.skeleton.index("hip_l")] + pos[:, walk.skeleton.index("hip_r")]) / 2
@@ -137,7 +143,7 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
 
 def test_degenerate_calibrations_name_the_joint(body, tmp_path):
     walk, att = body["walk"], body["att"]
-    still = range_of_motion(walk.skeleton, 8.0, 100.0, seed=4, rest=walk, at=(0.0, 0.95, 1.0),
+    still = range_of_motion(walk.skeleton, 8.0, 100.0, seed=4, rest=neutral_pose(walk), at=(0.0, 0.95, 1.0),
                             amplitude_deg={"elbow_l": (0, 0, 0)})
     with pytest.raises(InputError, match="joint 'elbow_l' never moves"):
         calibrate(simulate_body_take(still, att, seed=5))

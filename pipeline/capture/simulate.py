@@ -276,6 +276,59 @@ def rigid_model(motion: Motion, model: Mapping[str, tuple[str | None, str, str]]
     return Motion.from_rotations(skeleton, motion.fps, pos[:, 0], quats, metadata=meta)
 
 
+# The reference pose of the 15-joint model: joint -> (the joint its bone points to, world direction).
+# Segments not listed (head, hands, feet) keep their pose relative to their parent from the source.
+NEUTRAL_15: dict[str, tuple[str, tuple[float, float, float]]] = {
+    "pelvis": ("backbone", (0.0, 1.0, 0.0)),
+    "backbone": ("neck", (0.0, 1.0, 0.0)),
+    "shoulder_l": ("elbow_l", (0.0, -1.0, 0.0)),
+    "elbow_l": ("wrist_l", (0.0, -1.0, 0.0)),
+    "shoulder_r": ("elbow_r", (0.0, -1.0, 0.0)),
+    "elbow_r": ("wrist_r", (0.0, -1.0, 0.0)),
+    "hip_l": ("knee_l", (0.0, -1.0, 0.0)),
+    "knee_l": ("ankle_l", (0.0, -1.0, 0.0)),
+    "hip_r": ("knee_r", (0.0, -1.0, 0.0)),
+    "knee_r": ("ankle_r", (0.0, -1.0, 0.0)),
+}
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation [3,3] taking unit vector a onto unit vector b."""
+    v, c = np.cross(a, b), float(a @ b)
+    if np.linalg.norm(v) < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        return Rotation.from_rotvec(np.pi * axis / np.linalg.norm(axis)).as_matrix()
+    return Rotation.from_rotvec(v / np.linalg.norm(v) * np.arctan2(np.linalg.norm(v), c)).as_matrix()
+
+
+def neutral_pose(model: Motion, targets: Mapping[str, tuple[str, tuple[float, float, float]]] = NEUTRAL_15,
+                 frame: int = 0) -> Motion:
+    """A one-frame Motion of `model` standing in the reference pose a calibration take starts in: spine
+    up, arms and legs hanging straight down, each segment turned from its pose at `frame` by the
+    smallest rotation that points its bone that way (so twist and heading are the performer's own)."""
+    sk = model.skeleton
+    rot_w = model.world_transforms()[0][frame]
+    local0 = Rotation.from_quat(model.rotations[frame]).as_matrix()
+    new_w = np.empty_like(rot_w)
+    for j, p in enumerate(sk.parents):
+        name = sk.names[j]
+        current = rot_w[j] if p < 0 else new_w[p] @ local0[j]
+        if name in targets:
+            child, direction = targets[name]
+            bone = current @ sk.offsets[sk.index(child)]
+            target = np.asarray(direction, dtype=np.float64)
+            current = _turn(bone / np.linalg.norm(bone), target / np.linalg.norm(target)) @ current
+        new_w[j] = current
+    local = np.empty_like(new_w)
+    for j, p in enumerate(sk.parents):
+        local[j] = new_w[j] if p < 0 else new_w[p].T @ new_w[j]
+    quats = Rotation.from_matrix(local).as_quat()[None]
+    return Motion.from_rotations(sk, model.fps, model.translations[frame:frame + 1, 0], quats,
+                                 metadata={**model.metadata, "pose": "neutral"})
+
+
 def range_of_motion(skeleton: Skeleton, seconds: float, fps: float = 100.0, *, seed: int = 0,
                     amplitude_deg: float | Mapping[str, tuple[float, float, float]] = 40.0,
                     period: float = 2.0, rest: Motion | None = None, hold: float = 1.0,
@@ -458,7 +511,7 @@ def write_demo_takes(
     """A calibration take and a main take of the person in `bvh`, as take folders under `folder`
     (`calib/` and `take/`): the BVH folded into the rigid 15-joint model (BANDAI_15, so a Bandai file),
     the default rig's 16 sensors strapped on, a range-of-motion calibration take (starting still in the
-    BVH's first pose, near the transmitter) and the BVH's own motion as the main take, with
+    neutral reference pose, near the transmitter) and the BVH's own motion as the main take, with
     MotionStar-like noise and (optionally) two synthetic CyberGlove streams. Returns both folders.
     Then: `impress calibrate calib -o cal.json` and `impress ingest take --calibration cal.json -o out.usdc`."""
     from pipeline.formats.bvh import read_bvh
@@ -466,7 +519,8 @@ def write_demo_takes(
 
     folder = Path(folder)
     body = rigid_model(read_bvh(bvh).resample(fps))
-    rom = range_of_motion(body.skeleton, calibration_seconds, fps, seed=seed + 1, rest=body, at=(0.0, 0.95, 1.0),
+    rom = range_of_motion(body.skeleton, calibration_seconds, fps, seed=seed + 1, rest=neutral_pose(body),
+                          at=(0.0, 0.95, 1.0),
                           amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
                                          "knee_r": (70, 3, 3)})
     att = strap_sensors(body)

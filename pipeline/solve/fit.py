@@ -71,8 +71,5 @@ def fit_skeleton(rig: Rig, centres: Mapping[str, Mapping], alignments: Mapping[s
         if j.limits is not None:
             for a, (lo, hi) in zip(j.dof, j.limits, strict=True):
                 limits[k, AXES[a.lower()]] = (lo, hi)
-            for a in "XYZ":
-                if a not in j.dof:
-                    limits[k, AXES[a.lower()]] = (0.0, 0.0)
     skeleton = Skeleton(names, np.array(parents), np.array(offsets), tuple(channels), limits)
     return skeleton, bones

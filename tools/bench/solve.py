@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 from pipeline import sample_data  # noqa: E402
 from pipeline.capture.simulate import (  # noqa: E402
     multilink,
+    neutral_pose,
     range_of_motion,
     rigid_model,
     simulate_body_take,
@@ -94,7 +95,8 @@ def main() -> int:
     args = ap.parse_args()
 
     walk = rigid_model(read_bvh(sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh")).resample(100.0))
-    rom = range_of_motion(walk.skeleton, args.minutes * 60.0, 100.0, seed=1, rest=walk, at=(0.0, 0.95, 1.0),
+    rom = range_of_motion(walk.skeleton, args.minutes * 60.0, 100.0, seed=1, rest=neutral_pose(walk),
+                          at=(0.0, 0.95, 1.0),
                           amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
                                          "knee_r": (70, 3, 3)})
     take = simulate_body_take(rom, strap_sensors(walk), seed=2)
