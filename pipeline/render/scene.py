@@ -317,12 +317,11 @@ class InstanceFrames:
     """Every frame's instance transforms of one instanced primitive, uploaded to the GPU once; showing
     frame f only moves the primitive's instance attribute pointers to that frame's slice.
 
-    Why not rewrite the instance buffer each frame (glBufferSubData)? On llvmpipe, writing a buffer
-    that the previous draw used flushes the pending scene: a full store and reload of the multisampled
-    framebuffer's tiles, about a quarter of a 512x512 frame. Moving attribute pointers is VAO state,
-    not a buffer write, and costs nothing measurable. Relies on pyrender 0.1.45's primitive layout
-    (its second buffer holds the instance matrices, column major, at attribute locations right after
-    the vertex attributes) and needs the primitive's context current.
+    Measured on llvmpipe it is as fast as rewriting the instance buffer every frame (glBufferSubData);
+    on a GPU it spares the per-frame upload and its synchronisation. (Commit 9f5ac0e blamed buffer
+    writes for a slowdown; the cause was the figure being in view, not the upload.) Relies on pyrender
+    0.1.45's primitive layout (its second buffer holds the instance matrices, column major, at the
+    attribute locations right after the vertex attributes) and needs the primitive's context current.
     """
 
     def __init__(self, primitive, frames: np.ndarray) -> None:
