@@ -138,6 +138,8 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
     anim = next(p for p in stage.Traverse() if p.GetTypeName() == "SkelAnimation")
     capture = impression.read_capture(anim)
     assert capture["sensor_count"] == 16 and "MotionStar" in capture["device"]
+    facts = dict(stage.GetPrimAtPath("/walk").GetCustomDataByKey("impress"))
+    assert facts["gap_ranges"] == "forearm_r:200-212" and facts["filled_samples"] == 12
     assert len(capture["residuals"]) == 14 and max(capture["residuals"]) < 0.02
 
 

@@ -39,7 +39,8 @@ def take_to_motion(take: Take | str | os.PathLike, calibration: Mapping | str | 
     """The main take as a Motion of the calibration's fitted skeleton (metres, in the calibration's world:
     Y up and facing +Z in the reference pose, origin at the transmitter). Metadata: device, sensor_count,
     residuals (joint -> calibration RMS residual, m), take,
-    calibration, gaps (sensor -> filled frame ranges), limit_violations (joint -> frames)."""
+    calibration, gaps (sensor -> filled frame ranges [first, end)), filled_samples and gap_ranges (the same
+    as plain values, kept in the USD layer), limit_violations (joint -> frames outside the rig's limits)."""
     from pipeline.solve.angles import solve_angles
     from pipeline.solve.gloves import add_gloves
 
@@ -69,4 +70,8 @@ def take_to_motion(take: Take | str | os.PathLike, calibration: Mapping | str | 
         "rig": rig.name,
         **facts,
     }
+    # Plain-value summaries of the filled gaps, which the capture layer keeps in its customData.
+    gaps = facts.get("gaps", {})
+    meta["filled_samples"] = int(sum(b - a for ranges in gaps.values() for a, b in ranges))
+    meta["gap_ranges"] = "; ".join(f"{s}:{a}-{b}" for s, ranges in gaps.items() for a, b in ranges)
     return motion.with_arrays(motion.translations, motion.rotations, metadata=meta)
