@@ -154,6 +154,11 @@ def test_degenerate_calibrations_name_the_joint(body, tmp_path):
         calibrate(simulate_body_take(rom, att, seed=6, dropout={"hand_r": (0, 800)}))
     with pytest.raises(InputError, match=r"joint '\w+': only 4 frames"):
         calibrate(simulate_body_take(rom[:4], att, seed=7))
+    with pytest.raises(InputError, match=r"joint 'ankle_l': sensor 'foot_l' \(segment 'foot_l'\).*dropped out"):
+        take_to_motion(simulate_body_take(walk[:50], att, seed=8, dropout={"foot_l": (0, 50)}), body["cal"])
+    moving = calibrate(simulate_body_take(body["rom"][150:1500], att, seed=9))  # starts mid-swing
+    assert any("reference frames" in w for w in moving["warnings"])
+    assert not any("reference frames" in w for w in body["cal"]["warnings"])
 
 
 def test_rig_errors_name_the_key(tmp_path, run_cli):

@@ -87,7 +87,9 @@ def solve_angles(
         rot, pos = take.rotation[:, k], take.position[:, k]
         valid = take.valid[:, k] & np.isfinite(pos).all(-1) & np.isfinite(rot).all((-1, -2))
         if not valid.any():
-            raise InputError(f"segment {name!r}: sensor {s['sensor']!r} has no valid samples in the take", source)
+            moved = [j[0] for j in joints if j[2] == name]
+            raise InputError(f"joint {moved[0] if moved else '?'!r}: sensor {s['sensor']!r} (segment {name!r}) has "
+                             "no valid samples in the take (it dropped out)", source)
         if not valid.all():
             gaps[s["sensor"]] = gap_ranges(valid)
             rot, pos = fill_gaps(np.where(valid[:, None, None], rot, np.eye(3)), np.where(valid[:, None], pos, 0.0),

@@ -37,6 +37,7 @@ from pipeline.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
 
 FORMAT = "impress-calibration/1"
 LOW_RANGE_DEG = 10.0  # a joint that moved less than this (RMS) gets a warning in CAL.json
+STILL_DEG = 3.0  # a segment that turned more than this during the reference frames gets a warning
 
 
 def _as_take(take: Take | str | os.PathLike) -> tuple[Take, str | None]:
@@ -80,6 +81,13 @@ def _reference_pose(rot: np.ndarray, pos: np.ndarray, valid: np.ndarray, frames:
     if idx.size == 0:
         raise InputError(f"segment {name!r}: its sensor has no valid sample to define the reference pose")
     return Rotation.from_matrix(rot[idx]).mean().as_matrix(), pos[idx].mean(axis=0)
+
+
+def _reference_motion_deg(rot: np.ndarray, valid: np.ndarray, frames: int, mean: np.ndarray) -> float:
+    """The largest angle (deg) between the sensor's rotation and its mean over the reference frames."""
+    idx = np.flatnonzero(valid)[:frames]
+    cos = (np.einsum("ab,nab->n", mean, rot[idx]) - 1.0) / 2.0
+    return float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)).max()))
 
 
 def _world_rotation(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
@@ -177,6 +185,11 @@ def calibrate(
     root = root_point(rig, joints)
     reference = {name: _reference_pose(arrays[name][0], arrays[name][1], arrays[name][2], reference_frames, name)
                  for name in rig.segments}
+    for name in rig.segments:
+        turn = _reference_motion_deg(arrays[name][0], arrays[name][2], reference_frames, reference[name][0])
+        if turn > STILL_DEG:
+            warnings.append(f"segment {name!r} turned {turn:.1f} deg during the {reference_frames} reference frames; "
+                            "the calibration take should start standing still in the reference pose")
     world = _world_rotation(rig, joints, root, reference)
     alignments = {name: reference[name][0].T @ world.T for name in rig.segments}
     skeleton, bones = fit_skeleton(rig, joints, alignments, root)
