@@ -87,20 +87,23 @@ def test_root_moving_at_known_speed():
     assert math.isnan(feats["stride_length_m"]) and math.isnan(feats["cadence_steps_per_min"])
 
 
-@pytest.mark.parametrize("phase", [0.0, 1.3])
-def test_translating_effector_jerk_and_speed(phase):
+@pytest.mark.parametrize("phase, b", [(0.0, 0.12), (1.3, 0.31)])
+def test_translating_effector_jerk_and_speed(phase, b):
     """Hand_R translated by B sin(2 pi f t): speed 4fB mean, 2 pi f B peak, RMS jerk B (2 pi f)^3 / sqrt 2."""
-    b = 0.12
     t = _t()
-    offsets = [[0, 1.0, 0], [0.3, 0.4, 0]]
-    trans = np.broadcast_to(np.array(offsets, float), (len(t), 2, 3)).copy()
+    offsets = [[0, 1.0, 0], [0.3, 0.4, 0], [0, 0.2, 0]]
+    trans = np.broadcast_to(np.array(offsets, float), (len(t), 3, 3)).copy()
     trans[:, 1, 0] += b * np.sin(2 * np.pi * F_HZ * t + phase)
-    m = _motion(("Hips", "Hand_R"), [-1, 0], offsets, np.zeros((len(t), 2, 3)), trans)
+    rv = np.zeros((len(t), 3, 3))
+    rv[:, 2, 0] = np.radians(10) * np.sin(2 * np.pi * F_HZ * t)  # a spine that sways: the rotations' period
+    m = _motion(("Hips", "Hand_R", "Spine"), [-1, 0, 0], offsets, rv, trans)
     feats = features_of(m)
     w = 2 * np.pi * F_HZ
     assert close(feats["speed_mps:Hand_R"], 4 * F_HZ * b)
     assert close(feats["speed_peak_mps:Hand_R"], w * b)
     assert close(feats["jerk_rms_mps3:Hand_R"], b * w**3 / np.sqrt(2))
+    # dimensionless jerk of any sinusoid: (B w^3 / sqrt 2) T^3 / (4 B) = (2 pi)^3 / (4 sqrt 2)
+    assert close(feats["jerk_dimless:Hand_R"], (2 * np.pi) ** 3 / (4 * np.sqrt(2)))
 
 
 def test_missing_effectors_are_nan_not_zero():

@@ -19,7 +19,9 @@ found, no hands in the skeleton, not a walk). Names carry their units, `feature`
   cycle later: about 1 for a symmetric gait);
 * per end effector (canonical labels Hand_L, Hand_R, Foot_L, Foot_R, Head): speed_mps, speed_peak_mps
   (world), body_path_m_per_cycle (path length relative to the pelvis in the heading frame, per cycle),
-  jerk_rms_mps3 (world, after a 6 Hz zero-phase low-pass, the usual cut-off for human movement);
+  jerk_rms_mps3 (world, after a 6 Hz zero-phase low-pass, the usual cut-off for human movement) and
+  jerk_dimless (RMS jerk x period^3 / world path per cycle, after Hogan and Sternad 2009: the same for
+  a movement of any size or tempo, so it compares smoothness alone);
 * per joint (the skeleton's own names): rom_deg (peak-to-peak angle: the largest angle between two
   poses of the joint's local rotation), ang_speed_dps and ang_speed_peak_dps (local angular speed).
 
@@ -75,6 +77,7 @@ EFFECTOR_FEATURES: dict[str, str] = {
     "speed_peak_mps": "peak world speed, m/s",
     "body_path_m_per_cycle": "path length relative to the pelvis (heading frame) per cycle, m",
     "jerk_rms_mps3": "RMS world jerk after a 6 Hz low-pass, m/s^3",
+    "jerk_dimless": "RMS jerk x period^3 / world path per cycle: smoothness free of size and tempo",
 }
 JOINT_FEATURES: dict[str, str] = {
     "rom_deg": "range of motion: largest angle between two poses of the local rotation, degrees",
@@ -170,6 +173,9 @@ def features_of(motion: Motion, fundamental_hz: float | None = None) -> dict[str
                 float(body_mean[e] / cyc_hz) if math.isfinite(cyc_hz) else math.nan
             )
             eff_cols[f"jerk_rms_mps3:{lab}"] = float(jerk[e])
+            if math.isfinite(cyc_hz) and mean_speed[e] > 1e-9:
+                # (m/s^3) * T^3 / (m per cycle): 43.9 for any sinusoid, higher for jerkier shapes
+                eff_cols[f"jerk_dimless:{lab}"] = float(jerk[e] / cyc_hz**3 / (mean_speed[e] / cyc_hz))
 
     # ---- joints ---------------------------------------------------------------------------------------------
     rom = np.degrees(_rom(q))
