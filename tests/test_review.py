@@ -332,3 +332,22 @@ def load_in_chromium(url: str) -> tuple[list[dict], list[tuple]]:
         return images, errors
     finally:
         browser.close()
+
+
+def test_joint_angle_plot_over_one_cycle(tmp_path, bvh_path):
+    from pipeline.render.plots import busiest_joints, joint_angles, plot_joint_angles
+
+    std = read_bvh(bvh_path(BANDAI.format("normal")))[:90]
+    sad = read_bvh(bvh_path(BANDAI.format("sad")))[:90]
+    joints = busiest_joints(std, 3)
+    assert len(joints) == 3 and "joint_Root" not in joints
+    ang, names = joint_angles(std, "LowerLeg_L")
+    assert ang.shape == (90, 3) and names == ("Zrotation", "Xrotation", "Yrotation")
+    out = plot_joint_angles([("standard", std), ("sad", sad), ("sad_p050", _blend(std, sad, 0.5))], joints,
+                            tmp_path / "fig6.png", cycles={"standard": 1.1, "sad": 1.3, "sad_p050": 1.2},
+                            title="walk")
+    px, _ = read_image(out)
+    assert px.shape[0] > 300 and px.shape[1] > 600 and px[..., :3].std() > 0.05
+    with pytest.raises(Exception, match="no joint named 'Tail'"):
+        plot_joint_angles([("standard", std)], ["Tail"], tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()

@@ -74,6 +74,7 @@ def plot_joint_angles(series: Sequence[tuple[str, Motion]] | Mapping[str, Motion
     if len(roles) != len(items):
         raise ValueError(f"{len(roles)} roles for {len(items)} series")
     nblend = max(roles.count("blend"), 1)
+    refs: dict[str, np.ndarray] = {}
     b = 0
     for i, (label, motion) in enumerate(items):
         if roles[i] == "standard":
@@ -92,6 +93,9 @@ def plot_joint_angles(series: Sequence[tuple[str, Motion]] | Mapping[str, Motion
             x = t / period
         for r, joint in enumerate(joints):
             ang, names = joint_angles(motion, joint)
+            # Euler angles are defined modulo 360: put each series on the first one's branch
+            ref = refs.setdefault(joint, ang[keep].mean(axis=0))
+            ang = ang + 360.0 * np.round((ref - ang[keep].mean(axis=0)) / 360.0)
             for c in range(ang.shape[1]):
                 ax = axes[r, c]
                 ax.plot(x[keep], ang[keep, c], label=label if (r, c) == (0, 0) else None, **style)
