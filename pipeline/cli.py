@@ -234,7 +234,8 @@ def _add_blend(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--range", dest="frame_range", metavar="START:END",
                    help="frames of the standard to select the cycles from (END exclusive)")
     p.add_argument("--out-cycles", type=int, help="cycles in the output loop")
-    p.add_argument("--frames", type=int, help="frames in the output (a loop of the nearest whole cycles)")
+    p.add_argument("--frames", type=int, help="frames in the output, at the exact blended tempo (a seamless "
+                   "loop only when they hold whole windows; --out-cycles makes one)")
     p.add_argument("--clip", action="store_true", help="no loop: the exact blended tempo and each window's own "
                    "drift (reproduces the inputs' frames at weight 0 or 1)")
     p.add_argument("--harmonics", type=int, help="keep harmonics 1..H of the fundamental (default all)")

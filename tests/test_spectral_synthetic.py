@@ -264,3 +264,16 @@ def test_blend_remembers_analyses_by_content(spectra):
     res = blend(STD, [(slower, 1.0)])
     assert len(synthesis._CACHE) == 3
     assert res.info["comparison_frequencies"][0] == pytest.approx(F1 * 0.9, rel=2e-4)
+
+
+@pytest.mark.parametrize("w", [-0.5, 0.25, 1.5])
+def test_a_length_in_frames_keeps_the_exact_tempo(spectra, w):
+    """frames=F: exactly F frames at f = f_std + w (f_cmp - f_std), the analytic answer throughout (no
+    jump where one analysed window hands over to the next)."""
+    s1, s2 = spectra
+    f = F1 + w * (F2 - F1)
+    res = synthesize(s1, [(s2, w)], frames=317)
+    assert res.motion.num_frames == 317 and res.info["frequency"] == pytest.approx(f, rel=3e-4)
+    assert _analytic_error(res.motion, w) < 0.1
+    measured = analyze(res.motion, cycles=max(1, int(317 * f / FPS) - 1)).selection.period
+    assert abs(10 * measured - 10 * FPS / f) <= 1.0

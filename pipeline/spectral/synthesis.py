@@ -12,12 +12,17 @@ Each comparison is first aligned to the standard by one time shift (the same for
 coordination between them is kept) that maximises the correlation of their rotation channels; the
 output then runs at the weighted shift, so that w = 1 is the comparison in its own timing.
 
-Output: a loop of a whole number of cycles (`cycles`, by default the analysed count) whose length is
-rounded to whole frames and whose tempo is adjusted to fit exactly (seamless at the seam; the tempo
-changes by at most half a frame over the loop); or exactly `frames` frames at the blended tempo (a
-clip; seamless only when it happens to hold whole windows). A loop of a number of cycles that is not
-a multiple of the analysed count keeps only the whole harmonics (the mean cycle), since the
-cycle-to-cycle variation repeats only over the analysed window.
+Output, three ways:
+* `cycles` (by default the analysed count): a seamless loop of that many whole cycles, its length
+  rounded to whole frames and its tempo adjusted to fit exactly (by at most half a frame over the
+  loop). A number of cycles that is not a multiple of the analysed count keeps only the whole
+  harmonics (the mean cycle), since the cycle-to-cycle variation repeats only over the analysed window.
+* `frames`: exactly that many frames at the exact blended tempo, smooth throughout (the same
+  drift-free signal a loop plays); its last frame joins its first seamlessly only when the frames
+  happen to hold whole windows (info["seamless"]).
+* `loop=False`: a clip at the exact blended tempo that keeps each window's own drift, so that weights
+  0 and 1 give back the inputs' selected frames themselves (the paper's Figure 6 check); past one
+  window it repeats with the data's own seam.
 
 Bins above the output's Nyquist frequency are kept: sampled at the output frames they fold back just
 as they did when the inputs were sampled, which is what lets weights 0 and 1 give the inputs' own
@@ -122,26 +127,25 @@ def time_shift(standard: Spectrum, comparison: Spectrum) -> float:
 
 def _length(
     f_blend: float, fps_out: float, n_cyc: int, frames: int | None, cycles: int | None, loop: bool
-) -> tuple[int, float, float]:
-    """(frames, frequency used, output cycles) for a loop or a clip."""
+) -> tuple[int, float, float, bool]:
+    """(frames, frequency used, output cycles, whole cycles?) for a loop, a length in frames or a clip."""
     if frames is not None and cycles is not None:
         raise InputError("give the output length as frames or as cycles, not both")
     if frames is not None and int(frames) < 1:
         raise InputError(f"frames must be at least 1, not {frames}")
     if cycles is not None and int(cycles) < 1:
         raise InputError(f"cycles must be at least 1, not {cycles}")
+    if frames is not None:
+        n_frames = int(frames)
+        return n_frames, f_blend, n_frames * f_blend / fps_out, False
+    n_out = n_cyc if cycles is None else int(cycles)
     if loop:
         # A whole number of cycles in a whole number of frames: the tempo is adjusted to fit.
-        if frames is not None:
-            n_frames = int(frames)
-            n_out = max(1, int(round(n_frames * f_blend / fps_out)))
-        else:
-            n_out = n_cyc if cycles is None else int(cycles)
-            n_frames = max(2, int(round(n_out * fps_out / f_blend)))
-        return n_frames, n_out * fps_out / n_frames, float(n_out)
+        n_frames = max(2, int(round(n_out * fps_out / f_blend)))
+        return n_frames, n_out * fps_out / n_frames, float(n_out), True
     # A clip: every frame whose time falls within the cycles (as the selected range's frames do).
-    n_frames = int(frames) if frames is not None else int(np.floor((cycles or n_cyc) * fps_out / f_blend - 1e-9)) + 1
-    return n_frames, f_blend, n_frames * f_blend / fps_out
+    n_frames = int(np.floor(n_out * fps_out / f_blend - 1e-9)) + 1
+    return n_frames, f_blend, n_frames * f_blend / fps_out, False
 
 
 def synthesize(
@@ -156,9 +160,10 @@ def synthesize(
 ) -> BlendResult:
     """Blend the spectra: standard + sum_i w_i (comparison_i - standard), for any number of
     comparisons and any weights (negative or above 1 extrapolate). See the module docstring for the
-    output length (`cycles` or `frames`), `loop` (a seamless loop, the default, or a clip at the exact
-    blended tempo that reproduces the inputs' own frames), `fps` (default the standard's) and
-    `harmonics` (keep harmonics 1..H of the fundamental; default all)."""
+    output: `cycles` (a seamless loop of whole cycles, the default), `frames` (that many frames at the
+    exact blended tempo) or `loop=False` (a clip that reproduces the inputs' own frames at weights 0
+    and 1); `fps` (default the standard's); `harmonics` (keep harmonics 1..H of the fundamental;
+    default all)."""
     comps = [(s, float(w)) for s, w in comparisons]
     _check(standard, comps)
     fps_out = float(fps or standard.fps)
@@ -178,12 +183,10 @@ def synthesize(
             f"the blended fundamental frequency is {f_blend:.3f} Hz: these weights extrapolate too far "
             f"(standard {freqs[0]:.3f} Hz, comparisons {', '.join(f'{f:.3f}' for f in freqs[1:])} Hz)"
         )
-    n_frames, f_used, out_cycles = _length(f_blend, fps_out, n_cyc, frames, cycles, loop)
-    variation = not loop or int(out_cycles) % n_cyc == 0
-    seamless = loop
-    if not loop:
-        windows = out_cycles / n_cyc
-        seamless = bool(round(windows) >= 1 and abs(windows - round(windows)) < 1e-9)
+    n_frames, f_used, out_cycles, whole = _length(f_blend, fps_out, n_cyc, frames, cycles, loop)
+    variation = not whole or int(out_cycles) % n_cyc == 0
+    windows = out_cycles / n_cyc
+    seamless = whole or bool(loop and round(windows) >= 1 and abs(windows - round(windows)) < 1e-9)
 
     # ---- alignment, and the coefficients of the channels that move in any input ----------------------
     deltas = np.array([time_shift(standard, s) for s in specs[1:]], dtype=np.float64)
@@ -226,7 +229,7 @@ def synthesize(
     u = np.arange(n_frames) * (f_used / fps_out)  # cycles since the start
     x = np.repeat(dc_out[None, :], n_frames, axis=0)
     if rows.size:
-        x[:, rows] += _evaluate(out, n_cyc, delta_out, n_frames, f_used / fps_out, out_cycles if loop else None)
+        x[:, rows] += _evaluate(out, n_cyc, delta_out, n_frames, f_used / fps_out, out_cycles if whole else None)
 
     # Drift: the root's travel goes on (the walk walks); every other channel's drift is spread over
     # the window for a loop (its seam closes; the mean is kept) or repeats with each window for a clip
