@@ -115,6 +115,9 @@ def test_detects_fractional_periods(spectra):
     assert s1.frequency == pytest.approx(F1, rel=2e-4)
     assert s2.frequency == pytest.approx(F2, rel=2e-4)
     assert s1.selection.score > 0.99 and s1.selection.periodicity_deg < 0.05
+    for c in (1, 2, 4):  # any number of cycles that fits, the last one against the first (or the next)
+        sel = analyze(CMP, cycles=c).selection
+        assert sel.frequency == pytest.approx(F2, rel=5e-4) and sel.periodicity_deg < 0.05, c
 
 
 @pytest.mark.parametrize("w", [-0.5, 0.25, 0.5, 1.5])

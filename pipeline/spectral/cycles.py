@@ -196,8 +196,18 @@ def _best_start(spline: CubicSpline, lo: int, last: float, period: float, cycles
 
 
 def periodicity(spline: CubicSpline, start: float, period: float, cycles: int) -> float:
-    """RMS difference, degrees, between the first and last cycle of the range (the seam for 1 cycle)."""
+    """RMS difference, degrees, between the first and last cycle of the range; for a single cycle,
+    between it and the next (or the previous) cycle of the data, or else its two ends."""
     u = np.linspace(0.0, period, 32, endpoint=False)
-    shift = max(cycles - 1, 1) * period
-    d = spline(start + u + shift) - spline(start + u)
+    lo, last = float(spline.x[0]), float(spline.x[-1])
+    a, shift = float(start), (cycles - 1) * period
+    if cycles == 1:
+        if start + 2 * period <= last:
+            shift = period
+        elif start - period >= lo:
+            a, shift = start - period, period
+        else:
+            d = spline(start + period) - spline(start)
+            return float(np.degrees(np.sqrt(np.mean(d * d))))
+    d = spline(a + u + shift) - spline(a + u)
     return float(np.degrees(np.sqrt(np.mean(d * d))))
