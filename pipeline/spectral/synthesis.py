@@ -33,6 +33,7 @@ fast (> fps/4, small) content; `harmonics` truncates it when that matters.
 from __future__ import annotations
 
 import hashlib
+import threading
 from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -373,6 +374,7 @@ def blend(
 
 _CACHE: OrderedDict[tuple, Spectrum] = OrderedDict()
 _CACHE_SIZE = 32
+_CACHE_LOCK = threading.Lock()  # blend() may run in a Dask worker's threads
 
 
 def _analysis(motion: Motion, cycles: int, frame_range: tuple[int, int] | None) -> Spectrum:
@@ -385,14 +387,16 @@ def _analysis(motion: Motion, cycles: int, frame_range: tuple[int, int] | None) 
     if motion.skeleton.limits is not None:
         h.update(np.ascontiguousarray(motion.skeleton.limits).tobytes())
     key = (h.digest(), int(cycles), None if frame_range is None else tuple(int(v) for v in frame_range))
-    spec = _CACHE.get(key)
-    if spec is None:
-        spec = analyze(motion, cycles=cycles, frame_range=frame_range)
+    with _CACHE_LOCK:
+        spec = _CACHE.get(key)
+        if spec is not None:
+            _CACHE.move_to_end(key)
+            return spec
+    spec = analyze(motion, cycles=cycles, frame_range=frame_range)
+    with _CACHE_LOCK:
         _CACHE[key] = spec
-        if len(_CACHE) > _CACHE_SIZE:
+        while len(_CACHE) > _CACHE_SIZE:
             _CACHE.popitem(last=False)
-    else:
-        _CACHE.move_to_end(key)
     return spec
 
 
