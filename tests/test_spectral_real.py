@@ -94,6 +94,11 @@ def test_half_blends_loop_seamlessly_and_keep_feet_below_hips(walks, spectra, st
         z = walks[s].translations[[lo, hi - 1], 1, 2]
         speeds.append((z[1] - z[0]) / ((hi - 1 - lo) / walks[s].fps))
     assert min(speeds) < res.info["speed"] < max(speeds)
+    # and a repeat of the loop, offset by its travel, carries on where it ended (one frame's step)
+    hips_xz = m.translations[:, 1][:, [0, 2]]
+    steps = np.linalg.norm(np.diff(hips_xz, axis=0), axis=1)
+    seam = np.linalg.norm(hips_xz[0] + res.info["loop_travel"] - hips_xz[-1])
+    assert steps.min() * 0.5 < seam < steps.max() * 1.5
 
 
 def test_mix_of_three_impressions(spectra):

@@ -246,9 +246,18 @@ def synthesize(
     else:
         x[:, ~travel] += np.outer(np.mod(u, n_cyc), trend[~travel])
 
-    motion, clamped = _to_motion(standard, comps, w, x, fps_out, j)
+    motion, clamped, heading = _to_motion(standard, comps, w, x, fps_out, j)
+    ch, sh = np.cos(heading), np.sin(heading)
+    sx, sz = trend[travel]
+    stride = np.array([ch * sx + sh * sz, -sh * sx + ch * sz])  # metres per cycle, world x, z
     info = _info(standard, comps, w, deltas, f_blend, f_used, n_frames, out_cycles, h_keep, clamped,
-                 seamless, variation, fps_out, motion)
+                 seamless, variation, fps_out)
+    info.update(
+        heading_deg=float(np.degrees(heading)),
+        stride=[float(v) for v in stride],
+        speed=float(np.hypot(*stride) * f_used),
+        loop_travel=[float(v) for v in stride * out_cycles],
+    )
     return BlendResult(motion=motion, info=info)
 
 
@@ -278,8 +287,9 @@ def _evaluate(
 
 def _to_motion(
     standard: Spectrum, comps: Sequence[tuple[Spectrum, float]], w: np.ndarray, x: np.ndarray, fps_out: float, j: int
-) -> tuple[Motion, int]:
-    """Channel values [L,C] back to a Motion over the standard's skeleton."""
+) -> tuple[Motion, int, float]:
+    """Channel values [L,C] back to a Motion over the standard's skeleton; also the samples clamped
+    and the blended heading (radians about +Y)."""
     n = x.shape[0]
     r = standard.root
     specs = [s for s, _ in comps]
@@ -312,14 +322,12 @@ def _to_motion(
     quats, clamped = clamp_to_limits(quats, standard.skeleton.limits)
     meta = {k: v for k, v in standard.metadata.items() if k in ("units",)}
     meta["blend"] = True
-    return Motion(standard.skeleton, fps_out, trans, quats, metadata=meta), clamped
+    return Motion(standard.skeleton, fps_out, trans, quats, metadata=meta), clamped, heading
 
 
 def _info(standard, comps, w, deltas, f_blend, f_used, n_frames, out_cycles, h_keep, clamped, seamless,
-          variation, fps_out, motion) -> dict:
+          variation, fps_out) -> dict:
     specs = [s for s, _ in comps]
-    speed = float(np.hypot(*np.diff(motion.translations[[0, -1], standard.root][:, [0, 2]], axis=0)[0])
-                  / max(motion.duration, 1e-12))
     return {
         "names": [s.name for s in specs],
         "weights": [float(v) for v in w],
@@ -344,7 +352,6 @@ def _info(standard, comps, w, deltas, f_blend, f_used, n_frames, out_cycles, h_k
         "seamless": bool(seamless),
         "cycle_variation": bool(variation),
         "root": standard.skeleton.names[standard.root],
-        "speed": speed,
     }
 
 
