@@ -149,7 +149,11 @@ def test_flock_take_with_line_faults_drops_only_damaged_records(tmp_path, stage)
     assert damaged[:f].sum() > 10
     assert not np.any(lost & ~damaged[:f]), "an undamaged record was lost"
     assert lost.sum() >= 0.8 * damaged[:f].sum()
-    assert take.info["dropped"]["body"] == lost.sum()
+    # drops are counted between the first and the last record received (a take that stops mid-frame
+    # has not dropped the rest of that frame)
+    flat = take.valid.ravel()
+    span = np.flatnonzero(flat)
+    assert take.info["dropped"]["body"] == (~flat[span[0] : span[-1] + 1]).sum()
     tp, tr = em.truth()
     ok = take.valid
     assert np.abs(take.position[ok] - tp[:f][ok]).max() <= 144 * INCH / 8192
@@ -279,3 +283,55 @@ def test_a_loop_url_without_a_device_times_out(tmp_path, run_cli):
     rc, _, err = run_cli("capture", "--body", "loop://", "--sensors", "2", "--settle", "0", "--timeout", "0.3",
                          "-o", tmp_path / "x")
     assert rc == 2 and "error" in err
+
+
+class _Noise(FlockEmulator):
+    """A 'device' that answers nothing and spews random bytes (a wrong baud rate, a wrong device)."""
+
+    def on_bytes(self, data):
+        pass
+
+    def produce(self, t):
+        if self.pending < 4096:
+            self.send(self.rng.integers(0, 256, 512, dtype=np.uint8).tobytes())
+
+    def next_due(self):
+        return self.device_time() + 0.005
+
+
+@pytest.mark.parametrize("kind", ["flock", "glove"])
+def test_a_device_spewing_random_bytes_is_refused_quickly(tmp_path, kind):
+    pos, rot = _random_poses(10, 2)
+    noise = _Noise(pos, rot).start()
+    body = FlockEmulator(pos, rot).start()
+    try:
+        t = time.monotonic()
+        with pytest.raises(flock.DeviceError, match="keeps sending" if kind == "flock" else "query .G answered"):
+            if kind == "flock":
+                _record(tmp_path, noise)
+            else:
+                _record(tmp_path, body, [("left", noise)])
+        assert time.monotonic() - t < 5
+    finally:
+        noise.stop()
+        body.stop()
+
+
+def test_glove_calibration_file_from_the_cli(tmp_path, run_cli, stage):
+    names, pos, rot, angles = stage
+    cal = tmp_path / "left.json"
+    cal.write_text('{"offset": 30, "gain": 0.5}')
+    body = FlockEmulator(pos[:, :2], rot[:, :2], rate=100.0, ert=True, clock_scale=2.0).start()
+    glove = GloveEmulator(angles["left"], rate=100.0, clock_scale=2.0).start()  # sends default-calibrated bytes
+    try:
+        rc, out, err = run_cli("capture", "--body", body.address, "--sensors", "2", "--scale-in", "144",
+                               "--settle", "0", "--glove-left", glove.address, "--glove-calibration",
+                               f"left={cal}", "--duration", "0.3", "-o", tmp_path / "take")
+    finally:
+        body.stop()
+        glove.stop()
+    assert rc == 0, err
+    g = read_take(tmp_path / "take").gloves["left"]
+    np.testing.assert_allclose(g.angles, np.deg2rad((g.raw - 30.0) * 0.5))
+    rc, _, err = run_cli("capture", "--body", "loop://", "--glove-calibration", "middle=x.json", "-o", tmp_path / "y")
+    assert rc == 2 and "left=FILE or right=FILE" in err

@@ -314,16 +314,19 @@ class FlockDriver:
         return bytes(out)
 
     def drain(self, quiet_s: float = 0.05, limit_s: float = 1.0) -> int:
-        """Discard input until the line is quiet for quiet_s (a stream still flowing, stale replies)."""
+        """Discard input until the line is quiet for quiet_s (a stream still flowing, stale replies);
+        DeviceError if it never is."""
         n = 0
         end = time.monotonic() + limit_s
         self.port.timeout = quiet_s
-        while time.monotonic() < end:
+        while True:
             chunk = self.port.read(4096)
             if not chunk:
-                break
+                return n
             n += len(chunk)
-        return n
+            if time.monotonic() >= end:
+                raise DeviceError(f"the line keeps sending ({n} bytes in {limit_s:g} s) after POINT (B), which stops "
+                                  "a Flock's stream: wrong baud rate, or not a Flock?", self.name)
 
     def examine(self, param: int, nbytes: int, address: int | None = None) -> bytes:
         self.send((prefix(address) if address else b"") + EXAMINE + bytes([param]))
