@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from pipeline.errors import InputError
 from pipeline.formats.take import Take
-from pipeline.motion import Motion, Skeleton
+from pipeline.motion import Motion, Skeleton, euler_to_quat
 
 
 def gap_ranges(valid: np.ndarray) -> list[list[int]]:
@@ -50,15 +50,46 @@ def fill_gaps(rot: np.ndarray, pos: np.ndarray, valid: np.ndarray) -> tuple[np.n
     return rot, pos
 
 
-def restrict_dof(local: np.ndarray, dof: str) -> np.ndarray:
+def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Rotation matrices [N,3,3] -> unit quaternions [N,4] (x, y, z, w), vectorised (Shepperd's method:
+    each row from the largest of w, x, y, z). Several times faster than Rotation.from_matrix, which
+    also re-orthogonalises; the sensor matrices here are rotations already."""
+    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
+    trace = m00 + m11 + m22
+    choice = np.argmax(np.stack([m00, m11, m22, trace], axis=1), axis=1)
+    q = np.empty((len(m), 4))
+    for c in range(4):
+        idx = np.flatnonzero(choice == c)
+        if not idx.size:
+            continue
+        r = m[idx]
+        if c == 3:
+            w = np.sqrt(np.maximum(1.0 + trace[idx], 0.0)) / 2
+            q[idx] = np.stack([(r[:, 2, 1] - r[:, 1, 2]), (r[:, 0, 2] - r[:, 2, 0]), (r[:, 1, 0] - r[:, 0, 1]),
+                               4 * w * w], axis=1) / (4 * w)[:, None]
+        else:
+            i, j, k = c, (c + 1) % 3, (c + 2) % 3
+            big = np.sqrt(np.maximum(1.0 + r[:, i, i] - r[:, j, j] - r[:, k, k], 0.0)) / 2
+            out = np.empty((len(idx), 4))
+            out[:, i] = 4 * big * big
+            out[:, j] = r[:, j, i] + r[:, i, j]
+            out[:, k] = r[:, k, i] + r[:, i, k]
+            out[:, 3] = r[:, k, j] - r[:, j, k]
+            q[idx] = out / (4 * big)[:, None]
+    return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+def restrict_dof(local: np.ndarray, dof: str, with_angles: bool = False):
     """Rotations [N,3,3] restricted to the intrinsic axes `dof` (e.g. 'XY'): the Euler decomposition in
-    the order dof + the remaining axes, with the remaining angles dropped. Returns quaternions [N,4]."""
-    rot = Rotation.from_matrix(local)
-    if len(dof) == 3:
-        return rot.as_quat()
+    the order dof + the remaining axes, with the remaining angles dropped. Returns quaternions [N,4]
+    (and, with_angles, the kept Euler angles [N,len(dof)] in radians)."""
+    rot = Rotation.from_quat(quat_from_matrix(local))
     rest = "".join(a for a in "XYZ" if a not in dof)
+    if len(dof) == 3 and not with_angles:
+        return rot.as_quat()
     ang = rot.as_euler((dof + rest)[:3])[:, : len(dof)]
-    return Rotation.from_euler(dof, ang).as_quat()
+    quats = rot.as_quat() if len(dof) == 3 else euler_to_quat(np.rad2deg(ang), dof)
+    return (quats, ang) if with_angles else quats
 
 
 def solve_angles(
@@ -94,8 +125,9 @@ def solve_angles(
             gaps[s["sensor"]] = gap_ranges(valid)
             rot, pos = fill_gaps(np.where(valid[:, None, None], rot, np.eye(3)), np.where(valid[:, None], pos, 0.0),
                                  valid)
-        seg_rot[name] = w @ rot @ np.asarray(s["alignment"], dtype=np.float64)
-        seg_pos[name] = pos @ w.T
+        turned = (rot.reshape(-1, 3) @ np.asarray(s["alignment"], dtype=np.float64)).reshape(f, 3, 3)
+        seg_rot[name] = turned if world is None else np.matmul(w, turned)
+        seg_pos[name] = pos if world is None else pos @ w.T
     quats = np.empty((f, len(joints), 4))
     root_seg = joints[0][2]
     # R_segment = W R_sensor A, so W R_sensor c = R_segment A^T c.
@@ -103,14 +135,17 @@ def solve_angles(
     violations = {}
     limits = skeleton.limits
     for k, (name, parent, child, dof) in enumerate(joints):
-        local = seg_rot[child] if parent is None else np.swapaxes(seg_rot[parent], -1, -2) @ seg_rot[child]
-        quats[:, k] = restrict_dof(local, dof)
-        if limits is not None and parent is not None and np.isfinite(limits[k]).any():
-            ang = Rotation.from_quat(quats[:, k]).as_euler((dof + "".join(a for a in "XYZ" if a not in dof))[:3])
-            axes = ["XYZ".index(a) for a in dof]
-            lo, hi = limits[k, axes, 0], limits[k, axes, 1]
-            out = ((ang[:, : len(dof)] < lo - 1e-9) | (ang[:, : len(dof)] > hi + 1e-9)).any(axis=1)
-            if out.any():
-                violations[name] = int(out.sum())
+        local = seg_rot[child] if parent is None else np.matmul(np.swapaxes(seg_rot[parent], -1, -2), seg_rot[child])
+        check = limits is not None and parent is not None and bool(np.isfinite(limits[k]).any())
+        if not check:
+            quats[:, k] = restrict_dof(local, dof)
+            continue
+        quats[:, k], ang = restrict_dof(local, dof, with_angles=True)
+        axes = ["XYZ".index(a) for a in dof]
+        lo = np.where(np.isnan(limits[k, axes, 0]), -np.inf, limits[k, axes, 0])
+        hi = np.where(np.isnan(limits[k, axes, 1]), np.inf, limits[k, axes, 1])
+        out = ((ang < lo - 1e-9) | (ang > hi + 1e-9)).any(axis=1)
+        if out.any():
+            violations[name] = int(out.sum())
     motion = Motion.from_rotations(skeleton, take.fps, root_pos, quats)
     return motion, {"gaps": gaps, "limit_violations": violations}
