@@ -77,6 +77,8 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scale-in", type=float, help="position full scale in inches (144 for an extended range "
                    "transmitter; default: ask the unit)")
     p.add_argument("--rate", type=float, help="BIRDNET measurement rate to set, Hz (20..144)")
+    p.add_argument("--poll", type=float, metavar="HZ", help="poll the body tracker at HZ (Flock POINT / BIRDNET "
+                   "single shot) instead of streaming")
     p.add_argument("--names", help="comma-separated sensor names in address order, or default-rig (pelvis, torso, "
                    "... as the default rig and the emulators name them; default sensor01, ...)")
     p.add_argument("--glove-left", metavar="PORT", help="left CyberGlove port URL")

@@ -25,10 +25,11 @@ FS36 = 36 * INCH
 
 @pytest.fixture(scope="module")
 def stage(bvh_path):
-    """The default rig's 16 sensors on a real Bandai walk (noisy, as a tracker sees it), at 100 Hz."""
+    """The default rig's 16 sensors on a real Bandai walk (noisy, as a tracker sees it), at 100 Hz; the
+    emulators loop it."""
     from pipeline.formats.bvh import read_bvh
 
-    motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))
+    motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))[60:130]  # within 144 in of the centre
     return stage_poses(motion, 100.0, 16, seed=1, transmitter="centre")
 
 
@@ -335,3 +336,30 @@ def test_glove_calibration_file_from_the_cli(tmp_path, run_cli, stage):
     np.testing.assert_allclose(g.angles, np.deg2rad((g.raw - 30.0) * 0.5))
     rc, _, err = run_cli("capture", "--body", "loop://", "--glove-calibration", "middle=x.json", "-o", tmp_path / "y")
     assert rc == 2 and "left=FILE or right=FILE" in err
+
+
+@pytest.mark.parametrize("protocol", ["flock", "birdnet"])
+def test_point_mode_recording_with_progress_lines(tmp_path, stage, protocol):
+    names, pos, rot, _ = stage
+    if protocol == "flock":
+        em = FlockEmulator(pos[:, :5], rot[:, :5], rate=100.0, ert=True).start()
+    else:
+        em = BirdnetEmulator(pos[:, :5], rot[:, :5], rate=100.0, full_scale_in=180)
+        em.listen()
+        em.start()
+    lines: list[str] = []
+    try:
+        body = BodyOptions(em.address, protocol, 5, poll_hz=40.0, pos_scale_in=144.0 if protocol == "flock" else None,
+                           settle_s=0.0, timeout=0.5)
+        take = record_take(tmp_path / "take", body, duration=0.6, on_progress=lines.append, progress_every=0.2)
+    finally:
+        em.stop()
+    assert take.fps == 40.0 and take.info["devices"]["body"]["poll_hz"] == 40.0
+    assert 18 <= take.num_frames <= 26 and take.valid.all()
+    assert np.all(np.diff(take.time) > 0.02)
+    tp, _ = em.truth(streamed=False) if protocol == "flock" else em.truth()
+    if protocol == "flock":
+        tp = tp[1:]  # the POINT that configure() sends first (to stop any stream) was answered and drained
+    scale = 144 * INCH / 8192 if protocol == "flock" else 180 * INCH / 32767
+    assert np.abs(take.position - tp[: take.num_frames]).max() <= scale
+    assert any("rec/s" in line and "dropped 0" in line for line in lines), lines

@@ -424,6 +424,12 @@ class BirdnetDriver:
         self.port.write(message(MSG_RUN_CONTINUOUS, sequence=self.seq))
         self.port.flush()
 
+    def request_one(self) -> None:
+        """MSG_SINGLE_SHOT: one DATA_PACKET_MULTI, not waited for (the recorder's point mode)."""
+        self.seq += 1
+        self.port.write(message(MSG_SINGLE_SHOT, sequence=self.seq))
+        self.port.flush()
+
     def stop_stream(self) -> None:
         self.seq += 1
         self.port.write(message(MSG_STOP_DATA, sequence=self.seq))

@@ -382,6 +382,10 @@ class FlockDriver:
     def stop_stream(self) -> None:
         self.send(POINT)
 
+    def request_one(self) -> None:
+        """Ask for one group record (POINT) without waiting for it (the recorder's point mode)."""
+        self.send(POINT)
+
     def sleep(self) -> None:
         self.send(SLEEP)
 

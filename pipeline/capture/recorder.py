@@ -49,6 +49,7 @@ class BodyOptions:
     report_every: int = 1
     pos_scale_in: float | None = None  # override (144 for an extended range transmitter)
     rate: float | None = None  # BIRDNET: measurement rate to set (Hz); None keeps the unit's
+    poll_hz: float | None = None  # poll (Flock POINT / BIRDNET single shot) at this rate instead of streaming
     names: Sequence[str] | None = None
     settle_s: float = 0.6  # wait after FBB auto-configure
     timeout: float = 1.0
@@ -106,8 +107,11 @@ def sensor_names(n: int, names: Sequence[str] | None) -> list[str]:
 
 def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOptions] = (),
                 duration: float | None = None, *, progress: bool = True, stop: threading.Event | None = None,
-                on_progress: Callable[[str], None] | None = None) -> Take:
-    """Record one take into `out_dir` (a new folder, or an empty one) and return it decoded."""
+                on_progress: Callable[[str], None] | None = None, progress_every: float | None = None) -> Take:
+    """Record one take into `out_dir` (a new folder, or an empty one) and return it decoded.
+
+    progress: show a progress line (on stderr, or through on_progress) every progress_every seconds
+    (default 0.5 on a terminal, else 5). stop: set it to end the take from another thread."""
     out = Path(out_dir)
     jdir = out / JOURNAL_DIR
     if (out / "take.json").exists() or (jdir.exists() and any(jdir.iterdir())):
@@ -127,7 +131,10 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
     journals: list[Journal] = []
     drivers: list = []
     say = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
-    old_handlers = _install_signals(stop)
+    old_handlers = None
+    poller: threading.Thread | None = None
+    if body.poll_hz is not None and not 0 < body.poll_hz <= 1000:
+        raise InputError(f"--poll {body.poll_hz}: a rate in Hz above 0")
     try:
         # ---- open and configure
         jb = Journal(jdir / "body.bin")
@@ -147,6 +154,8 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
                                         name=body.port)
             settings = drv.configure().to_dict()
         drivers.append(drv)
+        if body.poll_hz:
+            settings = {**settings, "poll_hz": float(body.poll_hz), "fps": float(body.poll_hz)}
         jb.write_meta({**settings, "port": body.port, "names": names})
         for g in gloves:
             jg = Journal(jdir / f"glove_{g.side}.bin")
@@ -163,21 +172,29 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
             "ports": [r.name for r in readers], "duration_requested": duration,
         }, indent=2) + "\n")
 
-        # ---- stream
-        for r, drv in zip(readers, drivers, strict=True):
+        # ---- stream (Ctrl-C and SIGTERM now end the take cleanly)
+        old_handlers = _install_signals(stop)
+        for i, (r, drv) in enumerate(zip(readers, drivers, strict=True)):
             r.port.journal.marker(clock.now(), "stream")
-            drv.start_stream()
+            if i == 0 and body.poll_hz:
+                poller = threading.Thread(target=_poll, args=(drv, body.poll_hz, stop), name="poller", daemon=True)
+                poller.start()
+            else:
+                drv.start_stream()
         started = clock.now()
         for r in readers:
             r.thread = threading.Thread(target=r.run, args=(stop,), name=f"reader-{r.name}", daemon=True)
             r.thread.start()
-        _monitor(readers, settings, names, stop, clock, started, duration, progress, say)
+        _monitor(readers, settings, stop, clock, started, duration, progress, say, progress_every)
     finally:
         stop.set()
-        for r, drv in zip(readers, drivers, strict=False):
+        if poller is not None:
+            poller.join(timeout=2)
+        for i, (r, drv) in enumerate(zip(readers, drivers, strict=False)):
             with contextlib.suppress(Exception):
                 r.port.journal.marker(clock.now(), "stop")
-                drv.stop_stream()
+                if not (i == 0 and body.poll_hz):  # a POINT would only ask for one more record
+                    drv.stop_stream()
         for r in readers:
             if r.thread is not None:
                 r.thread.join(timeout=2)
@@ -198,7 +215,21 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
     return take
 
 
-def _monitor(readers, settings, names, stop, clock, started, duration, progress, say) -> None:
+def _poll(drv, hz: float, stop: threading.Event) -> None:
+    """Point mode: one request per period (Flock POINT, BIRDNET single shot); the reader thread
+    journals the replies like a stream."""
+    period = 1.0 / hz
+    t = time.monotonic()
+    while not stop.is_set():
+        try:
+            drv.request_one()
+        except Exception:  # the port went away: the reader thread reports it
+            return
+        t += period
+        stop.wait(max(0.0, t - time.monotonic()))
+
+
+def _monitor(readers, settings, stop, clock, started, duration, progress, say, every=None) -> None:
     """Count records live (for the progress line) until the take should end."""
     body = readers[0]
     counters = [_live_counter(settings)] + [cyberglove.GloveDecoder() for _ in readers[1:]]
@@ -215,7 +246,7 @@ def _monitor(readers, settings, names, stop, clock, started, duration, progress,
             break
         if duration is not None and now - started >= duration:
             break
-        if progress and now - last_print >= (0.5 if interactive else 5.0):
+        if progress and now - last_print >= (every or (0.5 if interactive else 5.0)):
             counts = [c.records for c in counters]
             rates = [(n - m) / max(now - last_t, 1e-9) for n, m in zip(counts, last_counts, strict=True)]
             parts = [f"body {rates[0]:6.0f} rec/s, dropped {_dropped(counters[0])}"]
@@ -324,7 +355,7 @@ def decode_flock(stream, meta: dict) -> dict:
     fmt = FORMATS[settings.format]
     batch, garbage = flock.decode_stream(stream.data, fmt, settings.sensors, settings.group)
     dec = flock.decode_pose(batch, settings)
-    out = frames_from_slots(batch.slot, settings.sensors, stream.time_of(batch.end), settings.fps, dec.ok,
+    out = frames_from_slots(batch.slot, settings.sensors, stream.time_of(batch.end), float(meta["fps"]), dec.ok,
                             dec.position, dec.rotation)
     out["garbage"] = int(garbage)
     return out

@@ -141,6 +141,7 @@ class BirdnetEmulator(LinkEmulator):
     def next_due(self) -> float | None:
         return self._next_m / self.rate if self.streaming else None
 
-    def truth(self) -> tuple[np.ndarray, np.ndarray]:
+    def truth(self, streamed: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Poses of every data packet sent: position [K,S,3], rotation [K,S,3,3]."""
         idx = np.asarray(self.emitted, dtype=np.int64)
         return self.position[idx], self.rotation[idx]
