@@ -6,7 +6,8 @@
    skeleton fit). Baseline: scipy.optimize.least_squares with a robust loss (soft_l1) on the stacked
    3F x 6 linear system of each joint, the textbook form of O'Brien et al. 2000. Target: under 2 s.
 2. Joint angles: the same 20-minute take through `take_to_motion` (sensor frames -> DOF-restricted
-   joint rotations). Target: at least 50x faster than real time.
+   joint rotations, gap check, limit check, Motion). Target: at least 50x faster than real time.
+   Baseline: the same rotations with scipy's Rotation throughout (from_matrix, as_euler, from_euler).
 3. The paper's Table 1 (multilink, quick and slow, three trials each): printed, not timed.
 
 Run: .venv/bin/python tools/bench/solve.py [--minutes 20] [--repeat 3]   (one core: it pins BLAS threads)
@@ -17,7 +18,7 @@ from __future__ import annotations
 import os
 
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+    os.environ[_var] = "1"  # one core, as the targets say
 
 import argparse  # noqa: E402
 import json  # noqa: E402
@@ -75,6 +76,27 @@ def baseline_centres(take, rig) -> dict[str, np.ndarray]:
     return out
 
 
+def baseline_angles(take, cal) -> np.ndarray:
+    """The same joint rotations with scipy's Rotation throughout (from_matrix, as_euler, from_euler per joint)."""
+    from scipy.spatial.transform import Rotation
+
+    rig = default_rig()
+    w = np.asarray(cal["world"]["rotation"])
+    seg = {}
+    for name, s in cal["segments"].items():
+        k = take.sensor_index(s["sensor"])
+        seg[name] = np.matmul(w, take.rotation[:, k] @ np.asarray(s["alignment"]))
+    out = []
+    for j in rig.joints:
+        local = seg[j.child] if j.parent is None else np.swapaxes(seg[j.parent], -1, -2) @ seg[j.child]
+        rot = Rotation.from_matrix(local)
+        if len(j.dof) < 3:
+            rest = "".join(a for a in "XYZ" if a not in j.dof)
+            rot = Rotation.from_euler(j.dof, rot.as_euler((j.dof + rest)[:3])[:, : len(j.dof)])
+        out.append(rot.as_quat())
+    return np.stack(out, axis=1)
+
+
 def table1() -> list[dict]:
     rows = []
     for kind, period in (("quick", 0.6), ("slow", 3.0)):
@@ -115,9 +137,16 @@ def main() -> int:
           f"{diff_mm:.2f} mm")
 
     t_ang, motion = timed(lambda: take_to_motion(take, cal), args.repeat)
-    print(f"joint angles: {t_ang:.3f} s wall ({CPU_TIMES[-1]:.3f} s CPU) for {seconds:.0f} s of capture = "
+    cpu_ang = CPU_TIMES[-1]
+    print(f"joint angles: {t_ang:.3f} s wall ({cpu_ang:.3f} s CPU) for {seconds:.0f} s of capture = "
           f"{seconds / t_ang:.0f}x real time; "
           f"target >= 50x: {'PASS' if seconds / t_ang >= 50 else 'FAIL'}")
+    t_ang_base, base_q = timed(lambda: baseline_angles(take, cal), args.repeat)
+    ours_q = motion.rotations[:, [motion.skeleton.index(j.name) for j in rig.joints]]
+    dq = np.max(1 - np.abs(np.sum(ours_q * base_q, axis=-1)))
+    print(f"joint angles baseline (scipy Rotation per joint, rotations only): {t_ang_base:.3f} s wall "
+          f"({CPU_TIMES[-1]:.3f} s CPU); ours (full take_to_motion) {t_ang_base / t_ang:.1f}x faster; "
+          f"same rotations (max 1-|q.q'| {dq:.1e})")
 
     rows = table1()
     print("Table 1 (cm; true range 21.1)   sensor A   sensor B")
@@ -128,7 +157,8 @@ def main() -> int:
         print(f"  {kind} mean {'':19} {a[:, 0].mean():8.3f}   {a[:, 1].mean():8.3f}")
         print(f"  {kind} S.D. {'':19} {a[:, 0].std(ddof=1):8.3f}   {a[:, 1].std(ddof=1):8.3f}")
     print(json.dumps({"frames": take.num_frames, "centres_s": t_ours, "centres_cpu_s": cpu_ours, "baseline_s": t_base,
-                      "ratio": t_base / t_ours, "angles_s": t_ang, "realtime_x": seconds / t_ang, "table1": rows}))
+                      "ratio": t_base / t_ours, "angles_s": t_ang,
+                      "angles_baseline_s": t_ang_base, "realtime_x": seconds / t_ang, "table1": rows}))
     return 0
 
 
