@@ -27,6 +27,8 @@ from pipeline.batch.spec import VariantSpec
 from pipeline.batch.store import TaskStore
 from pipeline.errors import InputError
 
+Outcome = tuple[str, "dict[str, Any] | None", "str | None"]  # variant name, record, error
+
 
 @dataclass(frozen=True)
 class Ref:
@@ -43,6 +45,7 @@ class Task:
     func: Callable[..., Any]
     args: tuple = ()
     deps: tuple[str, ...] = field(default=())
+    members: tuple[str, ...] = ()  # the variants a chunk task makes
 
     def __post_init__(self) -> None:
         self.deps = tuple(a.key for a in self.args if isinstance(a, Ref))
@@ -100,21 +103,41 @@ def make_variant(job: VariantJob, std_spectrum: Any, *spectra: Any) -> dict[str,
     return _write_variant(job, result.motion, info)
 
 
+def make_variants(jobs: tuple[VariantJob, ...], std_spectrum: Any, *spectra: Any) -> list[Outcome]:
+    """A chunk of variants of the same impressions, one after the other on one worker (a blend takes a
+    few milliseconds: chunks keep the scheduler's per-task cost small against the work). Each variant
+    succeeds or fails on its own: [(variant name, record or None, error message or None)]."""
+    out: list[Outcome] = []
+    for job in jobs:
+        try:
+            out.append((job.variant.name, make_variant(job, std_spectrum, *spectra), None))
+        except Exception as exc:  # noqa: BLE001 - reported with the variant's name; the others go on
+            out.append((job.variant.name, None, describe_error(exc)))
+    return out
+
+
+def describe_error(exc: BaseException) -> str:
+    """One line for a failure report: an InputError's own message, else the exception's type too."""
+    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+    return text if isinstance(exc, InputError) else f"{type(exc).__name__}: {text}"
+
+
+def make_standard_variant(job: VariantJob, motion: Any, std_spectrum: Any = None) -> list[Outcome]:
+    return [(job.variant.name, make_standard(job, motion, std_spectrum), None)]
+
+
 def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dict[str, Any]:
-    """The standard variant: the standard performance itself, with its analysis in ImpressionAPI."""
+    """The standard variant: the standard performance itself (the whole take), with its analysis (the
+    selected cycles, their frequency and periodicity) in ImpressionAPI."""
     info: dict[str, Any] = {"names": [], "weights": []}
-    freq = _spectrum_frequency(std_spectrum)
-    if freq is not None:
-        info["standard_frequency"] = info["frequency"] = freq
+    if std_spectrum is not None:
+        freq = float(std_spectrum.frequency)
+        info.update(standard_frequency=freq, frequency=freq, cycles=int(std_spectrum.cycles),
+                    standard_range=list(std_spectrum.frame_range))
+        selection = getattr(std_spectrum, "selection", None)
+        if selection is not None and getattr(selection, "periodicity_deg", None) is not None:
+            info["periodicity"] = [float(selection.periodicity_deg)]
     return _write_variant(job, motion, info)
-
-
-def _spectrum_frequency(spectrum: Any) -> float | None:
-    for attr in ("frequency", "fundamental", "fundamental_hz", "f0"):
-        v = getattr(spectrum, attr, None)
-        if isinstance(v, int | float):
-            return float(v)
-    return None
 
 
 def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[str, Any]:
@@ -153,9 +176,7 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[s
         "clipped": clipped,
         "clip_files": [Path(f).relative_to(lib).as_posix() for f in files[:-1]] if clipped else [],
     }
-    out = TaskStore(lib).commit(job.key, record, files)
-    out["sha256"] = out["files"][record["layer"]]
-    return out
+    return TaskStore(lib).commit(job.key, record, files)
 
 
 def _float(v: Any) -> float | None:
@@ -171,6 +192,10 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     from pipeline.render.source import load_render_input
     from pipeline.render.turntable import render_turntable
 
+    if isinstance(variant_record, list):  # the outcomes of the variant's chunk
+        variant_record = next((r for n, r, _ in variant_record if n == job.variant), None)
+        if variant_record is None:
+            raise RuntimeError(f"variant {job.variant} was not made, nothing to render")
     lib = Path(job.library)
     renders = lib / "renders"
     renders.mkdir(parents=True, exist_ok=True)
@@ -192,11 +217,21 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     return TaskStore(lib).commit(job.key, record, [*frames, record["gif"]])
 
 
+def review_library(library: str, key: str) -> dict[str, Any]:
+    """The library's review page (contact sheet, turntables, plots, table) under LIBRARY_DIR/review/."""
+    from pipeline.render.review import write_review
+
+    lib = Path(library)
+    page = write_review(lib, lib / "review")
+    files = sorted(p for p in (lib / "review").rglob("*") if p.is_file() and not p.name.startswith("."))
+    return TaskStore(lib).commit(key, {"stage": "review", "page": page.relative_to(lib).as_posix()}, files)
+
+
 # ---- running a plan ---------------------------------------------------------------------------------
-Outcome = tuple[Task, Any, BaseException | None]
+TaskOutcome = tuple[Task, Any, BaseException | None]
 
 
-def run_serial(tasks: Sequence[Task]) -> Iterator[Outcome]:
+def run_serial(tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     """Run the plan in this process, in order (tasks come parents first); a failure fails its dependents."""
     results: dict[str, Any] = {}
     failed: dict[str, BaseException] = {}
@@ -216,7 +251,7 @@ def run_serial(tasks: Sequence[Task]) -> Iterator[Outcome]:
         yield t, results[t.key], None
 
 
-def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[Outcome]:
+def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     """Submit the plan to a distributed Client and yield each task's outcome as it completes. Inputs
     are submitted once and passed to their dependents as futures, so each worker fetches a parsed input
     at most once."""
@@ -233,13 +268,15 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[Outcome]:
         futures[t.key] = fut
         by_dask_key[dask_key] = t
     try:
-        for fut in as_completed(list(futures.values())):
-            t = by_dask_key[fut.key]
-            if fut.status == "finished":
-                yield t, fut.result(), None
-            else:
-                yield t, None, fut.exception()
-            fut.release()
+        # Results come back in batches, one gather per batch: a round trip per task would cost more
+        # than a small blend does.
+        for batch in as_completed(list(futures.values())).batches():
+            ok = [f for f in batch if f.status == "finished"]
+            for fut, result in zip(ok, client.gather(ok) if ok else [], strict=True):
+                yield by_dask_key[fut.key], result, None
+            for fut in batch:
+                if fut.status != "finished":
+                    yield by_dask_key[fut.key], None, fut.exception()
     finally:
         for fut in futures.values():
             fut.release()
@@ -272,9 +309,14 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
         finally:
             client.close()
         return
+    import dask
+
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR)
+    # No root-task queuing: every ready task goes to a worker at once, so a worker never waits a round
+    # trip to the scheduler between two short tasks.
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                               silence_logs=logging.ERROR)
     try:
         with Client(cluster) as client:
             yield client

@@ -50,14 +50,17 @@ def build_library(
     clip_frames: int | None = None,
     progress: bool | TextIO = True,
     client: Any = None,
+    chunk: int | None = None,
 ) -> Path:
     """Build the library of `spec_path` into `out_dir`; returns the asset root's path.
 
     scheduler: None for a LocalCluster of `workers` processes (default one per CPU), "tcp://host:port"
     for a running cluster (waiting for `workers` workers when given), or "serial" for no Dask at all;
-    `client`: an existing distributed Client to use instead. render: turntables, contact sheet and
-    review page when the spec has a [render] table. clip_frames: variants longer than this are value
-    clips of this many frames (default: the spec's clip_frames, else never)."""
+    `client`: an existing distributed Client to use instead. chunk: blends per Dask task (default:
+    about 16 tasks for the library's blends, at most 8 blends each; 1: a task per blend).
+    render: turntables, contact sheet and review page when the spec has a [render] table.
+    clip_frames: variants longer than this are value clips of this many frames (default: the spec's
+    clip_frames, else never)."""
     spec = load_spec(spec_path)
     if clip_frames is not None and clip_frames < 2:
         raise InputError(f"--clip-frames {clip_frames}: must be at least 2")
@@ -71,30 +74,45 @@ def build_library(
     show = progress is not False
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    with library_lock(out):
+    with library_lock(out), Runner(scheduler, workers, client, out) as runner:
         swept = sweep_temporaries(out)
-        plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None)
-        bar = Progress(len(plan.work), label=f"library {spec.name}", stream=stream, enabled=show)
+        plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
+                            chunk=chunk)
+        review = render and spec.render is not None and spec.render.review
+        bar = Progress(len(plan.work) + int(review), label=f"library {spec.name}", stream=stream, enabled=show)
         if swept:
             bar.message(f"removed {swept} temporary file(s) left by an interrupted run")
         bar.skip(len(plan.cached))
         bar.draw()
-        outcomes = _execute(plan, scheduler, workers, client, out)
         records = dict(plan.cached)
         failures: dict[str, str] = {}
-        for task, result, exc in outcomes:
-            if exc is None:
-                if task.stage in ("variant", "render"):
+        def failed(name: str, msg: str) -> None:
+            failures.setdefault(name, msg)
+            bar.message(f"FAILED {name}: {msg}")
+            bar.update(False)
+
+        for task, result, exc in runner.run(plan.tasks):
+            if task.stage == "render":
+                if exc is None:
                     records[task.key] = result
                     bar.update(True)
-                continue
-            if task.stage in ("variant", "render"):
-                msg = _describe(task, exc, plan)
-                failures.setdefault(task.label, msg)
-                bar.message(f"FAILED {task.label}: {msg}")
-                bar.update(False)
-        bar.draw(final=True)
+                else:
+                    failed(task.label, _describe(task, exc, plan))
+            elif task.stage == "variant":
+                if exc is not None:
+                    for name in task.members:
+                        failed(name, _describe(task, exc, plan))
+                    continue
+                for name, record, error in result:
+                    if error is None:
+                        records[plan.variant_keys[name]] = record
+                        bar.update(True)
+                    else:
+                        failed(name, error)
         root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
+        if review:
+            _review(out, runner, bar, failures)
+        bar.draw(final=True)
     if failures:
         raise LibraryIncomplete(root, failures)
     return root
@@ -106,7 +124,8 @@ class Plan:
 
     def __init__(self) -> None:
         self.tasks: list[Task] = []
-        self.work: list[Task] = []  # the variant and render tasks of the library, cached or not
+        self.work: list[tuple[str, str, str]] = []  # (stage, variant, key) of every output, cached or not
+        self.chunk_of: dict[str, str] = {}  # variant name -> key of the chunk task that makes it
         self.cached: dict[str, dict] = {}
         self.variant_keys: dict[str, str] = {}  # variant name -> key
         self.render_keys: dict[str, str] = {}
@@ -114,14 +133,20 @@ class Plan:
         self.labels: dict[str, str] = {}  # task key -> input name (for failure reports)
 
 
-def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool) -> Plan:
+def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool,
+                 chunk: int | None = None) -> Plan:
+    """The tasks that make what the store does not hold yet: loads and analyses of the inputs those
+    need, the standard, blends in chunks of `chunk` variants of the same impressions (default: about
+    16 chunks, at most 8 blends each), and renders."""
     plan = Plan()
     store = TaskStore(out)
     hashes = {STANDARD: sha256_file(spec.standard)}
     hashes.update({k: sha256_file(p) for k, p in spec.impressions.items()})
     plan.input_hashes = hashes
     cycles = spec.blend.get("cycles")
-    synth = tuple(sorted((k, v) for k, v in spec.blend.items() if k != "cycles"))
+    # [blend] keys -> synthesize() keywords (cycles is the analysis window, output_cycles the loop's)
+    rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics"}
+    synth = tuple(sorted((rename[k], v) for k, v in spec.blend.items() if k in rename))
 
     load_keys: dict[str, str] = {}
     analyze_keys: dict[str, str] = {}
@@ -139,34 +164,42 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         return load_keys[name], analyze_keys[name]
 
     variant_tasks: list[Task] = []
+    pending: dict[tuple[str, ...], list[VariantJob]] = {}  # impressions -> blends still to make
     for v in spec.variants:
         facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
                      standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
                      weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames)
         key = task_key(**facts)
         plan.variant_keys[v.name] = key
+        plan.work.append(("variant", v.name, key))
+        record = store.lookup(key)
+        if record is not None:
+            plan.cached[key] = record
+            continue
         job = VariantJob(
             library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
             comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
             clip_frames=clip_frames,
         )
-        record = store.lookup(key)
-        if v.kind == "standard":
-            task = Task(key, "variant", v.name, graph.make_standard, (job,))
-        else:
-            task = Task(key, "variant", v.name, graph.make_variant, (job,))
-        plan.work.append(task)
-        if record is not None:
-            plan.cached[key] = record
-            continue
         if v.kind == "standard":
             lk, ak = input_tasks(STANDARD)
-            task.args = (job, Ref(lk), Ref(ak))
+            variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
+                                      (job, Ref(lk), Ref(ak)), members=(v.name,)))
         else:
+            pending.setdefault(v.impressions, []).append(job)
+    size = chunk or _auto_chunk(sum(len(j) for j in pending.values()))
+    for imps, jobs in pending.items():
+        n_chunks = -(-len(jobs) // size)
+        for c in range(n_chunks):
+            part = tuple(jobs[c * len(jobs) // n_chunks:(c + 1) * len(jobs) // n_chunks])
+            key = task_key(stage="chunk", members=[j.key for j in part])
+            names = tuple(j.variant.name for j in part)
+            label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
             _, ak = input_tasks(STANDARD)
-            task.args = (job, Ref(ak), *(Ref(input_tasks(i)[1]) for i in v.impressions))
-        task.__post_init__()
-        variant_tasks.append(task)
+            args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
+            variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names))
+            for j in part:
+                plan.chunk_of[j.variant.name] = key
 
     render_tasks: list[Task] = []
     if render and spec.render is not None:
@@ -176,41 +209,52 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             key = task_key(stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
             plan.render_keys[v.name] = key
             job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size))
-            task = Task(key, "render", v.name, graph.render_variant, (job, None))
-            plan.work.append(task)
+            plan.work.append(("render", v.name, key))
             record = store.lookup(key)
             if record is not None:
                 plan.cached[key] = record
                 continue
-            dep = Ref(vkey) if vkey not in plan.cached else plan.cached[vkey]
-            task.args = (job, dep)
-            task.__post_init__()
-            render_tasks.append(task)
+            dep = plan.cached[vkey] if vkey in plan.cached else Ref(plan.chunk_of.get(v.name, vkey))
+            render_tasks.append(Task(key, "render", v.name, graph.render_variant, (job, dep),
+                                     members=(v.name,)))
     plan.tasks = needed + variant_tasks + render_tasks
     return plan
 
 
+def _auto_chunk(blends: int) -> int:
+    return max(1, min(8, blends // 16))
+
+
 def _describe(task: Task, exc: BaseException, plan: Plan) -> str:
-    text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-    if not isinstance(exc, InputError):
-        text = f"{type(exc).__name__}: {text}"
-    return text
+    return graph.describe_error(exc)
 
 
-def _execute(plan: Plan, scheduler: str | None, workers: int | None, client: Any, out: Path
-             ) -> Iterable[tuple[Task, Any, BaseException | None]]:
-    if not plan.tasks:
-        return []
-    if scheduler == SERIAL:
-        return list(graph.run_serial(plan.tasks))
-    if client is not None:
-        return graph.run_dask(client, plan.tasks)
-    return _run_with_cluster(plan, scheduler, workers, out)
+class Runner:
+    """Runs task lists on one executor for the whole build: the in-process serial runner, a given
+    Client, or a Dask cluster connected (or a LocalCluster started) on first use only, so a rerun with
+    nothing left to do starts no cluster."""
 
+    def __init__(self, scheduler: str | None, workers: int | None, client: Any, out: Path) -> None:
+        self.scheduler, self.workers, self.client, self.out = scheduler, workers, client, out
+        self._ctx: Any = None
 
-def _run_with_cluster(plan: Plan, scheduler: str | None, workers: int | None, out: Path):
-    with graph.dask_client(scheduler, workers, library=str(out)) as client:
-        yield from graph.run_dask(client, plan.tasks)
+    def __enter__(self) -> Runner:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._ctx is not None:
+            self._ctx.__exit__(*exc)
+            self._ctx = None
+
+    def run(self, tasks: list[Task]) -> Iterable[tuple[Task, Any, BaseException | None]]:
+        if not tasks:
+            return []
+        if self.scheduler == SERIAL:
+            return graph.run_serial(tasks)
+        if self.client is None:
+            self._ctx = graph.dask_client(self.scheduler, self.workers, library=str(self.out))
+            self.client = self._ctx.__enter__()
+        return graph.run_dask(self.client, tasks)
 
 
 # ---- finishing: root, library.json, sheet, review ------------------------------------------------------
@@ -230,6 +274,7 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         entry = {k: r.get(k) for k in ("name", "kind", "impressions", "weights", "layer", "sha256",
                                        "fundamental_hz", "fundamental_hz_standard", "frames", "fps",
                                        "clamped", "clipped", "clip_files")}
+        entry["sha256"] = r["files"][r["layer"]]
         rk = plan.render_keys.get(v.name)
         if rk and rk in records:
             entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
@@ -247,7 +292,26 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         "variants": variants,
         "failed": [{"name": k, "error": m} for k, m in failures.items()],
         "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
-                "elapsed_s": round(elapsed, 3), "reused": sum(1 for t in plan.work if t.key in plan.cached)},
+                "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
     }
     write_text_atomic(out / "library.json", json.dumps(doc, indent=2) + "\n")
     return root
+
+
+def _review(out: Path, runner: Runner, bar: Progress, failures: dict[str, str]) -> None:
+    """The review page (pipeline.render.review) as one more task, redone only when library.json's
+    content (inputs, variants, renders) changed."""
+    doc = json.loads((out / "library.json").read_text())
+    key = task_key(stage="review", library={k: v for k, v in doc.items() if k != "run"})
+    store = TaskStore(out)
+    if store.lookup(key) is not None:
+        bar.skip()
+        return
+    task = Task(key, "review", "review", graph.review_library, (str(out), key))
+    for _, _, exc in runner.run([task]):
+        if exc is None:
+            bar.update(True)
+        else:
+            failures["review"] = _describe(task, exc, Plan())
+            bar.message(f"FAILED review: {failures['review']}")
+            bar.update(False)

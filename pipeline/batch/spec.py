@@ -12,8 +12,10 @@ one-line message naming the key, not a half-built library.
     [[mix]]
     name = "bittersweet"
     weights = { sad = 0.5, happy = 0.3 }
-    [blend]                                # optional: passed to the synthesis
-    cycles = 3
+    [blend]                                # optional
+    cycles = 3                             # cycles analysed in each input (default 3)
+    output_cycles = 3                      # cycles in each synthesised loop (or frames = N)
+    harmonics = 8                          # keep harmonics 1..8 (default all)
     [render]                               # optional: turntables and the review page
     turntable = 12
     size = [256, 256]
@@ -188,12 +190,11 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
     if not isinstance(blend, dict):
         raise fail("blend", "must be a table")
     _known_keys(blend, _BLEND_KEYS, "blend.", fail)
-    for k in ("cycles", "frames", "harmonics"):
+    for k in _BLEND_KEYS:
         if k in blend:
             _positive_int(blend[k], f"blend.{k}", fail)
-    if "output_cycles" in blend:
-        if _number(blend["output_cycles"], "blend.output_cycles", fail) <= 0:
-            raise fail("blend.output_cycles", "must be positive")
+    if "frames" in blend and "output_cycles" in blend:
+        raise fail("blend.frames", "give frames or output_cycles, not both")
 
     render = None
     if "render" in data:

@@ -115,7 +115,10 @@ def library_lock(library_dir: str | os.PathLike) -> Iterator[None]:
         os.close(fd)
 
 
-def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = ("", "variants", "renders")) -> int:
+_OUTPUT_FOLDERS = ("", "variants", "renders", "review", "review/turntables", "review/stills", "review/plots")
+
+
+def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = _OUTPUT_FOLDERS) -> int:
     """Remove temporary files and folders (dot-names, as pipeline.atomic makes them) that an interrupted
     run left in the library's output folders. Call with the library lock held. Returns how many."""
     n = 0

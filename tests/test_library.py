@@ -1,0 +1,195 @@
+"""Impression libraries built on a real Dask LocalCluster (one cluster shared by this module) from real
+Bandai walks with the real blend: the root lists exactly the spec's variants, each selection gives its
+layer's animation, ImpressionAPI carries the spec's weights, library.json says what was made from
+what, a rerun redoes nothing, a failing variant is reported by name while the others finish, and
+value-clipped variants read back exactly the monolithic ones."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pxr import Sdf, Usd
+
+from pipeline.batch.graph import dask_client
+from pipeline.batch.library import LibraryIncomplete, build_library
+from pipeline.batch.spec import load_spec
+from pipeline.batch.store import sha256_file
+from pipeline.usd import skel, variants
+from pipeline.usd.impression import read_impression
+
+DATA = Path(__file__).parent / "data"
+SMALL = DATA / "library" / "small.toml"
+ANIM = "/walker/Skeleton/Animation"
+
+
+@pytest.fixture(scope="module")
+def client():
+    with dask_client(None, 2) as c:
+        yield c
+
+
+@pytest.fixture(scope="module")
+def library(client, tmp_path_factory):
+    out = tmp_path_factory.mktemp("lib") / "walker"
+    root = build_library(SMALL, out, client=client, render=False, progress=False)
+    return out, root
+
+
+def files_state(folder: Path) -> dict[str, tuple[int, int]]:
+    return {p.relative_to(folder).as_posix(): (p.stat().st_ino, p.stat().st_mtime_ns)
+            for p in folder.rglob("*") if p.is_file() and ".impress" not in p.parts}
+
+
+def test_root_lists_exactly_the_spec_variants(library):
+    out, root = library
+    spec = load_spec(SMALL)
+    assert root == out / "walker.usda"
+    stage = Usd.Stage.Open(str(root), Usd.Stage.LoadNone)
+    assert sorted(variants.list_variants(stage)) == sorted(v.name for v in spec.variants)
+    assert sorted(variants.list_variants(stage)) == sorted(
+        ["standard", "sad_m050", "sad_p050", "sad_p100", "happy_m050", "happy_p050", "happy_p100", "bittersweet"])
+    assert variants.selected_variant(stage) == "standard"
+    # LoadNone: the root alone, no variant layer opened, no animation data
+    assert [lyr.identifier for lyr in stage.GetUsedLayers() if not lyr.anonymous] == [str(root)]
+    assert not stage.GetPrimAtPath(ANIM).GetAttribute("rotations").HasValue()
+
+
+def test_each_selection_gives_its_layer_and_weights(library):
+    out, root = library
+    spec = load_spec(SMALL)
+    frames = set()
+    for v in spec.variants:
+        stage = variants.open_root(root, v.name)
+        composed = skel.read_capture_layer(stage)
+        layer = skel.read_capture_layer(out / "variants" / f"{v.name}.usdc")
+        np.testing.assert_array_equal(composed.rotations, layer.rotations)
+        np.testing.assert_array_equal(composed.translations, layer.translations)
+        frames.add(composed.num_frames)
+        info = read_impression(stage.GetPrimAtPath(ANIM))
+        assert info["names"] == list(v.impressions) and info["weights"] == list(v.weights), v.name
+        if v.kind != "standard":
+            assert info["standard_frequency"] > 0 and info["frequency"] > 0
+            assert (out / "variants" / info["standard"]).resolve() == spec.standard
+    assert len(frames) > 2  # the blends really differ (tempo follows the weights)
+    # extrapolating sad (a slower walk) the other way speeds the walk up; further towards sad slows it
+    f = {}
+    for v in ("sad_m050", "sad_p050", "sad_p100"):
+        stage = variants.open_root(root, v)  # kept alive while its prims are read
+        f[v] = read_impression(stage.GetPrimAtPath(ANIM))["frequency"]
+    assert f["sad_m050"] > f["sad_p050"] > f["sad_p100"]
+
+
+def test_library_json_says_what_was_made_from_what(library):
+    out, root = library
+    doc = json.loads((out / "library.json").read_text())
+    spec = load_spec(SMALL)
+    assert doc["format"] == "impress-library/1" and doc["name"] == "walker" and doc["root"] == "walker.usda"
+    assert set(doc["inputs"]) == {"standard", "sad", "happy"}
+    for key, entry in doc["inputs"].items():
+        assert entry["sha256"] == sha256_file(entry["path"]) and Path(entry["path"]) == spec.input_path(key)
+    assert [v["name"] for v in doc["variants"]] == [v.name for v in spec.variants]
+    for entry in doc["variants"]:
+        layer = out / entry["layer"]
+        assert entry["layer"] == f"variants/{entry['name']}.usdc"
+        assert entry["sha256"] == sha256_file(layer)
+        motion = skel.read_capture_layer(layer)
+        assert entry["frames"] == motion.num_frames and entry["fps"] == motion.fps == 30.0
+        assert entry["fundamental_hz"] > 0 and entry["fundamental_hz_standard"] > 0
+        assert isinstance(entry["clamped"], int) and entry["clipped"] is False
+    mix = next(v for v in doc["variants"] if v["name"] == "bittersweet")
+    assert mix["kind"] == "mix" and mix["impressions"] == ["sad", "happy"] and mix["weights"] == [0.5, 0.3]
+    assert doc["failed"] == []
+
+
+def test_rerun_redoes_nothing(library, client, capsys):
+    out, root = library
+    before = files_state(out)
+    build_library(SMALL, out, client=client, render=False)
+    after = files_state(out)
+    assert {k: v for k, v in after.items() if k != "library.json" and k != "walker.usda"} == \
+        {k: v for k, v in before.items() if k != "library.json" and k != "walker.usda"}
+    assert "8/8 done (8 already done)" in capsys.readouterr().err
+    assert json.loads((out / "library.json").read_text())["run"]["reused"] == 8
+
+
+def test_a_new_weight_makes_only_the_new_variant(library, client, tmp_path):
+    out, _ = library
+    copy = tmp_path / "walker"
+    shutil.copytree(out, copy)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(SMALL.read_text().replace("weights = [-0.5, 0.5, 1.0]", "weights = [-0.5, 0.5, 1.0, 1.5]")
+                    .replace('"../bvh/', f'"{(DATA / "bvh").resolve()}/'))
+    before = files_state(copy)
+    build_library(spec, copy, client=client, render=False, progress=False)
+    after = files_state(copy)
+    new = sorted(k for k in after if k not in before)
+    assert new == ["variants/happy_p150.usdc", "variants/sad_p150.usdc"]
+    assert all(after[k] == before[k] for k in before if k.startswith("variants/"))
+    assert "sad_p150" in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
+
+
+def test_failing_variant_is_reported_by_name_and_the_others_finish(client, tmp_path):
+    """An impression whose skeleton does not match the standard's (a CMU take against Bandai walks)
+    fails its blends, reported by variant name; every other variant is made and in the root."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f"""
+name = "walker"
+standard = "{DATA / 'bvh/bandai/dataset-1_walk_normal_001.bvh'}"
+weights = [0.5, 1.0]
+[impressions]
+sad = "{DATA / 'bvh/bandai/dataset-1_walk_sad_001.bvh'}"
+odd = "{DATA / 'bvh/cmu/131_01.bvh'}"
+[[mix]]
+name = "oddmix"
+weights = {{ sad = 0.5, odd = 0.5 }}
+""")
+    out = tmp_path / "lib"
+    with pytest.raises(LibraryIncomplete) as info:
+        build_library(spec, out, client=client, render=False, progress=False)
+    assert set(info.value.failures) == {"odd_p050", "odd_p100", "oddmix"}
+    assert all(msg for msg in info.value.failures.values())
+    root = out / "walker.usda"
+    assert sorted(variants.list_variants(variants.open_root(root, load=False))) == ["sad_p050", "sad_p100",
+                                                                                    "standard"]
+    doc = json.loads((out / "library.json").read_text())
+    assert sorted(f["name"] for f in doc["failed"]) == ["odd_p050", "odd_p100", "oddmix"]
+    assert not (out / "variants" / "odd_p050.usdc").exists()
+
+
+def test_cli_reports_failures_with_status_1(client, tmp_path, run_cli):
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f"""
+name = "walker"
+standard = "{DATA / 'bvh/bandai/dataset-1_walk_normal_001.bvh'}"
+weights = [0.5]
+[impressions]
+odd = "{DATA / 'bvh/cmu/131_01.bvh'}"
+""")
+    rc, out, err = run_cli("library", spec, "-o", tmp_path / "lib", "--scheduler", "serial", "--quiet")
+    assert rc == 1
+    assert "odd_p050: failed:" in err and "Traceback" not in err
+
+
+def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_path):
+    out, _ = library
+    clipped = tmp_path / "clipped"
+    root = build_library(SMALL, clipped, client=client, render=False, progress=False, clip_frames=40)
+    doc = json.loads((clipped / "library.json").read_text())
+    assert all(v["clipped"] == (v["frames"] > 40) for v in doc["variants"])
+    assert sum(v["clipped"] for v in doc["variants"]) >= 6
+    for v in doc["variants"]:
+        a = skel.read_capture_layer(variants.open_root(root, v["name"]))
+        b = skel.read_capture_layer(out / "variants" / f"{v['name']}.usdc")
+        np.testing.assert_array_equal(a.rotations, b.rotations, err_msg=v["name"])
+        np.testing.assert_array_equal(a.translations, b.translations, err_msg=v["name"])
+        if v["clipped"]:
+            for f in v["clip_files"]:
+                assert Sdf.Layer.FindOrOpen(str(clipped / f)) is not None
+    # nothing left over: every file in variants/ belongs to a listed variant
+    listed = {v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
+    on_disk = {p.relative_to(clipped).as_posix() for p in (clipped / "variants").rglob("*") if p.is_file()}
+    assert on_disk == listed

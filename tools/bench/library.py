@@ -1,0 +1,108 @@
+"""Benchmark: variants per second for a 100-variant library of real walks (Bandai normal as the
+standard; sad, happy, angry, tired at 25 weights each), without renders, built serially in this
+process (the baseline: the same task functions, no Dask) and on Dask LocalClusters of 1 and 2 worker
+processes, side by side in one run. Reports medians, the 2-worker/1-worker ratio, and the Dask
+overhead per task ((t_dask1 - t_serial) / tasks). Cluster start-up is timed separately.
+
+    .venv/bin/python tools/bench/library.py [--repeats 3] [--workers 1 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from pipeline.batch.graph import dask_client  # noqa: E402
+from pipeline.batch.library import _auto_chunk, build_library  # noqa: E402
+from pipeline.sample_data import bvh_file  # noqa: E402
+
+IMPRESSIONS = ("sad", "happy", "angry", "tired")
+WEIGHTS = [round(-1.0 + 0.1 * i, 2) for i in range(25)]  # -1.0 .. 1.4
+
+
+def write_spec(folder: Path) -> Path:
+    lines = ['name = "walker"', f'standard = "{bvh_file("bandai/dataset-1_walk_normal_001.bvh")}"',
+             f"weights = {WEIGHTS}", "[impressions]"]
+    lines += [f'{i} = "{bvh_file(f"bandai/dataset-1_walk_{i}_001.bvh")}"' for i in IMPRESSIONS]
+    spec = folder / "bench.toml"
+    spec.write_text("\n".join(lines) + "\n")
+    return spec
+
+
+def _cpu(client) -> float:
+    """CPU seconds used so far by this process and, with a client, by every worker process."""
+    own = time.process_time()
+    return own + (sum(client.run(time.process_time).values()) if client is not None else 0.0)
+
+
+def timed_build(spec: Path, out: Path, **kw) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of this process and the workers) of one build from scratch."""
+    shutil.rmtree(out, ignore_errors=True)
+    client = kw.get("client")
+    c = _cpu(client)
+    t = time.perf_counter()
+    build_library(spec, out, render=False, progress=False, **kw)
+    wall = time.perf_counter() - t
+    return wall, _cpu(client) - c
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    a = ap.parse_args()
+    tmp = Path(tempfile.mkdtemp(prefix="impress-bench-library-"))
+    try:
+        spec = write_spec(tmp)
+        variants = 1 + len(IMPRESSIONS) * len(WEIGHTS)
+        tasks = variants + 2 * (1 + len(IMPRESSIONS))  # + load and analyze per input
+        print(f"library: {variants} variants (100 blends + the standard), {tasks} tasks, no renders; "
+              f"{os.cpu_count()} CPUs; {a.repeats} repeats, medians")
+        timed_build(spec, tmp / "warm", scheduler="serial")  # imports, caches
+        runs: dict[str, list[float]] = {}
+        with contextlib.ExitStack() as stack:
+            clients = {}
+            for n in a.workers:  # the LocalCluster build_library itself starts, kept for every repeat
+                t = time.perf_counter()
+                clients[n] = stack.enter_context(dask_client(None, n))
+                print(f"  (LocalCluster of {n} worker(s) started in {time.perf_counter() - t:.2f} s)")
+                timed_build(spec, tmp / f"warm{n}", client=clients[n])  # workers import the stages once
+            # Interleaved repeats: a change in the machine's load hits every configuration alike.
+            for r in range(a.repeats):
+                runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
+                for n, client in clients.items():
+                    for chunk, tag in ((None, ""), (1, " chunk=1")):
+                        runs.setdefault(f"dask{n}{tag}", []).append(
+                            timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
+        results = {k: statistics.median(w for w, _ in v) for k, v in runs.items()}
+        cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
+        print(f"{'run':<18} {'median s':>9} {'variants/s':>11} {'CPU s':>7} {'CPU ms/variant':>15}")
+        for k, v in results.items():
+            print(f"{k:<18} {v:9.3f} {variants / v:11.1f} {cpu[k]:7.3f} {cpu[k] / variants * 1e3:15.2f}")
+        size = _auto_chunk(100)
+        blend_tasks = tasks - 100 + len(IMPRESSIONS) * -(-len(WEIGHTS) // size)  # the default chunks
+        if "dask1" in results:
+            for label, table in (("wall", results), ("CPU", cpu)):
+                over1 = (table["dask1 chunk=1"] - table["serial"]) / tasks * 1e3
+                over = (table["dask1"] - table["serial"]) / blend_tasks * 1e3
+                print(f"Dask overhead per task ({label}, 1 worker vs serial): {over1:.2f} ms with a task per "
+                      f"blend ({tasks} tasks); {over:.2f} ms with the default chunks ({blend_tasks} tasks)")
+        if "dask1" in results and "dask2" in results:
+            print(f"2 workers / 1 worker speed-up: {results['dask1'] / results['dask2']:.2f}x default chunks, "
+                  f"{results['dask1 chunk=1'] / results['dask2 chunk=1']:.2f}x a task per blend (target >= 1.7x)")
+        print(f"load average during the run: {os.getloadavg()[0]:.2f} (this machine has {os.cpu_count()} CPUs)")
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
