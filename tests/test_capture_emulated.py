@@ -363,3 +363,26 @@ def test_point_mode_recording_with_progress_lines(tmp_path, stage, protocol):
     scale = 144 * INCH / 8192 if protocol == "flock" else 180 * INCH / 32767
     assert np.abs(take.position - tp[: take.num_frames]).max() <= scale
     assert any("rec/s" in line and "dropped 0" in line for line in lines), lines
+
+
+class _StuckFormat(FlockEmulator):
+    """A unit that ignores output-format commands (stays in POSITION/ANGLES): wrong record lengths."""
+
+    def _execute(self, cmd):
+        if cmd[0] in (0x56, 0x57, 0x58, 0x59, 0x5A, 0x5C, 0x5D):
+            self._target = None
+            return
+        super()._execute(cmd)
+
+
+def test_records_of_the_wrong_length_are_reported(tmp_path, stage):
+    names, pos, rot, _ = stage
+    em = _StuckFormat(pos[:, :3], rot[:, :3], rate=100.0, ert=True, clock_scale=2.0).start()
+    lines: list[str] = []
+    try:
+        body = BodyOptions(em.address, sensors=3, pos_scale_in=144.0, settle_s=0.0)
+        take = record_take(tmp_path / "take", body, duration=1.3, on_progress=lines.append, progress=False)
+    finally:
+        em.stop()
+    assert take.num_frames == 0 and take.info["capture"]["body"]["garbage_bytes"] > 5000
+    assert any("no valid record" in line and "wrong record format" in line for line in lines), lines

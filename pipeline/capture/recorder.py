@@ -235,6 +235,7 @@ def _monitor(readers, settings, stop, clock, started, duration, progress, say, e
     counters = [_live_counter(settings)] + [cyberglove.GloveDecoder() for _ in readers[1:]]
     last_print, last_counts, last_t = 0.0, [0] * len(readers), started
     interactive = sys.stderr.isatty()
+    warned: set[str] = set()
     while not stop.is_set():
         time.sleep(0.05)
         now = clock.now()
@@ -246,6 +247,11 @@ def _monitor(readers, settings, stop, clock, started, duration, progress, say, e
             break
         if duration is not None and now - started >= duration:
             break
+        for r, c in zip(readers, counters, strict=True):
+            if r.name not in warned and now - started > 1.0 and r.bytes > 200 and c.records == 0:
+                warned.add(r.name)
+                say(f"impress capture: warning: {r.port.name}: {r.bytes} bytes but no valid record in "
+                    f"{now - started:.1f} s: wrong record format, baud rate or device on this port?")
         if progress and now - last_print >= (every or (0.5 if interactive else 5.0)):
             counts = [c.records for c in counters]
             rates = [(n - m) / max(now - last_t, 1e-9) for n, m in zip(counts, last_counts, strict=True)]
