@@ -156,6 +156,10 @@ def test_degenerate_calibrations_name_the_joint(body, tmp_path):
         calibrate(simulate_body_take(rom[:4], att, seed=7))
     with pytest.raises(InputError, match=r"joint 'ankle_l': sensor 'foot_l' \(segment 'foot_l'\).*dropped out"):
         take_to_motion(simulate_body_take(walk[:50], att, seed=8, dropout={"foot_l": (0, 50)}), body["cal"])
+    # A sensor missing at the start: the reference pose waits for the first moment all are valid.
+    late = calibrate(simulate_body_take(body["rom"][:1500], att, seed=9, dropout={"head": (0, 30)}))
+    np.testing.assert_allclose(late["segments"]["torso"]["alignment"], body["cal"]["segments"]["torso"]["alignment"],
+                               atol=0.01)
     moving = calibrate(simulate_body_take(body["rom"][150:1500], att, seed=9))  # starts mid-swing
     assert any("reference frames" in w for w in moving["warnings"])
     assert not any("reference frames" in w for w in body["cal"]["warnings"])

@@ -183,10 +183,14 @@ def calibrate(
                 f"(uncertainty {j['uncertainty'] * 1000:.1f} mm along its weakest direction); move it through its "
                 "range for a reliable centre" for name, j in joints.items() if j["rotation_range_deg"] < LOW_RANGE_DEG]
     root = root_point(rig, joints)
-    reference = {name: _reference_pose(arrays[name][0], arrays[name][1], arrays[name][2], reference_frames, name)
+    # The reference pose: the first frames where every body sensor is valid (one moment for all of them).
+    all_valid = np.logical_and.reduce([arrays[name][2] for name in rig.segments])
+    if not all_valid.any():
+        raise InputError("no frame where every body sensor is valid, so no reference pose", take_path)
+    reference = {name: _reference_pose(arrays[name][0], arrays[name][1], all_valid, reference_frames, name)
                  for name in rig.segments}
     for name in rig.segments:
-        turn = _reference_motion_deg(arrays[name][0], arrays[name][2], reference_frames, reference[name][0])
+        turn = _reference_motion_deg(arrays[name][0], all_valid, reference_frames, reference[name][0])
         if turn > STILL_DEG:
             warnings.append(f"segment {name!r} turned {turn:.1f} deg during the {reference_frames} reference frames; "
                             "the calibration take should start standing still in the reference pose")
