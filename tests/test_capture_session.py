@@ -35,6 +35,19 @@ def test_emulated_calibration_take_calibrates_like_the_simulation(tmp_path, body
         np.testing.assert_allclose(got["joints"][name]["center_in_parent"], joint["center_in_parent"], atol=2e-3)
 
 
+def test_emulated_demo_takes_calibrate_and_ingest(tmp_path, bvh_path, run_cli):
+    from pipeline.capture.session import emulated_demo_takes
+    from pipeline.formats.bvh import read_bvh
+
+    motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))
+    calib, take = emulated_demo_takes(tmp_path, motion, calibration_seconds=12.0, take_seconds=0.8, clock_scale=12.0)
+    rc, out, err = run_cli("calibrate", calib, "-o", tmp_path / "cal.json")
+    assert rc == 0, err
+    rc, out, err = run_cli("ingest", take, "--calibration", tmp_path / "cal.json", "-o", tmp_path / "take.usdc")
+    assert rc == 0, err
+    assert (tmp_path / "take.usdc").stat().st_size > 10_000
+
+
 def test_emulated_performance_with_gloves(tmp_path, body):
     take = emulated_capture(body, tmp_path / "take", duration=1.0, clock_scale=2.0)
     again = read_take(tmp_path / "take")

@@ -130,3 +130,27 @@ def emulated_capture(motion: Motion, out_dir: str | Path, duration: float = 3.0,
         for em in ems:
             with contextlib.suppress(Exception):
                 em.stop()
+
+
+def emulated_demo_takes(folder: str | Path, motion: Motion, *, calibration_seconds: float = 30.0,
+                        take_seconds: float | None = None, gloves: bool = True, seed: int = 0,
+                        clock_scale: float = 10.0, protocol: str = "birdnet") -> tuple[Path, Path]:
+    """A calibration take and a performance of the person in `motion` (a Bandai BVH motion), recorded
+    through the emulated stage like `simulate.write_demo_takes` simulates them: `folder/calib` (range of
+    motion starting in the reference pose, no gloves) and `folder/take` (the motion itself, gloves on),
+    the same strapped sensors and transmitter in both. Device clocks run `clock_scale` times fast
+    (the performance at 1x). Then: `impress calibrate folder/calib -o cal.json` and
+    `impress ingest folder/take --calibration cal.json -o take.usdc`."""
+    from pipeline.capture.simulate import range_of_motion, rigid_model, strap_sensors
+
+    folder = Path(folder)
+    body = rigid_model(motion).resample(100.0)
+    rom = range_of_motion(body.skeleton, calibration_seconds, 100.0, seed=seed + 1, rest=body, at=(0.0, 0.95, 1.0),
+                          amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
+                                         "knee_r": (70, 3, 3)})
+    att = strap_sensors(body)
+    emulated_capture(rom, folder / "calib", duration=calibration_seconds - 0.5, attachments=att, gloves=(),
+                     seed=seed + 2, clock_scale=clock_scale, protocol=protocol)
+    emulated_capture(body, folder / "take", duration=take_seconds or body.duration, attachments=att,
+                     gloves=("left", "right") if gloves else (), seed=seed + 3, protocol=protocol)
+    return folder / "calib", folder / "take"
