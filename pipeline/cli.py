@@ -88,6 +88,7 @@ def _add_capture(sub: argparse._SubParsersAction) -> None:
                    help="per-sensor offset/gain JSON for a glove, e.g. left=cal_left.json")
     p.add_argument("--duration", type=float, help="seconds to record (default: until Ctrl-C)")
     p.add_argument("--settle", type=float, default=0.6, help="seconds to wait after Flock auto-configure")
+    p.add_argument("--rts-reset", action="store_true", help="reset the Flock over its RTS line first (if wired)")
     p.add_argument("--timeout", type=float, default=1.0, help="seconds to wait for a device reply")
     p.add_argument("--quiet", action="store_true", help="no progress line")
     p.add_argument("-o", "--output", metavar="TAKE_DIR", help="the new take folder")

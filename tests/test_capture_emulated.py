@@ -386,3 +386,10 @@ def test_records_of_the_wrong_length_are_reported(tmp_path, stage):
         em.stop()
     assert take.num_frames == 0 and take.info["capture"]["body"]["garbage_bytes"] > 5000
     assert any("no valid record" in line and "wrong record format" in line for line in lines), lines
+
+
+def test_rts_reset_on_a_port_without_rts_is_a_clear_error(tmp_path, run_cli):
+    pos, rot = _random_poses(10, 2)
+    with FlockEmulator(pos, rot) as em:
+        rc, _, err = run_cli("capture", "--body", em.address, "--sensors", "2", "--rts-reset", "-o", tmp_path / "x")
+    assert rc == 2 and "cannot drive RTS" in err

@@ -341,6 +341,18 @@ class FlockDriver:
             text = ERROR_TEXT.get(code, "internal CPU error (call factory)")
             raise DeviceError(f"the Flock reports error {code}: {text}", self.name)
 
+    def reset_rts(self, hold_s: float = 1.0, after_s: float = 1.0) -> None:
+        """Hardware reset over RTS (device-protocols.md 1.1): RTS high holds the bird in reset for
+        hold_s, then low and wait after_s, then flush. Only where the RTS line is wired."""
+        try:
+            self.port.set_rts(True)
+            time.sleep(hold_s)
+            self.port.set_rts(False)
+        except (OSError, ValueError, AttributeError) as exc:
+            raise DeviceError(f"cannot drive RTS on this port ({exc}); leave out --rts-reset", self.name) from None
+        time.sleep(after_s)
+        self.port.reset_input_buffer()
+
     # -- configuration
     def configure(self, baud: int = 38400) -> FlockSettings:
         self.send(POINT)  # leaves stream mode if a previous session left it streaming

@@ -95,7 +95,11 @@ class JournaledPort:
             self._port.timeout = old
 
     def set_rts(self, level: bool) -> None:
-        self._port.rts = level
+        self.journal.marker(self.clock.now(), f"rts {int(level)}")
+        try:
+            self._port.rts = level
+        except Exception as exc:  # pyserial raises OSError/SerialException, a socket URL may do nothing
+            raise OSError(str(exc)) from None
 
     def close(self) -> None:
         self._port.close()

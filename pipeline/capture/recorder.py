@@ -52,6 +52,7 @@ class BodyOptions:
     poll_hz: float | None = None  # poll (Flock POINT / BIRDNET single shot) at this rate instead of streaming
     names: Sequence[str] | None = None
     settle_s: float = 0.6  # wait after FBB auto-configure
+    rts_reset: bool = False  # Flock hardware reset over RTS before configuring
     timeout: float = 1.0
 
 
@@ -144,6 +145,8 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
         if body.protocol == "flock":
             drv = flock.FlockDriver(port, body.sensors, body.format, body.hemisphere, body.report_every,
                                     body.pos_scale_in, body.settle_s, body.timeout, name=body.port)
+            if body.rts_reset:
+                drv.reset_rts()
             settings = drv.configure(body.baud).to_dict()
             warning = flock.baud_check(body.sensors, FORMATS[settings["format"]], settings["measurement_rate"],
                                        body.baud, body.report_every, settings["group"])

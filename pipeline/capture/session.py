@@ -50,7 +50,7 @@ def capture_from_args(a: argparse.Namespace) -> str:
         cal[side] = path
     names = [n.strip() for n in a.names.split(",")] if a.names else None
     body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every, a.scale_in,
-                       a.rate, a.poll, names, a.settle, a.timeout)
+                       a.rate, a.poll, names, a.settle, a.timeout, a.rts_reset)
     gloves = [GloveOptions(side, port, a.glove_baud, cal.get(side))
               for side, port in (("left", a.glove_left), ("right", a.glove_right)) if port]
     take = record_take(a.output, body, gloves, a.duration, progress=not a.quiet)
