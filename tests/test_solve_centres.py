@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from pipeline.capture.simulate import multilink, simulate_take
@@ -104,3 +106,22 @@ def test_dropped_sensor_frames_are_excluded():
     assert np.linalg.norm(fit.center_in_parent - c_p) < 0.003
     with pytest.raises(InputError, match="joint 'wrist': only 0 frames"):
         solve_centre(r_p, t_p, r_c, t_c, valid=np.zeros(len(t_p), dtype=bool), name="wrist")
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), n=st.integers(12, 400))
+def test_exact_data_gives_the_exact_centre_anywhere(seed, n):
+    """Noise-free poses of any two bodies sharing a ball joint, anywhere in the transmitter's field, give
+    back the joint's centre in both frames exactly."""
+    rng = np.random.default_rng(seed)
+    c_p, c_c = rng.uniform(-0.4, 0.4, 3), rng.uniform(-0.4, 0.4, 3)
+    r_p = Rotation.random(n, random_state=rng.integers(1 << 31))
+    rel = Rotation.from_rotvec(rng.normal(scale=0.6, size=(n, 3)))
+    r_c = r_p * rel
+    t_p = rng.uniform(-2, 2, (n, 3))
+    centre = t_p + r_p.apply(c_p)
+    t_c = centre - r_c.apply(c_c)
+    fit = solve_centre(r_p.as_matrix(), t_p, r_c.as_matrix(), t_c)
+    np.testing.assert_allclose(fit.center_in_parent, c_p, atol=1e-7)
+    np.testing.assert_allclose(fit.center_in_child, c_c, atol=1e-7)
+    assert fit.rms_residual < 1e-7
