@@ -155,6 +155,8 @@ def calibrate(
 ) -> dict:
     """Solve every joint centre of `rig` over the calibration `take`, fit the skeleton, and return the
     CAL.json content (see the module docstring). InputError names the joint for degenerate input."""
+    if reference_frames < 1:
+        raise InputError(f"reference frames must be at least 1, not {reference_frames}")
     rig = _as_rig(rig)
     take, take_path = _as_take(take)
     arrays = sensor_arrays(take, rig, take_path)
