@@ -282,6 +282,8 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
             fut.release()
 
 
+CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
+
 # Inputs first, then blends, then renders: a library is usable (root written) before its renders.
 _PRIORITY = {"load": 30, "analyze": 20, "variant": 10, "render": 0}
 
@@ -295,7 +297,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
 
     if scheduler:
         try:
-            client = Client(scheduler, timeout="15s")
+            client = Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
             raise InputError(f"cannot connect to the Dask scheduler {scheduler} ({exc})") from None
         try:
@@ -304,7 +306,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
             elif not client.scheduler_info().get("workers"):
                 client.wait_for_workers(1, timeout=60)
             if library:
-                _probe_workers(client, library)
+                probe_workers(client, library)
             yield client
         finally:
             client.close()
@@ -330,7 +332,7 @@ def _worker_sees(library: str) -> str:
     return "ok" if os.path.isdir(library) and os.access(library, os.W_OK) else "no access"
 
 
-def _probe_workers(client: Any, library: str) -> None:
+def probe_workers(client: Any, library: str) -> None:
     """Fail fast when a worker cannot import impress or write LIBRARY_DIR (no shared storage)."""
     try:
         answers = client.run(_worker_sees, library)

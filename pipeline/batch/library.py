@@ -73,8 +73,7 @@ def build_library(
     stream = progress if not isinstance(progress, bool) else sys.stderr
     show = progress is not False
     t0 = time.perf_counter()
-    out.mkdir(parents=True, exist_ok=True)
-    with library_lock(out), Runner(scheduler, workers, client, out) as runner:
+    with Runner(scheduler, workers, client, out) as runner, library_lock(out):
         swept = sweep_temporaries(out)
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
                             chunk=chunk)
@@ -239,7 +238,20 @@ class Runner:
         self._ctx: Any = None
 
     def __enter__(self) -> Runner:
+        if self.scheduler not in (None, SERIAL) and self.client is None:
+            self._connect()  # a cluster given by address: refuse an unreachable one before any work
         return self
+
+    def _connect(self) -> None:
+        self._ctx = graph.dask_client(self.scheduler, self.workers)
+        self.client = self._ctx.__enter__()
+        if self.scheduler:  # workers elsewhere: they must see and write LIBRARY_DIR
+            try:
+                self.out.mkdir(parents=True, exist_ok=True)
+                graph.probe_workers(self.client, str(self.out))
+            except BaseException:
+                self.__exit__(None, None, None)
+                raise
 
     def __exit__(self, *exc: Any) -> None:
         if self._ctx is not None:
@@ -252,8 +264,7 @@ class Runner:
         if self.scheduler == SERIAL:
             return graph.run_serial(tasks)
         if self.client is None:
-            self._ctx = graph.dask_client(self.scheduler, self.workers, library=str(self.out))
-            self.client = self._ctx.__enter__()
+            self._connect()
         return graph.run_dask(self.client, tasks)
 
 
