@@ -49,8 +49,9 @@ def capture_from_args(a: argparse.Namespace) -> str:
             raise InputError(f"--glove-calibration {item!r}: expected left=FILE or right=FILE")
         cal[side] = path
     names = [n.strip() for n in a.names.split(",")] if a.names else None
-    body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every, a.scale_in,
-                       a.rate, a.poll, names, a.settle, a.timeout, a.rts_reset)
+    body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every,
+                       pos_scale_in=a.scale_in, rate=a.rate, poll_hz=a.poll, names=names, settle_s=a.settle,
+                       rts_reset=a.rts_reset, timeout=a.timeout)
     gloves = [GloveOptions(side, port, a.glove_baud, cal.get(side))
               for side, port in (("left", a.glove_left), ("right", a.glove_right)) if port]
     take = record_take(a.output, body, gloves, a.duration, progress=not a.quiet)
