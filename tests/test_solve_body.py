@@ -200,6 +200,19 @@ def test_gloves_drive_finger_joints_under_each_wrist(body):
     assert np.median(cos) > 0.7
 
 
+
+def test_solved_motion_round_trips_through_bvh(body, tmp_path):
+    """Joints come in BVH declaration order (depth first, fingers after their wrist), so the solved
+    motion, gloves and all, survives write_bvh / read_bvh."""
+    from pipeline.formats.bvh import write_bvh
+
+    take = simulate_body_take(body["walk"][:100], body["att"], seed=13, gloves={"left": True, "right": True})
+    motion = take_to_motion(take, body["cal"])
+    back = read_bvh(write_bvh(motion, tmp_path / "solved.bvh"))
+    assert back.skeleton.names == motion.skeleton.names
+    assert np.abs(back.world_positions() - motion.world_positions()).max() < 2e-4
+
+
 def test_the_real_walk_alone_calibrates_limbs_within_1cm(body):
     """No range-of-motion take at all: the walk's own 6.5 s (hinge-like knees and elbows, up to 4 m from
     the transmitter) still gives every limb joint's centre within 1 cm, thanks to the noise weights and

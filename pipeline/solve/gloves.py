@@ -106,7 +106,27 @@ def add_gloves(motion: Motion, take: Take, rig: Rig, cal: Mapping) -> tuple[Moti
             added[side].append(jname)
     if not added:
         return motion, {}
-    skeleton = Skeleton(names, np.array(parents), np.array(offsets), tuple(channels),
-                        None if limits is None else np.array(limits))
-    out = Motion(skeleton, motion.fps, np.concatenate(trans, axis=1), np.concatenate(quats, axis=1), motion.metadata)
+    # Depth-first (BVH declaration) order: each hand's fingers right after its wrist.
+    order = _depth_first(parents)
+    where = {old: new for new, old in enumerate(order)}
+    new_parents = np.array([-1 if parents[k] < 0 else where[parents[k]] for k in order])
+    skeleton = Skeleton([names[k] for k in order], new_parents, np.array(offsets)[order],
+                        tuple(channels[k] for k in order),
+                        None if limits is None else np.array(limits)[order])
+    out = Motion(skeleton, motion.fps, np.concatenate(trans, axis=1)[:, order], np.concatenate(quats, axis=1)[:, order],
+                 motion.metadata)
     return out, {"glove_joints": added, "glove_unused_sensors": list(UNUSED_SENSORS)}
+
+
+def _depth_first(parents: list[int]) -> list[int]:
+    """Joint indices depth first from the roots, children in index order."""
+    kids: dict[int, list[int]] = {}
+    for k, p in enumerate(parents):
+        kids.setdefault(int(p), []).append(k)
+    order: list[int] = []
+    stack = list(reversed(kids.get(-1, [])))
+    while stack:
+        k = stack.pop()
+        order.append(k)
+        stack.extend(reversed(kids.get(k, [])))
+    return order

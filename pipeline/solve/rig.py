@@ -180,17 +180,20 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
     children = {j.child: j for j in joints}
     if len(children) != len(joints):
         raise InputError("a segment is the child of two joints", source, "joints")
-    # Order parents first from the root.
-    ordered, placed = [roots[0]], {roots[0].child}
-    rest = [j for j in joints if j.parent is not None]
-    while rest:
-        ready = [j for j in rest if j.parent in placed]
-        if not ready:
-            raise InputError(f"joint {rest[0].name!r} is not connected to the root", source, f"joints.{rest[0].name}")
-        for j in ready:
-            ordered.append(j)
-            placed.add(j.child)
-        rest = [j for j in rest if j not in ready]
+    # Depth first from the root, children in file order: BVH declaration order (parents first).
+    kids: dict[str, list[Joint]] = {}
+    for j in joints:
+        if j.parent is not None:
+            kids.setdefault(j.parent, []).append(j)
+    ordered: list[Joint] = []
+    stack = [roots[0]]
+    while stack:
+        j = stack.pop()
+        ordered.append(j)
+        stack.extend(reversed(kids.get(j.child, [])))
+    if len(ordered) != len(joints):
+        lost = next(j for j in joints if j not in ordered)
+        raise InputError(f"joint {lost.name!r} is not connected to the root", source, f"joints.{lost.name}")
     names = {j.name: j for j in joints}
     root_at = tuple(str(n) for n in data.get("root_at", ()))
     for n in root_at:
