@@ -74,12 +74,21 @@ class Stream:
     chunk_time: np.ndarray  # [C] receive time of each chunk (take clock, s)
     markers: list[tuple[float, str]]
 
-    def time_of(self, end_offsets: np.ndarray) -> np.ndarray:
-        """Receive time of the byte just before each offset (the chunk that completed a record)."""
+    def time_of(self, end_offsets: np.ndarray, spread: bool = False) -> np.ndarray:
+        """Receive time of the byte just before each offset (the chunk that completed a record). With
+        spread, records that arrived in one chunk get times spread by byte position between the
+        previous chunk's time and this one's (the line delivers bytes one after another)."""
         if self.chunk_end.size == 0:
             return np.zeros(len(end_offsets))
-        idx = np.searchsorted(self.chunk_end, np.asarray(end_offsets), side="left")
-        return self.chunk_time[np.minimum(idx, self.chunk_end.size - 1)]
+        end_offsets = np.asarray(end_offsets)
+        idx = np.minimum(np.searchsorted(self.chunk_end, end_offsets, side="left"), self.chunk_end.size - 1)
+        t = self.chunk_time[idx]
+        if not spread:
+            return t
+        start = np.where(idx > 0, self.chunk_end[np.maximum(idx - 1, 0)], 0)
+        t_prev = np.where(idx > 0, self.chunk_time[np.maximum(idx - 1, 0)], t)
+        frac = (end_offsets - start) / np.maximum(self.chunk_end[idx] - start, 1)
+        return t_prev + np.clip(frac, 0.0, 1.0) * (t - t_prev)
 
 
 def read_blocks(path: str | os.PathLike) -> list[tuple[bytes, float, bytes]]:

@@ -327,7 +327,7 @@ def decode_take(folder: str | Path) -> Take:
             batch, dec = cyberglove.decode_stream(gs.data)
             cal = cyberglove.Calibration.from_dict(gmeta["calibration"], path.with_suffix(".json"))
             keep = batch.ok
-            gloves[side] = Glove(gs.time_of(batch.end)[keep], batch.raw[keep], cal.angles(batch.raw[keep]))
+            gloves[side] = Glove(gs.time_of(batch.end, spread=True)[keep], batch.raw[keep], cal.angles(batch.raw[keep]))
             glove_info[f"glove_{side}"] = {"records": int(keep.sum()), "error_records": int((~keep).sum()),
                                           "errors": batch.errors, "bad_pieces": dec.bad, "garbage_bytes": dec.garbage,
                                           "disconnect": _disconnect(gs.markers)}
