@@ -11,8 +11,11 @@ whose standard deviation grows in proportion to the distance from the transmitte
 
 Helpers to build a realistic body: `rigid_model` folds a real BVH skeleton (e.g. Bandai's 22 joints)
 into a rigid model with one joint per joint centre (the 15-joint model of the paper with
-`BANDAI_15`), `range_of_motion` drives a skeleton through every joint's range (a calibration take),
-and `strap_sensors` places sensors on the skin at a given radius from each bone.
+`BANDAI_15`), `neutral_pose` stands it up (spine up, limbs hanging: the reference pose),
+`range_of_motion` drives it through every joint's range from that pose (a calibration take), and
+`strap_sensors` places the default rig's sensors (`BODY_SENSORS`) on the skin at a given radius from
+each bone; `simulate_body_take` adds the room sensor. `multilink` is the paper's Figure 7 test rig, and
+`write_demo_takes` writes a calibration take and a main take of a BVH's performer as take folders.
 Everything is vectorised over frames.
 """
 

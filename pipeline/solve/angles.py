@@ -2,12 +2,12 @@
 
 Per frame (vectorised over all frames): each segment's frame is its sensor's frame turned by the
 calibration's alignment, in the calibration's world (Y up, facing +Z in the reference pose); a joint's
-rotation is its child segment's rotation relative to its parent's,
-restricted to the joint's DOF (the Euler decomposition on its axes with the dropped axes' angles set to
-zero); the root joint sits at its solved centre in the root sensor's frame. Samples a sensor marked
-invalid (or NaN) are filled by interpolating that sensor's pose between its neighbouring valid samples
-(slerp for rotations, linear for positions, held at the ends), and every filled range is recorded in the
-Motion's metadata (`gaps`: sensor -> [[first, end), ...]) so that nothing is invented silently.
+rotation is its child segment's rotation relative to its parent's, restricted to the joint's DOF (the
+Euler decomposition on its axes with the dropped axes' angles set to zero); the root joint sits at its
+solved centre in the root sensor's frame. Samples a sensor marked invalid (or NaN) are filled by
+interpolating that sensor's pose between its neighbouring valid samples (slerp for rotations, linear
+for positions, held at the ends), and every filled range is recorded in the Motion's metadata (`gaps`:
+sensor -> [[first, end), ...]) so that nothing is invented silently.
 """
 
 from __future__ import annotations
