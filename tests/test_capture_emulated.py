@@ -79,6 +79,41 @@ def test_every_flock_format_through_a_pty_equals_truth(name):
         assert np.abs(dec.rotation - tr[frame, sensor]).max() <= 4 / 8192
 
 
+@pytest.mark.parametrize("name", list(FORMATS))
+def test_every_birdnet_format_over_a_socket_equals_truth(name):
+    fmt = FORMATS[name]
+    pos, rot = _random_poses(120, 3, reach=3.0, seed=fmt.code)
+    em = BirdnetEmulator(pos, rot, rate=144.0, clock_scale=3.0)
+    em.listen()
+    em.start()
+    try:
+        port = ports.open_port(em.address, timeout=0.05)
+        drv = birdnet.BirdnetDriver(port, 3, name, timeout=1.0)
+        settings = drv.configure()
+        assert settings.measurement_rate == 144.0 and settings.pos_scale_in == 144.0
+        drv.start_stream()
+        data = _read_for(port, 0.2)
+        drv.stop_stream()
+        port.close()
+    finally:
+        em.stop()
+    dec = birdnet.BirdnetDecoder(3)
+    batch = dec.feed(data)
+    assert len(batch.slot) >= 3 * 50 and dec.garbage == 0 and dec.bad == 0
+    got, _ = birdnet.decode_pose(batch, fmt, 144.0)
+    tp, tr = em.truth()
+    frame, sensor = batch.slot // 3, batch.slot % 3
+    if fmt.has_position:
+        assert np.abs(got.position - tp[frame, sensor]).max() <= 144 * INCH / 32767
+    if fmt.orientation == "matrix":
+        assert np.abs(got.raw_orientation - tr[frame, sensor]).max() <= 1 / 32768
+    elif fmt.orientation == "angles":
+        ang = Rotation.from_matrix(tr[frame, sensor]).as_euler("ZYX", degrees=True)
+        assert np.abs((got.raw_orientation - ang + 180) % 360 - 180).max() <= 180 / 32767
+    elif fmt.orientation == "quaternion":
+        assert np.abs(got.rotation - tr[frame, sensor]).max() <= 4 / 32768
+
+
 def test_point_mode_returns_one_group_record_per_bird():
     pos, rot = _random_poses(50, 3)
     with FlockEmulator(pos, rot, rate=100.0) as em:
