@@ -103,6 +103,9 @@ def test_library_json_says_what_was_made_from_what(library):
     mix = next(v for v in doc["variants"] if v["name"] == "bittersweet")
     assert mix["kind"] == "mix" and mix["impressions"] == ["sad", "happy"] and mix["weights"] == [0.5, 0.3]
     assert doc["failed"] == []
+    lic = DATA / "bvh" / "bandai" / "LICENSE-dataset-1-CC-BY-NC-4.0.txt"
+    assert [x["path"] for x in doc["licenses"]] == [f"licenses/{lic.name}"]
+    assert (out / "licenses" / lic.name).read_bytes() == lic.read_bytes()
 
 
 def test_rerun_redoes_nothing(library, client, capsys):

@@ -60,6 +60,10 @@ def test_bundled_specs_parse():
     assert sorted(walker.impressions) == ["angry", "happy", "sad", "tired"]
     assert len(walker.variants) == 1 + 4 * 4 + 2 and walker.render.turntable == 12
     assert all(p.is_file() for p in walker.impressions.values())
+    assert [p.name for p in walker.licenses] == ["LICENSE-dataset-1-CC-BY-NC-4.0.txt"]
+    from pipeline.batch import demo_spec
+
+    assert demo_spec() == DATA.resolve() / "library" / "walker.toml"
     assert len(load_spec(DATA / "library" / "small.toml").variants) == 8
 
 
@@ -100,6 +104,8 @@ BAD = [
     ("not a motion file", ('dataset-1_walk_sad_001.bvh', 'dataset-1_walk_sad_001.json'), "impressions.sad",
      "not a BVH file"),
     ("bad units", ('name = "walker"', 'name = "walker"\nunits = "furlong"'), "units", "unknown unit"),
+    ("missing license file", ('name = "walker"', 'name = "walker"\nlicenses = ["LICENSE.txt"]'), "licenses[0]",
+     "no such file"),
 ]
 
 

@@ -1,1 +1,41 @@
-"""batch stage."""
+"""batch: impression-variant libraries, built as a task graph on Dask.
+
+    from pipeline.batch import build_library
+    build_library("walker.toml", "lib/")        # -> lib/walker.usda (+ variants/, renders/, review/, library.json)
+
+Modules: spec (the TOML library spec, checked before any work), graph (the tasks and how they run on
+Dask or serially), store (content-addressed records of finished work, the folder lock), progress (the
+progress line), library (build_library: plan, run, asset root, library.json).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+DEMO_SPEC = Path(__file__).resolve().parents[2] / "tests" / "data" / "library" / "walker.toml"
+
+
+def demo_spec() -> Path:
+    """The demo library's spec: the bundled Bandai walks (tests/data/bvh/bandai), normal as the standard,
+    sad / happy / angry / tired as impressions at -0.5, 0.5, 1.0, 1.5, two mixes, renders for review,
+    and the data's license copied into the library."""
+    return DEMO_SPEC
+
+
+def build_demo_library(out_dir: str | Path, **kw: Any) -> Path:
+    """Build the demo library into out_dir (keywords as build_library: workers, render, ...); returns the
+    asset root's path."""
+    from pipeline.batch.library import build_library
+
+    return build_library(demo_spec(), out_dir, **kw)
+
+
+def build_library(*args: Any, **kw: Any) -> Path:
+    """pipeline.batch.library.build_library (imported lazily: `import pipeline.batch` stays light)."""
+    from pipeline.batch.library import build_library as build
+
+    return build(*args, **kw)
+
+
+__all__ = ["build_demo_library", "build_library", "demo_spec"]

@@ -20,7 +20,7 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TextIO
 
-from pipeline.atomic import write_text_atomic
+from pipeline.atomic import write_bytes_atomic, write_text_atomic
 from pipeline.batch import graph
 from pipeline.batch.graph import Ref, RenderJob, Task, VariantJob
 from pipeline.batch.progress import Progress
@@ -290,6 +290,13 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         if rk and rk in records:
             entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
         variants.append(entry)
+    licenses = []
+    for lic in spec.licenses:  # the inputs' terms travel with what was made from them
+        dest = out / "licenses" / lic.name
+        data = lic.read_bytes()
+        if not dest.is_file() or dest.read_bytes() != data:
+            write_bytes_atomic(dest, data)
+        licenses.append({"path": dest.relative_to(out).as_posix(), "source": str(lic)})
     doc = {
         "format": FORMAT,
         "name": spec.name,
@@ -301,6 +308,7 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         "render": None if spec.render is None else {"turntable": spec.render.turntable,
                                                     "size": list(spec.render.size)},
         "variants": variants,
+        "licenses": licenses,
         "failed": [{"name": k, "error": m} for k, m in failures.items()],
         "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
                 "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},

@@ -7,6 +7,7 @@ one-line message naming the key, not a half-built library.
     standard = "walk_normal.bvh"           # BVH or USD capture layer, relative to the spec
     weights = [-0.5, 0.0, 0.5, 1.0, 1.5]   # applied to each impression
     clip_frames = 600                      # optional: longer variants are authored as value clips
+    licenses = ["LICENSE-data.txt"]        # optional: the inputs' license texts, copied into the library
     [impressions]
     sad = "walk_sad.bvh"                   # or { path = "walk_sad.bvh", weights = [0.5, 1.0] }
     [[mix]]
@@ -37,7 +38,8 @@ UNITS = ("cm", "m", "in", "mm")
 INPUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
 STANDARD = "standard"
 
-_TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blend", "render", "clip_frames")
+_TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blend", "render", "clip_frames",
+             "licenses")
 _MIX_KEYS = ("name", "weights")
 _BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics")
 _RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
@@ -78,6 +80,7 @@ class LibrarySpec:
     blend: dict[str, Any] = field(default_factory=dict)
     render: RenderSpec | None = None
     clip_frames: int | None = None
+    licenses: tuple[Path, ...] = ()
 
     def variant(self, name: str) -> VariantSpec:
         for v in self.variants:
@@ -220,9 +223,25 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
         if clip_frames < 2:
             raise fail("clip_frames", "must be at least 2")
 
+    licenses = data.get("licenses", [])
+    if not isinstance(licenses, list):
+        raise fail("licenses", "must be an array of file paths")
+    license_paths = []
+    for i, lic in enumerate(licenses):
+        key = f"licenses[{i}]"
+        if not isinstance(lic, str) or not lic:
+            raise fail(key, "must be a file path (a string, relative to the spec)")
+        p = (base / lic).resolve()
+        if not p.is_file():
+            raise fail(key, f"no such file {lic} (looked in {base})")
+        license_paths.append(p)
+    if len({p.name for p in license_paths}) != len(license_paths):
+        raise fail("licenses", "two license files have the same name")
+
     return LibrarySpec(
         path=path, name=name, units=units, standard=standard, impressions=impressions,
         variants=tuple(variants), blend=dict(blend), render=render, clip_frames=clip_frames,
+        licenses=tuple(license_paths),
     )
 
 

@@ -115,7 +115,8 @@ def library_lock(library_dir: str | os.PathLike) -> Iterator[None]:
         os.close(fd)
 
 
-_OUTPUT_FOLDERS = ("", "variants", "renders", "review", "review/turntables", "review/stills", "review/plots")
+_OUTPUT_FOLDERS = ("", "variants", "renders", "licenses", "review", "review/turntables", "review/stills",
+                   "review/plots")
 
 
 def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = _OUTPUT_FOLDERS) -> int:
