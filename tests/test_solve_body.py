@@ -162,7 +162,7 @@ def test_degenerate_calibrations_name_the_joint(body, tmp_path):
                                atol=0.01)
     moving = calibrate(simulate_body_take(body["rom"][150:1500], att, seed=9))  # starts mid-swing
     assert any("reference frames" in w for w in moving["warnings"])
-    assert not any("reference frames" in w for w in body["cal"]["warnings"])
+    assert body["cal"]["warnings"] == []
 
 
 def test_rig_errors_name_the_key(tmp_path, run_cli):
@@ -220,8 +220,10 @@ def test_the_real_walk_alone_calibrates_limbs_within_1cm(body):
     walk, att = body["walk"], body["att"]
     cal = calibrate(simulate_body_take(walk, att, seed=11), reference_frames=1)
     sk = walk.skeleton
-    flagged = {w.split("'")[1] for w in cal["warnings"]}
+    flagged = {w.split("'")[1] for w in cal["warnings"] if "moved only" in w}
     assert {"backbone", "neck"} <= flagged
+    # Its first frame is mid-stride, not the neutral pose: the bent knee is flagged too.
+    assert any("'knee_l' is bent" in w for w in cal["warnings"])
     for name, c in cal["joints"].items():
         if name in ("backbone", "neck"):
             continue

@@ -38,6 +38,7 @@ from pipeline.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
 FORMAT = "impress-calibration/1"
 LOW_RANGE_DEG = 10.0  # a joint that moved less than this (RMS) gets a warning in CAL.json
 STILL_DEG = 3.0  # a segment that turned more than this during the reference frames gets a warning
+BENT_DEG = 30.0  # a limb joint bent more than this in the reference pose gets a warning
 
 
 def _as_take(take: Take | str | os.PathLike) -> tuple[Take, str | None]:
@@ -90,6 +91,36 @@ def _reference_motion_deg(rot: np.ndarray, valid: np.ndarray, frames: int, mean:
     return float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)).max()))
 
 
+def _reference_positions(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
+                         reference: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> dict[str, np.ndarray]:
+    """Every joint centre in the reference pose, transmitter frame (from its parent segment's sensor)."""
+    r, p = reference[rig.root.child]
+    out = {rig.root.name: p + r @ root}
+    for j in rig.joints[1:]:
+        r, p = reference[j.parent]
+        out[j.name] = p + r @ np.asarray(joints[j.name]["center_in_parent"], dtype=np.float64)
+    return out
+
+
+def _posture_warnings(rig: Rig, positions: Mapping[str, np.ndarray], limit_deg: float = BENT_DEG) -> list[str]:
+    """Mid-limb joints (elbow, knee: one joint on either side) bent in the reference pose: the joint
+    angles and limits are relative to that pose, so it should be the neutral one."""
+    out = []
+    for j in rig.joints[1:]:
+        distal = [k for k in rig.joints if k.parent == j.child]
+        siblings = [k for k in rig.joints if k.parent == j.parent]
+        if len(distal) != 1 or len(siblings) != 1:  # a joint in the middle of a limb (elbow, knee)
+            continue
+        before = positions[j.name] - positions[rig.joint_moving(j.parent).name]
+        after = positions[distal[0].name] - positions[j.name]
+        cos = before @ after / max(np.linalg.norm(before) * np.linalg.norm(after), 1e-12)
+        bend = float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+        if bend > limit_deg:
+            out.append(f"joint {j.name!r} is bent {bend:.0f} deg in the reference pose; angles and limits are "
+                       "relative to that pose, which should be the neutral one (standing, limbs straight)")
+    return out
+
+
 def _world_rotation(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
                     reference: Mapping[str, tuple[np.ndarray, np.ndarray]]) -> np.ndarray:
     """world_from_transmitter [3,3]: the body's axes in the reference pose (rig [world]: +Y along `up`, +X
@@ -97,17 +128,9 @@ def _world_rotation(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
     identity when the rig has no [world] table (the transmitter frame is the world)."""
     if not rig.world:
         return np.eye(3)
-
-    def at(joint: str) -> np.ndarray:
-        if joint == rig.root.name:
-            r, p = reference[rig.root.child]
-            return p + r @ root
-        j = rig.joint(joint)
-        r, p = reference[j.parent]
-        return p + r @ np.asarray(joints[joint]["center_in_parent"], dtype=np.float64)
-
-    up = at(rig.world["up"][1]) - at(rig.world["up"][0])
-    left = at(rig.world["left"][1]) - at(rig.world["left"][0])
+    pos = _reference_positions(rig, joints, root, reference)
+    up = pos[rig.world["up"][1]] - pos[rig.world["up"][0]]
+    left = pos[rig.world["left"][1]] - pos[rig.world["left"][0]]
     y = up / np.linalg.norm(up)
     x = left - y * (y @ left)
     if np.linalg.norm(x) < 1e-6:
@@ -197,6 +220,7 @@ def calibrate(
             warnings.append(f"segment {name!r} turned {turn:.1f} deg during the {reference_frames} reference frames; "
                             "the calibration take should start standing still in the reference pose")
     world = _world_rotation(rig, joints, root, reference)
+    warnings.extend(_posture_warnings(rig, _reference_positions(rig, joints, root, reference)))
     alignments = {name: reference[name][0].T @ world.T for name in rig.segments}
     skeleton, bones = fit_skeleton(rig, joints, alignments, root)
     room = {}
