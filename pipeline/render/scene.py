@@ -37,7 +37,9 @@ class FigureGeometry:
     root_xz: [F,2] ground position of the figure (its pelvis projected on the floor).
     floor: ground height (the lowest point the figure reaches), metres.
     height: the figure's standing height (rest pose), metres; reach: radius of a sphere about
-    (root_xz, mid-height) that holds the figure in every frame.
+    (root_xz, mid-height) that holds the figure in every frame; scale: height / 1.7 m, which sizes
+    the capsules, the floor tiles and the path marks (a figure read in the wrong units still looks
+    like a figure on a floor).
     """
 
     bones: np.ndarray
@@ -50,6 +52,7 @@ class FigureGeometry:
     mid_height: float
     reach: float
     positions: np.ndarray
+    scale: float = 1.0
 
 
 def figure_geometry(motion: Motion) -> FigureGeometry:
@@ -73,7 +76,7 @@ def figure_geometry(motion: Motion) -> FigureGeometry:
 
     # Size by the figure: its standing height and the bone lengths.
     height = float(np.ptp(pos[0, joint_ids, 1])) or 1.0
-    s = max(height, 0.3) / 1.7
+    s = max(height, 0.01) / 1.7
     seg = pos[:, pairs[:, 1]] - pos[:, pairs[:, 0]]
     length = np.linalg.norm(seg, axis=-1)
     mean = length.mean(axis=0)
@@ -106,7 +109,7 @@ def figure_geometry(motion: Motion) -> FigureGeometry:
     mid = 0.5 * (floor + float(drawn[..., 1].max()) + 0.1 * s)
     centre = np.stack([root_xz[:, 0], np.full(f, mid), root_xz[:, 1]], axis=-1)
     reach = float(np.linalg.norm(drawn - centre[:, None], axis=-1).max() + r.max())
-    return FigureGeometry(bones, joints, pairs, joint_ids, root_xz, floor, height, mid, reach, pos)
+    return FigureGeometry(bones, joints, pairs, joint_ids, root_xz, floor, height, mid, reach, pos, s)
 
 
 def _core_joints(parents: np.ndarray, names: tuple[str, ...], joint_ids: np.ndarray) -> np.ndarray:
@@ -200,15 +203,17 @@ class SkeletonScene:
                            InstanceFrames(self.joints.primitives[0], geo.joints))
 
         # The stage is sized to the whole motion's ground footprint plus a margin.
-        lo = geo.root_xz.min(axis=0) - geo.reach - 1.0
-        hi = geo.root_xz.max(axis=0) + geo.reach + 1.0
+        lo = geo.root_xz.min(axis=0) - geo.reach - geo.scale
+        hi = geo.root_xz.max(axis=0) + geo.reach + geo.scale
         if ground:
-            self._add_ground(scene, lo, hi, geo.floor, trimesh, pyrender)
+            tile = max(0.5 * geo.scale, float(np.max(hi - lo)) / 160.0)  # at most 160 x 160 tiles
+            self._add_ground(scene, lo, hi, geo.floor, tile, trimesh, pyrender)
         if path and len(geo.root_xz) > 1:
             self._add_path(scene, geo, trimesh, pyrender)
 
         span = float(np.linalg.norm(hi - lo)) + 4.0 * geo.reach
-        self.camera = pyrender.PerspectiveCamera(yfov=self.yfov, znear=0.05, zfar=max(span * 2.0, 20.0),
+        self.camera = pyrender.PerspectiveCamera(yfov=self.yfov, znear=0.03 * geo.scale,
+                                                 zfar=max(span * 2.0, 12.0 * geo.scale),
                                                  aspectRatio=aspect)
         self.camera_node = scene.add(self.camera, pose=np.eye(4))
         # Three-point lighting in the camera's frame: key (upper left front), fill (right, dimmer),
@@ -220,17 +225,16 @@ class SkeletonScene:
         self._frame = 0
 
     @staticmethod
-    def _add_ground(scene, lo, hi, floor, trimesh, pyrender) -> None:
-        tile = 0.5
+    def _add_ground(scene, lo, hi, floor, tile, trimesh, pyrender) -> None:
         ix = np.arange(np.floor(lo[0] / tile), np.ceil(hi[0] / tile))
         iz = np.arange(np.floor(lo[1] / tile), np.ceil(hi[1] / tile))
         gx, gz = np.meshgrid(ix, iz, indexing="ij")
-        slab = trimesh.creation.box(extents=(tile, 0.01, tile))
+        slab = trimesh.creation.box(extents=(tile, 0.02 * tile, tile))
         for parity, rgb in enumerate(GROUND_RGB):
             sel = ((gx + gz) % 2) == parity
             poses = np.tile(np.eye(4), (int(sel.sum()), 1, 1))
             poses[:, 0, 3] = (gx[sel] + 0.5) * tile
-            poses[:, 1, 3] = floor - 0.005
+            poses[:, 1, 3] = floor - 0.01 * tile
             poses[:, 2, 3] = (gz[sel] + 0.5) * tile
             if len(poses):
                 scene.add(pyrender.Mesh.from_trimesh(slab, material=_material(rgb, 0.9), poses=poses), name="ground")
@@ -242,12 +246,12 @@ class SkeletonScene:
         xz = xz[::step]
         disc = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=10)
         poses = np.zeros((len(xz), 4, 4))
-        r = 0.026 * max(geo.height, 0.3) / 1.7
+        r = 0.026 * geo.scale
         # the cylinder's axis is z: lay it flat (z -> y) and squash it to a disc on the floor
         poses[:, 0, 0] = r
         poses[:, 2, 1] = -r
-        poses[:, 1, 2] = 0.004
-        poses[:, 0, 3], poses[:, 1, 3], poses[:, 2, 3] = xz[:, 0], geo.floor + 0.003, xz[:, 1]
+        poses[:, 1, 2] = 0.004 * geo.scale
+        poses[:, 0, 3], poses[:, 1, 3], poses[:, 2, 3] = xz[:, 0], geo.floor + 0.003 * geo.scale, xz[:, 1]
         poses[:, 3, 3] = 1.0
         scene.add(pyrender.Mesh.from_trimesh(disc, material=_material(PATH_RGB, 0.7), poses=poses), name="path")
 
