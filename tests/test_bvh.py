@@ -123,3 +123,17 @@ def test_good_fixture_parses():
     m = parse_bvh(GOOD.encode(), units="cm")
     assert m.num_frames == 3 and m.fps == 100.0
     np.testing.assert_allclose(m.world_positions()[0, 1], [0, 0.5, 0], atol=1e-12)
+
+
+def test_parents_first_but_not_depth_first_skeleton_writes_consistently():
+    from pipeline.motion import Motion, Skeleton
+
+    # root, A, B, then A's child declared after B: the file is written depth first (root, A, A1, B)
+    sk = Skeleton(["root", "A", "B", "A1"], [-1, 0, 0, 1], [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0]])
+    rng = np.random.default_rng(3)
+    q = Rotation.from_rotvec(rng.normal(0, 0.5, (5 * 4, 3))).as_quat().reshape(5, 4, 4)
+    m = Motion.from_rotations(sk, 24, rng.normal(0, 1, (5, 3)), q)
+    back = parse_bvh(format_bvh(m, units="m").encode(), units="m")
+    assert back.skeleton.names == ("root", "A", "A1", "B")
+    by_name = [back.skeleton.index(n) for n in sk.names]
+    np.testing.assert_allclose(back.world_positions()[:, by_name], m.world_positions(), atol=1e-9)

@@ -342,7 +342,10 @@ def format_bvh(motion: Motion, units: str = "cm", precision: int = 12) -> str:
     def num(v: float) -> str:
         return f"{v / scale:.{precision}g}"
 
+    written: list[int] = []  # the file's joint order (depth first), which the MOTION columns must follow
+
     def write_joint(k: int, depth: int) -> None:
+        written.append(k)
         pad = "\t" * depth
         out.write(f"{pad}{'ROOT' if sk.parents[k] < 0 else 'JOINT'} {sk.names[k]}\n{pad}{{\n")
         out.write(f"{pad}\tOFFSET {' '.join(num(v) for v in sk.offsets[k])}\n")
@@ -357,17 +360,19 @@ def format_bvh(motion: Motion, units: str = "cm", precision: int = 12) -> str:
     for root in children.get(-1, []):
         write_joint(root, 0)
     out.write(f"MOTION\nFrames: {motion.num_frames}\nFrame Time: {1.0 / motion.fps:.{precision}g}\n")
-    table = channel_table(motion, units)
+    table = channel_table(motion, units, joint_order=written)
     np.savetxt(out, table, fmt=f"%.{precision}g", delimiter=" ")
     return out.getvalue()
 
 
-def channel_table(motion: Motion, units: str = "cm") -> np.ndarray:
-    """[F, C] channel values (BVH units, degrees) in the skeleton's channel order."""
+def channel_table(motion: Motion, units: str = "cm", joint_order: list[int] | None = None) -> np.ndarray:
+    """[F, C] channel values (BVH units, degrees), joint by joint in `joint_order` (default: the
+    skeleton's order), each joint's channels in its own order."""
     scale = unit_scale(units)
     sk = motion.skeleton
     cols = []
-    for k, chans in enumerate(sk.channels):
+    for k in range(sk.num_joints) if joint_order is None else joint_order:
+        chans = sk.channels[k]
         order = sk.rotation_order(k)
         euler = quat_to_euler(motion.rotations[:, k], order) if order else None
         r = 0
