@@ -315,10 +315,12 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
 
     n = workers or os.cpu_count() or 1
     # No root-task queuing: every ready task goes to a worker at once, so a worker never waits a round
-    # trip to the scheduler between two short tasks.
+    # trip to the scheduler between two short tasks. And glibc's trim threshold back at its usual
+    # scale: Dask's 64 KiB returns freed memory to the OS so eagerly that a blend's many medium-sized
+    # arrays page-fault again and again (measured here: 11.5 -> 9.8 ms per variant on a worker).
     with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR)
+                               silence_logs=logging.ERROR, env={"MALLOC_TRIM_THRESHOLD_": str(1 << 28)})
     try:
         with Client(cluster) as client:
             yield client
