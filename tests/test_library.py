@@ -133,6 +133,13 @@ def test_a_new_weight_makes_only_the_new_variant(library, client, tmp_path):
     assert new == ["variants/happy_p150.usdc", "variants/sad_p150.usdc"]
     assert all(after[k] == before[k] for k in before if k.startswith("variants/"))
     assert "sad_p150" in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
+    # and back: the variants the spec no longer has are removed, nothing else is touched
+    spec.write_text(SMALL.read_text().replace('"../bvh/', f'"{(DATA / "bvh").resolve()}/'))
+    build_library(spec, copy, client=client, render=False, progress=False)
+    again = files_state(copy)
+    assert sorted(k for k in after if k not in again) == new
+    assert all(again[k] == before[k] for k in before if k.startswith("variants/"))
+    assert "sad_p150" not in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
 
 
 def test_failing_variant_is_reported_by_name_and_the_others_finish(client, tmp_path):

@@ -26,6 +26,8 @@ def records(out: Path) -> dict[str, dict]:
     done = out / ".impress" / "done"
     found = {}
     for p in done.glob("*.json") if done.is_dir() else []:
+        if p.name.startswith("."):  # a record being written (pathlib's glob shows dot-files)
+            continue
         try:
             found[p.stem] = json.loads(p.read_text())
         except ValueError:  # a record can only appear whole (atomic rename)

@@ -25,7 +25,7 @@ from pipeline.batch import graph
 from pipeline.batch.graph import Ref, RenderJob, Task, VariantJob
 from pipeline.batch.progress import Progress
 from pipeline.batch.spec import STANDARD, LibrarySpec, load_spec
-from pipeline.batch.store import TaskStore, library_lock, sha256_file, sweep_temporaries, task_key
+from pipeline.batch.store import RENDER_CODE, TaskStore, library_lock, sha256_file, sweep_temporaries, task_key
 from pipeline.errors import InputError
 
 FORMAT = "impress-library/1"
@@ -109,8 +109,10 @@ def build_library(
                     else:
                         failed(name, error)
         root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
-        if review:
-            _review(out, runner, bar, failures)
+        review_key = _review(out, runner, bar, failures) if review else None
+        removed = TaskStore(out).prune([k for _, _, k in plan.work] + [review_key])
+        if removed:
+            bar.message(f"removed {len(removed)} file(s) of variants or options no longer in the spec")
         bar.draw(final=True)
     if failures:
         raise LibraryIncomplete(root, failures)
@@ -205,7 +207,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         r = spec.render
         for v in spec.variants:
             vkey = plan.variant_keys[v.name]
-            key = task_key(stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
+            key = task_key(RENDER_CODE, stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
             plan.render_keys[v.name] = key
             job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size))
             plan.work.append(("render", v.name, key))
@@ -317,15 +319,15 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
     return root
 
 
-def _review(out: Path, runner: Runner, bar: Progress, failures: dict[str, str]) -> None:
+def _review(out: Path, runner: Runner, bar: Progress, failures: dict[str, str]) -> str:
     """The review page (pipeline.render.review) as one more task, redone only when library.json's
     content (inputs, variants, renders) changed."""
     doc = json.loads((out / "library.json").read_text())
-    key = task_key(stage="review", library={k: v for k, v in doc.items() if k != "run"})
+    key = task_key(RENDER_CODE, stage="review", library={k: v for k, v in doc.items() if k != "run"})
     store = TaskStore(out)
     if store.lookup(key) is not None:
         bar.skip()
-        return
+        return key
     task = Task(key, "review", "review", graph.review_library, (str(out), key))
     for _, _, exc in runner.run([task]):
         if exc is None:
@@ -334,3 +336,4 @@ def _review(out: Path, runner: Runner, bar: Progress, failures: dict[str, str]) 
             failures["review"] = _describe(task, exc, Plan())
             bar.message(f"FAILED review: {failures['review']}")
             bar.update(False)
+    return key

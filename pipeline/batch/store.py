@@ -26,7 +26,9 @@ from pipeline.errors import InputError
 
 STATE_DIR = ".impress"
 # Stages whose source decides the content of a library's files: a change to any invalidates records.
-_CODE = ("motion.py", "ingest.py", "atomic.py", "formats", "spectral", "usd", "render", "batch/graph.py")
+# Layers depend on the blend and USD code; renders and the review page on the render stage as well.
+LAYER_CODE = ("motion.py", "ingest.py", "atomic.py", "formats", "spectral", "usd", "batch/graph.py")
+RENDER_CODE = LAYER_CODE + ("render",)
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -37,18 +39,18 @@ def sha256_file(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
-def task_key(**facts: Any) -> str:
-    """sha256 of the facts (JSON, sorted keys) and of the code fingerprint."""
-    blob = json.dumps({"code": code_fingerprint(), **facts}, sort_keys=True, default=str)
+def task_key(code: tuple[str, ...] = LAYER_CODE, **facts: Any) -> str:
+    """sha256 of the facts (JSON, sorted keys) and of the source of the `code` stages."""
+    blob = json.dumps({"code": code_fingerprint(code), **facts}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()
 
 
-@lru_cache(maxsize=1)
-def code_fingerprint() -> str:
-    """sha256 over the source files of the stages that produce a library's content."""
+@lru_cache(maxsize=8)
+def code_fingerprint(parts: tuple[str, ...] = LAYER_CODE) -> str:
+    """sha256 over the source files of the given parts of the pipeline package."""
     root = Path(__file__).resolve().parent.parent
     h = hashlib.sha256()
-    for entry in _CODE:
+    for entry in parts:
         p = root / entry
         files = sorted(p.rglob("*.py")) if p.is_dir() else [p] if p.exists() else []
         for f in files:
@@ -79,6 +81,42 @@ class TaskStore:
             if not f.is_file() or sha256_file(f) != digest:
                 return None
         return record
+
+    def prune(self, keep: Iterable[str]) -> list[str]:
+        """Delete the outputs of records not in `keep` (a spec that lost a variant, options that
+        changed) unless a kept record names the same file, and those records. Only files this store
+        recorded are ever deleted. Returns the deleted paths, relative to the library."""
+        keep = set(keep)
+        kept_files: set[str] = set()
+        stale: list[Path] = []
+        for p in self.dir.glob("*.json") if self.dir.is_dir() else []:
+            if p.name.startswith("."):  # a temporary, not a record
+                continue
+            try:
+                files = json.loads(p.read_text()).get("files", {})
+            except (OSError, ValueError):
+                files = {}
+            if p.stem in keep:
+                kept_files.update(files)
+            else:
+                stale.append(p)
+        removed = []
+        for p in stale:
+            try:
+                files = json.loads(p.read_text()).get("files", {})
+            except (OSError, ValueError):
+                files = {}
+            for rel in files:
+                if rel not in kept_files and (self.root / rel).is_file():
+                    (self.root / rel).unlink()
+                    removed.append(rel)
+            p.unlink()
+        for rel in removed:  # folders left empty (a clip bundle, a turntable's frames)
+            d = (self.root / rel).parent
+            while d != self.root and d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
+                d = d.parent
+        return sorted(removed)
 
     def commit(self, key: str, record: Mapping[str, Any], files: Iterable[str | os.PathLike]) -> dict[str, Any]:
         """Hash `files` (absolute, or relative to the library) into the record and write it atomically."""
