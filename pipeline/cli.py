@@ -125,14 +125,17 @@ def _add_calibrate(sub: argparse._SubParsersAction) -> None:
 
 def _add_library(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("library", help="build an impression-variant library (USD asset + layers) on Dask")
-    p.add_argument("spec", help="library spec (TOML): standard, impressions, weights, mixes, [render]")
-    p.add_argument("-o", "--output", required=True, help="LIBRARY_DIR (created; a rerun reuses finished work)")
-    p.add_argument("--scheduler", help="address of a running Dask scheduler (tcp://host:8786); default: a "
-                   "LocalCluster on this machine ('serial': no Dask, in this process)")
-    p.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per CPU); with "
-                   "--scheduler, wait for this many workers")
+    p.add_argument("spec", metavar="SPEC.toml",
+                   help="library spec (TOML): standard, impressions, weights, mixes, [render]")
+    p.add_argument("-o", "--output", required=True, metavar="LIBRARY_DIR",
+                   help="output folder (created; a rerun reuses finished work)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786); "
+                   "default: a LocalCluster on this machine ('serial': no Dask, in this process)")
+    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: one "
+                   "per CPU); with --scheduler, wait for N workers")
     p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
-    p.add_argument("--clip-frames", type=int, help="author variants longer than N frames as value clips of N")
+    p.add_argument("--clip-frames", type=int, metavar="N",
+                   help="author variants longer than N frames as value clips of N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(a: argparse.Namespace) -> int:
