@@ -273,3 +273,97 @@ def test_turntables_sharing_a_renderer_draw_what_they_would_alone(walk):
             mixed.append(ta.render(k)[0])
     for x, y in zip(alone, mixed, strict=True):
         assert (np.abs(x.astype(int) - y).max(axis=-1) > 2).mean() < 0.002
+
+
+# ---- skinned meshes -----------------------------------------------------------------------------------
+def _skinned_layer(path: Path, motion) -> Path:
+    """A capture layer plus two meshes bound to its Skeleton: a tube along the left thigh, its points
+    blended between hip and knee (vertex interpolation, two influences, the mesh's own skel:joints
+    order), and a box on the head, rigid (constant interpolation)."""
+    import trimesh
+    from pxr import Gf, Usd, UsdGeom, UsdSkel, Vt
+
+    write_capture_layer(motion, path, name="walker")
+    stage = Usd.Stage.Open(str(path))
+    skel = UsdSkel.Skeleton(stage.GetPrimAtPath("/walker/Skeleton"))
+    joints = list(skel.GetJointsAttr().Get())
+    bind = np.array(skel.GetBindTransformsAttr().Get())
+    names = motion.skeleton.names
+    hip, knee, head = (names.index(n) for n in ("UpperLeg_L", "LowerLeg_L", "Head"))
+    a, b = bind[hip][3, :3], bind[knee][3, :3]
+    tube = trimesh.creation.cylinder(radius=0.06, segment=[a, b], sections=10)
+    box = trimesh.creation.box(extents=(0.2, 0.25, 0.22))
+    box.apply_translation(bind[head][3, :3] + [0, 0.1, 0])
+
+    def mesh(name, tm):
+        m = UsdGeom.Mesh.Define(stage, f"/walker/{name}")
+        m.GetPointsAttr().Set(Vt.Vec3fArray.FromNumpy(tm.vertices.astype(np.float32)))
+        m.GetFaceVertexCountsAttr().Set([3] * len(tm.faces))
+        m.GetFaceVertexIndicesAttr().Set(Vt.IntArray.FromNumpy(tm.faces.ravel().astype(np.int32)))
+        api = UsdSkel.BindingAPI.Apply(m.GetPrim())
+        api.CreateSkeletonRel().SetTargets([skel.GetPath()])
+        api.CreateGeomBindTransformAttr().Set(Gf.Matrix4d(1))
+        return api
+
+    t = np.clip((tube.vertices - a) @ (b - a) / np.dot(b - a, b - a), 0, 1)
+    api = mesh("Thigh", tube)
+    api.CreateJointsAttr().Set([joints[knee], joints[hip]])
+    api.CreateJointIndicesPrimvar(False, 2).Set(Vt.IntArray.FromNumpy(np.tile([1, 0], len(t)).astype(np.int32)))
+    api.CreateJointWeightsPrimvar(False, 2).Set(Vt.FloatArray.FromNumpy(np.c_[1 - t, t].ravel().astype(np.float32)))
+    api = mesh("Head", box)
+    api.CreateJointIndicesPrimvar(True, 1).Set([head])
+    api.CreateJointWeightsPrimvar(True, 1).Set([1.0])
+    stage.GetRootLayer().Save()
+    return path
+
+
+def test_skinning_matches_usdskel_bake(tmp_path, walk):
+    import shutil
+
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    from pipeline.render.skin import read_skins, skinned_points
+    from pipeline.usd.skel import read_capture_layer
+
+    motion = walk[:40:4]
+    layer = _skinned_layer(tmp_path / "skinned.usda", motion)
+    shutil.copy(layer, tmp_path / "baked.usda")
+    baked = Usd.Stage.Open(str(tmp_path / "baked.usda"))
+    assert UsdSkel.BakeSkinning(UsdSkel.Root(baked.GetPrimAtPath("/walker")))
+    stage = Usd.Stage.Open(str(layer))
+    skins = {s.path: s for s in read_skins(stage)}
+    assert set(skins) == {"/walker/Thigh", "/walker/Head"}
+    m = read_capture_layer(stage)
+    for path, skin in skins.items():
+        ours = skinned_points(skin, m)
+        mesh = UsdGeom.Mesh(baked.GetPrimAtPath(path))
+        rest = np.array(mesh.GetPointsAttr().Get(0.0 if path.endswith("Thigh") else Usd.TimeCode.Default()))
+        for f in range(m.num_frames):
+            if path.endswith("Thigh"):  # deformed: UsdSkel bakes points
+                theirs = np.array(mesh.GetPointsAttr().Get(float(f)))
+            else:  # rigid: UsdSkel bakes a transform
+                x = np.array(UsdGeom.Xformable(mesh).ComputeLocalToWorldTransform(float(f)))
+                theirs = rest @ x[:3, :3] + x[3, :3]
+            assert np.abs(ours[f] - theirs).max() < 1e-4, (path, f)
+    # the head box rides with the head joint
+    head = motion.skeleton.index("Head")
+    offset = skinned_points(skins["/walker/Head"], m).mean(axis=1) - m.world_positions()[:, head]
+    assert np.linalg.norm(offset, axis=-1).max() < 0.2 and np.ptp(m.world_positions()[:, head, 2]) > 0.3
+
+
+def test_render_draws_the_skinned_meshes_instead_of_capsules(tmp_path, walk, run_cli):
+    from pxr import Usd
+
+    from pipeline.render.skin import read_skins
+
+    layer = _skinned_layer(tmp_path / "skinned.usda", walk[:40:4])
+    rc, _, err = run_cli("render", layer, "-o", tmp_path / "out", "--turntable", "2", "--size", "64", "--no-gif")
+    assert rc == 0, err
+    assert read_meta(tmp_path / "out" / "frame_0001.png")["skinned_meshes"] == ["/walker/Thigh", "/walker/Head"]
+    skins = read_skins(Usd.Stage.Open(str(layer)))
+    with Turntable(walk[:40:4], size=(96, 96), steps=2, skins=skins) as tt:
+        assert [n.name for n in tt.scene.figure_nodes] == ["skin", "skin"]
+        masks = [tt.figure_mask(k) for k in range(2)]
+        colors = [tt.render(k)[0] for k in range(2)]
+    assert all(0.002 < mk.mean() < 0.3 for mk in masks)
+    assert np.abs(colors[0].astype(int) - colors[1]).mean() > 1.0

@@ -13,6 +13,7 @@ camera, as on a turntable stage.
 from __future__ import annotations
 
 import ctypes
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -184,7 +185,7 @@ class SkeletonScene:
     """
 
     def __init__(self, motion: Motion, *, yfov: float = np.radians(35.0), ground: bool = True,
-                 path: bool = True, aspect: float = 1.0) -> None:
+                 path: bool = True, aspect: float = 1.0, skins: Sequence = ()) -> None:
         import pyrender
         import trimesh
 
@@ -192,15 +193,21 @@ class SkeletonScene:
         self.geo = geo = figure_geometry(motion)
         self.yfov = float(yfov)
         self.scene = scene = pyrender.Scene(bg_color=(*BACKGROUND_RGB, 1.0), ambient_light=(0.22, 0.22, 0.25))
-        cyl = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=14)
-        ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
-        self.bones = pyrender.Mesh.from_trimesh(cyl, material=_material(FIGURE_RGB, 0.55), poses=geo.bones[0])
-        self.joints = pyrender.Mesh.from_trimesh(ball, material=_material(JOINT_RGB, 0.5), poses=geo.joints[0])
-        self.bone_node = scene.add(self.bones, name="bones")
-        self.joint_node = scene.add(self.joints, name="joints")
-        self.figure_nodes = (self.bone_node, self.joint_node)
-        self._instances = (InstanceFrames(self.bones.primitives[0], geo.bones),
-                           InstanceFrames(self.joints.primitives[0], geo.joints))
+        if skins:  # the layer's skinned meshes, deformed by the motion, instead of the capsules
+            from pipeline.render.skin import SkinFrames
+
+            self._instances = tuple(SkinFrames(sk, motion, _material(FIGURE_RGB, 0.55)) for sk in skins)
+            self.figure_nodes = tuple(scene.add(f.mesh, name="skin") for f in self._instances)
+            self.geo = geo = _fit_to_points(geo, [f.points for f in self._instances])
+        else:
+            cyl = trimesh.creation.cylinder(radius=1.0, height=1.0, sections=14)
+            ball = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+            bones = pyrender.Mesh.from_trimesh(cyl, material=_material(FIGURE_RGB, 0.55), poses=geo.bones[0])
+            joints = pyrender.Mesh.from_trimesh(ball, material=_material(JOINT_RGB, 0.5), poses=geo.joints[0])
+            self.bones, self.joints = bones, joints
+            self.figure_nodes = (scene.add(bones, name="bones"), scene.add(joints, name="joints"))
+            self._instances = (InstanceFrames(bones.primitives[0], geo.bones),
+                               InstanceFrames(joints.primitives[0], geo.joints))
 
         # The stage is sized to the whole motion's ground footprint plus a margin.
         lo = geo.root_xz.min(axis=0) - geo.reach - geo.scale
@@ -297,6 +304,17 @@ class SkeletonScene:
         clip = (self.projection(width, height) @ np.linalg.inv(camera_pose) @ p.T).T
         ndc = clip[:, :3] / clip[:, 3:4]
         return np.c_[(ndc[:, 0] + 1) * 0.5 * width, (1 - ndc[:, 1]) * 0.5 * height]
+
+
+def _fit_to_points(geo: FigureGeometry, points: Sequence[np.ndarray]) -> FigureGeometry:
+    """The figure's floor and reach widened to hold skinned mesh points [F,P,3] too."""
+    from dataclasses import replace
+
+    pts = np.concatenate(points, axis=1)
+    f = pts.shape[0]
+    centre = np.stack([geo.root_xz[:, 0], np.full(f, geo.mid_height), geo.root_xz[:, 1]], axis=-1)
+    reach = max(geo.reach, float(np.linalg.norm(pts - centre[:, None], axis=-1).max()))
+    return replace(geo, floor=min(geo.floor, float(pts[..., 1].min())), reach=reach)
 
 
 def _light_offset(yaw_deg: float, pitch_deg: float) -> np.ndarray:

@@ -32,6 +32,12 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
     layer, or an asset root with its default selection). With 'SET=NAME', `path` is a USD stage whose
     prim (the default prim, else the first that has one) carries variant set SET: InputError when no
     prim has it, when it has no variants, or when NAME is not among them (naming those it has)."""
+    motion, meta, _, _ = _load(path, variant, units)
+    return motion, meta
+
+
+def _load(path: str | os.PathLike, variant: str | None, units: str):
+    """load_render_input, plus the composed stage (None for a BVH) and the SkelRoot's path."""
     from pipeline.ingest import load_motion
     from pipeline.usd.skel import is_usd_path, open_stage, read_capture_layer
 
@@ -39,9 +45,11 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
     meta: dict[str, Any] = {"source": str(path)}
     if variant is None:
         motion = load_motion(path, units=units)
+        stage = None
         if is_usd_path(path):
-            meta.update(_impression_meta(open_stage(path)))
-        return motion, meta
+            stage = open_stage(path)
+            meta.update(_impression_meta(stage))
+        return motion, meta, stage, None
 
     vset_name, name = parse_variant(variant)
     if not is_usd_path(path):
@@ -64,7 +72,7 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
     meta.update(_impression_meta(stage, str(prim.GetPath())))
     meta["variant"] = name
     meta["variant_set"] = vset_name
-    return motion, meta
+    return motion, meta, stage, str(prim.GetPath())
 
 
 def _prim_with_set(stage, vset_name: str, path: Path):
@@ -105,12 +113,17 @@ def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant
                  steps: int = 24, size: int | tuple[int, int] | str = 512, frame: int | None = None,
                  exr: bool = False, gif: bool = True, units: str = "cm") -> list[Path]:
     """`impress render`: load `path` (with `variant` selected) and render its turntable into out_dir
-    (frame_NNNN.png, .exr with `exr`, and turntable.gif with `gif`). Input errors come before any
+    (frame_NNNN.png, .exr with `exr`, and turntable.gif with `gif`); the layer's skinned meshes, when
+    it binds any to its Skeleton, are drawn instead of the capsules. Input errors come before any
     file is written. Returns the PNG paths."""
+    from pipeline.render.skin import read_skins
     from pipeline.render.turntable import parse_size, render_turntable
 
     dims = parse_size(size)
-    motion, meta = load_render_input(path, variant, units=units)
+    motion, meta, stage, root = _load(path, variant, units)
+    skins = read_skins(stage, root) if stage is not None else []
+    if skins:
+        meta["skinned_meshes"] = [s.path for s in skins]
     out_dir = Path(out_dir)
     return render_turntable(motion, out_dir, steps=steps, size=dims, frame=frame, play=frame is None, exr=exr,
-                            meta=meta, gif=out_dir / "turntable.gif" if gif else None)
+                            meta=meta, gif=out_dir / "turntable.gif" if gif else None, skins=skins)

@@ -12,7 +12,7 @@ camera follows the figure along its path, at a distance that holds it whole in e
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -49,12 +49,13 @@ class Turntable:
     play: sample the motion along the orbit (else hold frame 0); start_deg: azimuth of step 0
     (0 = looking from +z). renderer: an OffscreenRenderer of the same size to draw with; by default
     the thread's shared one of that size (gl.shared_renderer), made on first use and kept, so the
-    next turntable starts without a new GL context or shader compilation.
+    next turntable starts without a new GL context or shader compilation. skins: the layer's skinned
+    meshes (pipeline.render.skin.read_skins), drawn deformed instead of the capsule figure.
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
                  play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
-                 renderer=None) -> None:
+                 renderer=None, skins: Sequence = ()) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
         if steps < 1:
@@ -72,7 +73,7 @@ class Turntable:
         else:
             self.frames = np.zeros(self.steps, dtype=np.int64)
         self.angles = np.radians(start_deg) + 2.0 * np.pi * np.arange(self.steps) / self.steps
-        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height)
+        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins)
         self.camera_poses = self.scene.orbit(self.frames, self.angles)
         self._renderer = renderer
         if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
@@ -139,16 +140,17 @@ class Turntable:
 def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int = 24, size: Size = 512,
                      frame: int | None = None, play: bool = True, exr: bool = False,
                      meta: Mapping[str, Any] | None = None, gif: str | os.PathLike | None = None,
-                     gif_fps: float = 12.0, compression: int = 3) -> list[Path]:
+                     gif_fps: float = 12.0, compression: int = 3, skins: Sequence = ()) -> list[Path]:
     """Render a turntable of `motion` into out_dir as frame_0000.png ... (and frame_0000.exr ... when
     `exr`: linear half RGBA + float Z), each with `meta` (source, variant, weight...) plus the step's
-    frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there.
+    frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there;
+    `skins`: skinned meshes to draw instead of the capsules (pipeline.render.skin.read_skins).
     Returns the PNG paths in step order. GLContextError when no GL context can be made."""
     out_dir = Path(out_dir)
     base = dict(meta or {})
     pngs: list[Path] = []
     stills: list[np.ndarray] = []
-    with Turntable(motion, size=size, steps=steps, frame=frame, play=play) as tt:
+    with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins) as tt:
         tt.renderer  # noqa: B018  (make the GL context first: no output folder when there is none)
         out_dir.mkdir(parents=True, exist_ok=True)
         for k in range(tt.steps):
