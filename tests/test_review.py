@@ -351,3 +351,15 @@ def test_joint_angle_plot_over_one_cycle(tmp_path, bvh_path):
     with pytest.raises(Exception, match="no joint named 'Tail'"):
         plot_joint_angles([("standard", std)], ["Tail"], tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_review_without_gl_is_one_line_and_writes_nothing(tmp_path, bvh_path):
+    import sys
+
+    lib = make_library(tmp_path / "walker", bvh_path)
+    env = dict(os.environ, __EGL_VENDOR_LIBRARY_FILENAMES=str(tmp_path / "none.json"), PYOPENGL_PLATFORM="egl")
+    proc = subprocess.run([sys.executable, "-m", "pipeline.cli", "review", str(lib), "--size", "32"],
+                          cwd=Path(__file__).resolve().parent.parent, env=env, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 2 and "no GL context" in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr
+    assert not (lib / "review").exists()

@@ -151,6 +151,12 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
             raise InputError(f"variant {v.name!r}: no layer {v.layer}", lib.dir / "library.json", "variants")
         motions[v.name] = read_capture_layer(layer)
 
+    missing = [v for v in lib.variants if not ((lib.dir / "renders" / f"{v.name}.gif").is_file()
+                                               and (lib.dir / "renders" / v.name / "frame_0000.png").is_file())]
+    if missing:  # a GL context first: without one, fail before writing anything
+        from pipeline.render import gl
+
+        gl.shared_renderer(width, height)
     for sub in ("turntables", "stills", "plots"):
         (out / sub).mkdir(parents=True, exist_ok=True)
     from pipeline.render.images import write_gif
