@@ -188,12 +188,13 @@ def _add_review(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--size", default="256x256", metavar="WxH", help="size of turntables rendered here (256x256)")
     p.add_argument("--steps", type=int, default=24, help="camera steps of turntables rendered here (24)")
     p.add_argument("--joints", help="comma-separated joints to plot (default: the four that move most)")
+    p.add_argument("--strips", action="store_true", help="contact sheet cells of four key poses, not one still")
 
     def run(a: argparse.Namespace) -> int:
         from pipeline.render.review import write_review
 
         joints = [j.strip() for j in a.joints.split(",") if j.strip()] if a.joints else None
-        print(write_review(a.library, a.output, size=a.size, steps=a.steps, joints=joints))
+        print(write_review(a.library, a.output, size=a.size, steps=a.steps, joints=joints, strips=a.strips))
         return 0
 
     p.set_defaults(func=run)

@@ -198,6 +198,15 @@ def test_review_reuses_the_library_renders(tmp_path, bvh_path, run_cli):
     assert "UpperLeg_L, LowerLeg_L" in (rev / "index.html").read_text()
     # a row of one: sad at w = 1
     assert read_meta(rev / "sheet.png")["sheet"]["col_labels"] == ["w = +1.00"]
+    # cells as strips of four key poses over one cycle (1 / fundamental_hz = 1 / 0.95 s at 10 fps)
+    rc, _, err = run_cli("review", lib, "-o", tmp_path / "rev2", "--size", "60", "--steps", "1", "--strips")
+    assert rc == 0, err
+    cell = read_meta(tmp_path / "rev2" / "sheet.png")["sheet"]["cells"][0][0]
+    assert Path(cell["image"]) == tmp_path / "rev2" / "strips" / "sad_p100.png"
+    px, meta = read_image(cell["image"])
+    assert px.shape[1] == 4 * (px.shape[1] // 4) and px.shape[1] > 2 * px.shape[0]
+    assert meta["frames"] == [round(k / 4 / 0.95 * 10) for k in range(4)] == [0, 3, 5, 8]
+    assert meta["variant"] == "sad_p100"
 
 
 def test_review_of_a_bad_library_is_a_one_line_error(tmp_path, run_cli):

@@ -131,14 +131,15 @@ def weight_label(w: float) -> str:
 
 def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
                  size: int | tuple[int, int] = 256, steps: int = 24, gif_fps: float = 10.0,
-                 joints: Sequence[str] | None = None) -> Path:
+                 joints: Sequence[str] | None = None, strips: bool = False) -> Path:
     """Write the review page of the library at library_dir into out_dir (default LIBRARY_DIR/review):
     index.html, sheet.png, turntables/<variant>.gif, stills/<variant>.png, plots/<impression>.png.
     Turntables the library already rendered (renders/<variant>.gif) are reused; the others are
-    rendered here at `size` with `steps` camera positions. Returns the path of index.html."""
+    rendered here at `size` with `steps` camera positions. strips: sheet cells are strips of four key
+    poses over one cycle (strips/<variant>.png) instead of one still. Returns the path of index.html."""
     from pipeline.render.plots import busiest_joints, plot_joint_angles
     from pipeline.render.sheet import contact_sheet
-    from pipeline.render.turntable import Turntable, parse_size
+    from pipeline.render.turntable import Turntable, key_pose_strip, parse_size
     from pipeline.usd.skel import read_capture_layer
 
     lib = read_library(library_dir)
@@ -153,7 +154,7 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
 
     missing = [v for v in lib.variants if not ((lib.dir / "renders" / f"{v.name}.gif").is_file()
                                                and (lib.dir / "renders" / v.name / "frame_0000.png").is_file())]
-    if missing:  # a GL context first: without one, fail before writing anything
+    if missing or strips:  # a GL context first: without one, fail before writing anything
         from pipeline.render import gl
 
         gl.shared_renderer(width, height)
@@ -181,10 +182,19 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
             write_gif(gif, frames, gif_fps, meta=meta)
 
     rows, cols, grid = sheet_grid(lib)
-    cells = [[(out / "stills" / f"{v.name}.png", _cell_label(v)) if v is not None else None for v in row]
+    cell_size = (min(width, 256), min(height, 256))
+    cell_dir = "stills"
+    if strips:
+        cell_dir = "strips"
+        cell_h = min(height, 192)
+        cell_size = (4 * (cell_h * 4 // 5), cell_h)
+        for v in {v.name: v for row in grid for v in row if v is not None}.values():
+            key_pose_strip(motions[v.name], out / "strips" / f"{v.name}.png", size=(cell_size[0] // 4, cell_h),
+                           cycle_s=_cycle(v), meta={"library": lib.name, "variant": v.name, "weights": v.weights})
+    cells = [[(out / cell_dir / f"{v.name}.png", _cell_label(v)) if v is not None else None for v in row]
              for row in grid]
     contact_sheet(cells, out / "sheet.png", row_labels=rows, col_labels=[weight_label(w) for w in cols],
-                  title=f"{lib.name}: impressions x weights", cell_size=(min(width, 256), min(height, 256)))
+                  title=f"{lib.name}: impressions x weights", cell_size=cell_size)
 
     plots = _plots(lib, motions, out / "plots", joints, busiest_joints, plot_joint_angles)
     page = out / "index.html"

@@ -169,3 +169,21 @@ def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int =
     if gif is not None:
         write_gif(gif, stills, gif_fps, meta=base)
     return pngs
+
+
+def key_pose_strip(motion: Motion, out_path: str | os.PathLike, *, poses: int = 4, size: Size = (128, 160),
+                   cycle_s: float | None = None, azimuth_deg: float = 90.0,
+                   meta: Mapping[str, Any] | None = None) -> Path:
+    """One PNG of `poses` key poses side by side, each seen from the same side (azimuth_deg; 90 = from
+    +x) with the camera following the figure: phases 0, 1/n, ... of the first cycle (cycle_s seconds,
+    1 / fundamental frequency), or of the whole motion when cycle_s is None. A contact sheet cell."""
+    span = motion.duration if not cycle_s else min(float(cycle_s), motion.duration)
+    frames = np.minimum(np.round(np.arange(poses) / poses * span * motion.fps).astype(np.int64),
+                        motion.num_frames - 1)
+    with Turntable(motion, size=size, steps=poses, frame=0) as tt:
+        tt.frames = frames
+        tt.angles = np.full(poses, np.radians(azimuth_deg))
+        tt.camera_poses = tt.scene.orbit(tt.frames, tt.angles)
+        strip = np.concatenate([tt.render(k)[0] for k in range(poses)], axis=1)
+    m = {**(meta or {}), "frames": [int(f) for f in frames], "azimuth_deg": azimuth_deg}
+    return write_png(out_path, strip, m)
