@@ -1,7 +1,8 @@
 """Benchmark: variants per second for a 100-variant library of real walks (Bandai normal as the
 standard; sad, happy, angry, tired at 25 weights each), without renders, built serially in this
 process (the baseline: the same task functions, no Dask) and on Dask LocalClusters of 1 and 2 worker
-processes, side by side in one run. Reports medians, the 2-worker/1-worker ratio, and the Dask
+processes, side by side in one run (one BLAS thread everywhere: the baseline is one core, like one
+single-threaded worker). Reports medians, the 2-worker/1-worker ratio, and the Dask
 overhead per task ((t_dask1 - t_serial) / tasks). Cluster start-up is timed separately.
 
     .venv/bin/python tools/bench/library.py [--repeats 3] [--workers 1 2]
@@ -19,6 +20,10 @@ import tempfile
 import time
 from pathlib import Path
 
+# One BLAS/OpenMP thread in this process too, as Dask gives each worker: the serial baseline is then
+# one core, like one single-threaded worker (set before numpy is imported).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_var] = "1"
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from pipeline.batch.graph import dask_client  # noqa: E402
