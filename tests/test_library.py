@@ -203,3 +203,16 @@ def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_p
     listed = {v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
     on_disk = {p.relative_to(clipped).as_posix() for p in (clipped / "variants").rglob("*") if p.is_file()}
     assert on_disk == listed
+
+
+def test_root_and_variants_pass_usd_validation(library):
+    from pxr import UsdValidation
+
+    out, root = library
+    validators = UsdValidation.ValidationRegistry().GetOrLoadAllValidators()
+    stages = [Usd.Stage.Open(str(root), Usd.Stage.LoadNone)] + [variants.open_root(root, v)
+                                                               for v in ("standard", "sad_m050", "bittersweet")]
+    for stage in stages:
+        errors = [e.GetMessage() for e in UsdValidation.ValidationContext(validators).Validate(stage)
+                  if e.GetType() == UsdValidation.ValidationErrorType.Error]
+        assert errors == []
