@@ -162,6 +162,10 @@ def test_variant_selection_reads_the_payloaded_animation(tmp_path, layers):
         assert got.fps == pytest.approx(motion.fps)
     assert meta["weight"] == 1.0 and meta["impressions"] == ["sad"]
     assert root.read_bytes() == before  # the selection lives in the session layer only
+    # without --variant: the root's own selection, named in the metadata
+    got, meta = load_render_input(root)
+    assert meta["variant"] == "standard" and meta["variant_set"] == "impression"
+    assert np.allclose(got.world_positions(), layers["standard"][1].world_positions(), atol=1e-4)
 
 
 def test_render_cli_on_a_variant_writes_frames(tmp_path, layers, run_cli):

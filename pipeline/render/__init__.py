@@ -7,12 +7,13 @@ The functions other stages call (imported lazily: `import pipeline.render` loads
     contact_sheet(cells, out_path, *, row_labels=None, col_labels=None, title=None,
                   cell_size=(256, 256)) -> Path                  # cells: rows x cols of (image, label)|None
     plot_joint_angles(series, joints, out_path, *, cycles=None, title=None, roles=None) -> Path
-    write_review(library_dir, out_dir=None, *, size=256, steps=24, joints=None) -> Path  # index.html
+    key_pose_strip(motion, out_path, *, poses=4, size=(128, 160), cycle_s=None) -> Path  # a sheet cell
+    write_review(library_dir, out_dir=None, *, size=256, steps=24, joints=None, strips=False) -> Path
     load_render_input(path, variant="impression=sad_p050") -> (Motion, meta)
 
 Modules: gl (EGL context, GLContextError), scene (instanced capsule skeleton, ground, lights, camera),
-turntable (Turntable, render_turntable), images (OpenImageIO PNG/EXR/GIF with metadata), sheet,
-plots, review, source (layers, BVH, asset roots with a variant selected).
+turntable (Turntable, render_turntable, key_pose_strip), skin (skinned meshes), images (OpenImageIO
+PNG/EXR/GIF with metadata), sheet, plots, review, source (layers, BVH, asset roots with a variant selected).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from typing import Any
 _EXPORTS = {
     "render_turntable": "pipeline.render.turntable",
     "Turntable": "pipeline.render.turntable",
+    "key_pose_strip": "pipeline.render.turntable",
     "contact_sheet": "pipeline.render.sheet",
     "plot_joint_angles": "pipeline.render.plots",
     "write_review": "pipeline.render.review",

@@ -49,6 +49,13 @@ def _load(path: str | os.PathLike, variant: str | None, units: str):
         if is_usd_path(path):
             stage = open_stage(path)
             meta.update(_impression_meta(stage))
+            prim = stage.GetDefaultPrim()
+            vsets = prim.GetVariantSets() if prim else None
+            if vsets is not None and vsets.GetNames():  # an asset root: say which variant it composed
+                vset_name = "impression" if vsets.HasVariantSet("impression") else vsets.GetNames()[0]
+                selection = vsets.GetVariantSet(vset_name).GetVariantSelection()
+                if selection:
+                    meta.update(variant=selection, variant_set=vset_name)
         return motion, meta, stage, None
 
     vset_name, name = parse_variant(variant)
