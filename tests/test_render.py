@@ -49,8 +49,9 @@ def test_turntable_of_a_real_walk_shows_the_figure_upright_and_moving(walk):
         assert np.all(np.array(shares) > 0.02) and np.all(np.array(shares) < 0.35), shares
         for a, b in zip(images, images[1:], strict=False):
             assert np.abs(a - b).mean() > 1.0  # successive frames differ (camera and pose move)
-        # playing samples the whole walk evenly; the camera goes once around
+        # playing samples the whole walk evenly; the camera goes once around; only those frames are posed
         assert tt.frames[0] == 0 and tt.frames[-1] > 0.8 * walk.num_frames
+        assert tt.scene.geo.bones.shape[0] == len(np.unique(tt.frames)) == 8
         assert np.allclose(np.diff(tt.angles), 2 * np.pi / 8)
 
 

@@ -32,8 +32,8 @@ BACKGROUND_RGB = (0.16, 0.17, 0.20)
 class FigureGeometry:
     """Instance transforms of a Motion's figure, per frame, and the facts the camera needs.
 
-    bones: [F,B,4,4] unit-cylinder transforms (axis z scaled to the bone, x/y to its radius).
-    joints: [F,K,4,4] unit-sphere transforms.
+    bones: [S,B,4,4] unit-cylinder transforms (axis z scaled to the bone, x/y to its radius), for the
+    S frames `shown` (all F when None); joints: [S,K,4,4] unit-sphere transforms.
     bone_pairs: [B,2] joint indices (parent, child) of each drawn bone; joint_ids: [K] drawn joints.
     root_xz: [F,2] ground position of the figure (its pelvis projected on the floor).
     floor: ground height (the lowest point the figure reaches), metres.
@@ -54,13 +54,26 @@ class FigureGeometry:
     reach: float
     positions: np.ndarray
     scale: float = 1.0
+    shown: np.ndarray | None = None
+
+    def slot(self, frame: int) -> int:
+        """Index into bones/joints of motion frame `frame` (they hold the `shown` frames only)."""
+        if self.shown is None:
+            return int(frame)
+        i = int(np.searchsorted(self.shown, frame))
+        if i >= len(self.shown) or self.shown[i] != frame:
+            raise ValueError(f"frame {frame} was not among the frames this scene was built to show")
+        return i
 
 
-def figure_geometry(motion: Motion) -> FigureGeometry:
-    """Capsules and spheres sized to the bones of `motion`, for every frame (vectorised)."""
+def figure_geometry(motion: Motion, frames: np.ndarray | None = None) -> FigureGeometry:
+    """Capsules and spheres sized to the bones of `motion` (vectorised), posed for `frames` (default
+    all; a turntable of a long take needs only its N steps), sized and framed over all frames."""
     sk = motion.skeleton
     rot, pos = motion.world_transforms()
     f, j = pos.shape[:2]
+    shown = None if frames is None else np.unique(np.asarray(frames, dtype=np.int64))
+    sel = slice(None) if shown is None else shown
     # Drawn bones: parent -> child segments of constant, non-trivial length. A segment whose length
     # changes over time is a translation channel, not a bone (e.g. Bandai's joint_Root at the origin ->
     # the walking Hips), and is not drawn.
@@ -96,11 +109,11 @@ def figure_geometry(motion: Motion) -> FigureGeometry:
         up /= np.maximum(np.linalg.norm(up, axis=-1, keepdims=True), 1e-9)
         centres[:, head] = pos[:, head] + 0.55 * joint_r[head] * up
 
-    bones = _cylinders(pos[:, pairs[:, 0]], pos[:, pairs[:, 1]], radius)
+    bones = _cylinders(pos[sel][:, pairs[:, 0]], pos[sel][:, pairs[:, 1]], radius)
     r = joint_r[joint_ids]
-    joints = np.zeros((f, len(joint_ids), 4, 4))
+    joints = np.zeros((len(bones), len(joint_ids), 4, 4))
     joints[..., 0, 0] = joints[..., 1, 1] = joints[..., 2, 2] = r
-    joints[..., :3, 3] = centres[:, joint_ids]
+    joints[..., :3, 3] = centres[sel][:, joint_ids]
     joints[..., 3, 3] = 1.0
 
     drawn = pos[:, joint_ids]
@@ -110,7 +123,7 @@ def figure_geometry(motion: Motion) -> FigureGeometry:
     mid = 0.5 * (floor + float(drawn[..., 1].max()) + 0.1 * s)
     centre = np.stack([root_xz[:, 0], np.full(f, mid), root_xz[:, 1]], axis=-1)
     reach = float(np.linalg.norm(drawn - centre[:, None], axis=-1).max() + r.max())
-    return FigureGeometry(bones, joints, pairs, joint_ids, root_xz, floor, height, mid, reach, pos, s)
+    return FigureGeometry(bones, joints, pairs, joint_ids, root_xz, floor, height, mid, reach, pos, s, shown)
 
 
 def _core_joints(parents: np.ndarray, names: tuple[str, ...], joint_ids: np.ndarray) -> np.ndarray:
@@ -185,18 +198,21 @@ class SkeletonScene:
     """
 
     def __init__(self, motion: Motion, *, yfov: float = np.radians(35.0), ground: bool = True,
-                 path: bool = True, aspect: float = 1.0, skins: Sequence = ()) -> None:
+                 path: bool = True, aspect: float = 1.0, skins: Sequence = (),
+                 frames: np.ndarray | None = None) -> None:
         import pyrender
         import trimesh
 
         self.motion = motion
-        self.geo = geo = figure_geometry(motion)
+        self.geo = geo = figure_geometry(motion, frames)
         self.yfov = float(yfov)
         self.scene = scene = pyrender.Scene(bg_color=(*BACKGROUND_RGB, 1.0), ambient_light=(0.22, 0.22, 0.25))
         if skins:  # the layer's skinned meshes, deformed by the motion, instead of the capsules
             from pipeline.render.skin import SkinFrames
 
-            self._instances = tuple(SkinFrames(sk, motion, _material(FIGURE_RGB, 0.55)) for sk in skins)
+            shown = motion if geo.shown is None else motion.with_arrays(motion.translations[geo.shown],
+                                                                       motion.rotations[geo.shown])
+            self._instances = tuple(SkinFrames(sk, shown, _material(FIGURE_RGB, 0.55)) for sk in skins)
             self.figure_nodes = tuple(scene.add(f.mesh, name="skin") for f in self._instances)
             self.geo = geo = _fit_to_points(geo, [f.points for f in self._instances])
         else:
@@ -229,7 +245,7 @@ class SkeletonScene:
         for yaw, pitch, intensity in ((-40.0, 35.0, 2.6), (50.0, 10.0, 1.1), (170.0, 45.0, 1.8)):
             light = pyrender.DirectionalLight(color=(1.0, 0.98, 0.95), intensity=intensity)
             self.lights.append((scene.add(light, pose=np.eye(4)), _light_offset(yaw, pitch)))
-        self._frame = 0
+        self._frame = 0 if geo.shown is None else int(geo.shown[0])  # the pose the instances start in
 
     @staticmethod
     def _add_ground(scene, lo, hi, floor, tile, trimesh, pyrender) -> None:
@@ -268,8 +284,9 @@ class SkeletonScene:
         frame = int(frame)
         if frame == self._frame:
             return
+        slot = self.geo.slot(frame)
         for inst in self._instances:
-            inst.show(frame)
+            inst.show(slot)
         self._frame = frame
 
     def aim(self, camera_pose: np.ndarray) -> None:
@@ -312,7 +329,8 @@ def _fit_to_points(geo: FigureGeometry, points: Sequence[np.ndarray]) -> FigureG
 
     pts = np.concatenate(points, axis=1)
     f = pts.shape[0]
-    centre = np.stack([geo.root_xz[:, 0], np.full(f, geo.mid_height), geo.root_xz[:, 1]], axis=-1)
+    xz = geo.root_xz if geo.shown is None else geo.root_xz[geo.shown]
+    centre = np.stack([xz[:, 0], np.full(f, geo.mid_height), xz[:, 1]], axis=-1)
     reach = max(geo.reach, float(np.linalg.norm(pts - centre[:, None], axis=-1).max()))
     return replace(geo, floor=min(geo.floor, float(pts[..., 1].min())), reach=reach)
 

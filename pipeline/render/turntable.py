@@ -51,11 +51,14 @@ class Turntable:
     the thread's shared one of that size (gl.shared_renderer), made on first use and kept, so the
     next turntable starts without a new GL context or shader compilation. skins: the layer's skinned
     meshes (pipeline.render.skin.read_skins), drawn deformed instead of the capsule figure.
+    frames: the motion frame of each step, explicitly (overrides frame and play; steps = its length);
+    orbit=False: every step from start_deg (key poses side by side rather than a turntable).
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
                  play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
-                 renderer=None, skins: Sequence = ()) -> None:
+                 renderer=None, skins: Sequence = (), frames: Sequence[int] | None = None,
+                 orbit: bool = True) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
         if steps < 1:
@@ -64,7 +67,12 @@ class Turntable:
         self.motion = motion
         self.steps = int(steps)
         f = motion.num_frames
-        if frame is not None:
+        if frames is not None:
+            self.steps = len(frames)
+            self.frames = np.asarray(frames, dtype=np.int64).reshape(-1)
+            if self.steps < 1 or self.frames.min() < 0 or self.frames.max() >= f:
+                raise InputError(f"frames must be within the motion's {f} frames (0..{f - 1})")
+        elif frame is not None:
             if not -f <= int(frame) < f:
                 raise InputError(f"frame {frame} is outside the motion's {f} frames (0..{f - 1})")
             self.frames = np.full(self.steps, int(frame) % f, dtype=np.int64)
@@ -72,8 +80,10 @@ class Turntable:
             self.frames = (np.arange(self.steps) * f) // self.steps
         else:
             self.frames = np.zeros(self.steps, dtype=np.int64)
-        self.angles = np.radians(start_deg) + 2.0 * np.pi * np.arange(self.steps) / self.steps
-        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins)
+        turn = 2.0 * np.pi * np.arange(self.steps) / self.steps if orbit else np.zeros(self.steps)
+        self.angles = np.radians(start_deg) + turn
+        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins,
+                                   frames=self.frames)
         self.camera_poses = self.scene.orbit(self.frames, self.angles)
         self._renderer = renderer
         if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
@@ -180,10 +190,7 @@ def key_pose_strip(motion: Motion, out_path: str | os.PathLike, *, poses: int = 
     span = motion.duration if not cycle_s else min(float(cycle_s), motion.duration)
     frames = np.minimum(np.round(np.arange(poses) / poses * span * motion.fps).astype(np.int64),
                         motion.num_frames - 1)
-    with Turntable(motion, size=size, steps=poses, frame=0) as tt:
-        tt.frames = frames
-        tt.angles = np.full(poses, np.radians(azimuth_deg))
-        tt.camera_poses = tt.scene.orbit(tt.frames, tt.angles)
-        strip = np.concatenate([tt.render(k)[0] for k in range(poses)], axis=1)
+    with Turntable(motion, size=size, frames=frames, start_deg=azimuth_deg, orbit=False) as tt:
+        strip = np.concatenate([tt.render(k)[0] for k in range(tt.steps)], axis=1)
     m = {**(meta or {}), "frames": [int(f) for f in frames], "azimuth_deg": azimuth_deg}
     return write_png(out_path, strip, m)
