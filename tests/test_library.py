@@ -199,6 +199,7 @@ def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_p
         if v["clipped"]:
             for f in v["clip_files"]:
                 assert Sdf.Layer.FindOrOpen(str(clipped / f)) is not None
+    assert_published(clipped)
     # nothing left over: every file in variants/ belongs to a listed variant
     listed = {v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
     on_disk = {p.relative_to(clipped).as_posix() for p in (clipped / "variants").rglob("*") if p.is_file()}
@@ -216,3 +217,20 @@ def test_root_and_variants_pass_usd_validation(library):
         errors = [e.GetMessage() for e in UsdValidation.ValidationContext(validators).Validate(stage)
                   if e.GetType() == UsdValidation.ValidationErrorType.Error]
         assert errors == []
+
+
+def assert_published(out: Path) -> None:
+    """Temporaries are private (mkstemp's 0600, mkdtemp's 0700); published outputs are ordinary files."""
+    import os
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    for p in out.rglob("*"):
+        if ".impress" in p.parts:
+            continue
+        want = (0o777 if p.is_dir() else 0o666) & ~mask
+        assert p.stat().st_mode & 0o777 == want, p
+
+
+def test_outputs_are_readable_by_others(library):
+    assert_published(library[0])

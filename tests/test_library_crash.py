@@ -82,6 +82,11 @@ def test_sigkill_midway_then_rerun_finishes_without_redoing(tmp_path):
     names = variants.list_variants(variants.open_root(root, load=False))
     assert sorted(names) == sorted(v["name"] for v in doc["variants"])
     assert (out / "review" / "index.html").is_file()
-    # no temporary left anywhere in the outputs
+    # no temporary left anywhere in the outputs, and every output readable by others (not 0600)
     leftovers = [p for p in out.rglob(".*") if ".impress" not in p.parts]
     assert leftovers == []
+    mask = os.umask(0o022)
+    os.umask(mask)
+    private = [p for p in out.rglob("*") if ".impress" not in p.parts
+               and p.stat().st_mode & 0o777 != ((0o777 if p.is_dir() else 0o666) & ~mask)]
+    assert private == []

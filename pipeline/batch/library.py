@@ -25,7 +25,15 @@ from pipeline.batch import graph
 from pipeline.batch.graph import Ref, RenderJob, Task, VariantJob
 from pipeline.batch.progress import Progress
 from pipeline.batch.spec import STANDARD, LibrarySpec, load_spec
-from pipeline.batch.store import RENDER_CODE, TaskStore, library_lock, sha256_file, sweep_temporaries, task_key
+from pipeline.batch.store import (
+    RENDER_CODE,
+    TaskStore,
+    library_lock,
+    publish,
+    sha256_file,
+    sweep_temporaries,
+    task_key,
+)
 from pipeline.errors import InputError
 
 FORMAT = "impress-library/1"
@@ -316,6 +324,8 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
                 "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
     }
     write_text_atomic(out / "library.json", json.dumps(doc, indent=2) + "\n")
+    for p in (root, out / "library.json", *(out / x["path"] for x in licenses)):
+        publish(p)
     return root
 
 

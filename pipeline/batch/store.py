@@ -59,6 +59,23 @@ def code_fingerprint(parts: tuple[str, ...] = LAYER_CODE) -> str:
     return h.hexdigest()
 
 
+@lru_cache(maxsize=1)
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def publish(path: str | os.PathLike) -> None:
+    """Give an output the permissions of an ordinary file (0666 or, for a folder, 0777, less the
+    umask): temporary files and folders are made private (0600 / 0700), and a library is for others
+    to read."""
+    p = Path(path)
+    mode = (0o777 if p.is_dir() else 0o666) & ~_umask()
+    if p.stat().st_mode & 0o777 != mode:
+        os.chmod(p, mode)
+
+
 class TaskStore:
     """Records of finished tasks under LIBRARY_DIR/.impress/done/."""
 
@@ -125,6 +142,11 @@ class TaskStore:
         for f in files:
             f = Path(f)
             rel = f.relative_to(self.root) if f.is_absolute() else f
+            publish(self.root / rel)
+            for d in (self.root / rel).parents:  # folders up to the library (a clip bundle)
+                if d == self.root or self.root not in d.parents:
+                    break
+                publish(d)
             hashes[rel.as_posix()] = sha256_file(self.root / rel)
         out["files"] = hashes
         out["key"] = key
