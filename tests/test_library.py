@@ -234,3 +234,13 @@ def assert_published(out: Path) -> None:
 
 def test_outputs_are_readable_by_others(library):
     assert_published(library[0])
+
+
+def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
+    from pipeline.batch.store import library_lock
+    from pipeline.errors import InputError
+
+    out = tmp_path / "lib"
+    with library_lock(out), pytest.raises(InputError, match=r"another impress library run \(pid \d+\)"):
+        build_library(SMALL, out, scheduler="serial", render=False, progress=False)
+    assert not (out / "variants").exists()
