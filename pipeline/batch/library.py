@@ -93,6 +93,7 @@ def build_library(
         bar.draw()
         records = dict(plan.cached)
         failures: dict[str, str] = {}
+
         def failed(name: str, msg: str) -> None:
             failures.setdefault(name, msg)
             bar.message(f"FAILED {name}: {msg}")
@@ -104,7 +105,7 @@ def build_library(
                     records[task.key] = result
                     bar.update(True)
                 else:
-                    failed(task.label, _describe(task, exc, plan))
+                    failed(task.label, "render: " + _describe(task, exc, plan))
             elif task.stage == "variant":
                 if exc is not None:
                     for name in task.members:
