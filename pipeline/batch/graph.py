@@ -1,10 +1,12 @@
 """The library's task graph, and the functions its tasks run on Dask workers.
 
-    load:<input>     parse a BVH / USD input once                     -> Motion
-    analyze:<input>  cycles and spectrum of it, once (shared by every blend that needs it) -> Spectrum
-    variant:<name>   blend (or, for the standard, the capture itself), write its layer (value clips
-                     when long), commit its record                     -> record dict
-    render:<name>    turntable frames and GIF of one variant layer     -> record dict
+    load:<input>      parse a BVH / USD input once                     -> Motion
+    analyze:<input>   cycles and spectrum of it, once (shared by every blend that needs it) -> Spectrum
+    variant:<a..b>    a chunk of blends of the same impressions (or the standard: the capture itself),
+                      each written as its layer (value clips when long) and committed on its own
+                                                                        -> [(name, record, error)]
+    render:<name>     turntable frames and GIF of one variant layer     -> record dict
+    review            the review page of the finished library           -> record dict
 
 Every task is an ordinary module-level function (picklable by reference), and every output is written
 by the worker straight into LIBRARY_DIR (shared storage, as on any render farm) atomically, then
