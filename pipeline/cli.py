@@ -151,6 +151,9 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
                   file=sys.stderr)
             return 1
         print(root)
+        review = root.parent / "review" / "index.html"
+        if review.is_file() and not a.quiet:
+            print(f"impress library: review page {review}", file=sys.stderr)
         return 0
 
     p.set_defaults(func=run)
