@@ -255,7 +255,7 @@ def test_disconnect_mid_take_keeps_what_arrived(tmp_path, stage):
 def test_unplugged_glove_records_are_counted(tmp_path, stage):
     names, pos, rot, angles = stage
     body = FlockEmulator(pos[:, :2], rot[:, :2], rate=100.0, ert=True, clock_scale=4.0)
-    glove = GloveEmulator(angles["left"], rate=100.0, unplug_after=1.0, clock_scale=4.0)
+    glove = GloveEmulator(angles["left"], rate=100.0, unplug_after=0.8, clock_scale=4.0)
     for em in (body, glove):
         em.start()
     try:
@@ -266,13 +266,13 @@ def test_unplugged_glove_records_are_counted(tmp_path, stage):
     info = take.info["capture"]["glove_left"]
     assert info["errors"]["glove"] > 20 and info["error_records"] == info["errors"]["glove"]
     kept = len(take.gloves["left"].time)
-    assert kept >= 5 and kept + info["error_records"] >= 150  # 0.5 s at 4x of a 100 Hz glove
+    assert kept >= 40 and kept + info["error_records"] >= 120  # 0.5 s at 4x of a 100 Hz glove: about 200
 
 
 def test_glove_not_plugged_in_at_start(tmp_path):
     pos, rot = _random_poses(10, 1)
     body = FlockEmulator(pos, rot).start()
-    glove = GloveEmulator(np.zeros((10, 18)), unplug_after=0.0).start()
+    glove = GloveEmulator(np.zeros((10, 18)), plugged=False).start()
     try:
         with pytest.raises(flock.DeviceError, match="no glove plugged in"):
             _record(tmp_path, body, [("left", glove)])

@@ -25,7 +25,7 @@ import numpy as np
 class Faults:
     """Line faults: each record is damaged with probability `damage` (one byte dropped, one garbage
     byte inserted between two of its bytes, or bit 7 of one byte flipped); `disconnect_after` device
-    seconds the device drops the line (the pty or socket closes)."""
+    seconds into the first stream the device drops the line (the pty or socket closes)."""
 
     damage: float = 0.0
     kinds: tuple[str, ...] = ("drop", "insert", "flip")
@@ -75,6 +75,8 @@ class LinkEmulator:
         self._t0 = time.monotonic()
         self.address: str | None = None
         self.disconnected = False
+        self.origin = 0  # measurement index of the last stream start: the source's frame 0
+        self.stream_t0: float | None = None  # device time of the first stream start
         self.error: BaseException | None = None
 
     # -- transport
@@ -119,6 +121,12 @@ class LinkEmulator:
     def device_time(self) -> float:
         return (time.monotonic() - self._t0) * self.clock_scale
 
+    def stream_started(self, m: int, t: float) -> None:
+        """Subclasses call this when a stream starts at measurement m: the source restarts there."""
+        self.origin = m
+        if self.stream_t0 is None:
+            self.stream_t0 = t
+
     def send(self, data: bytes) -> None:
         self._out += data
 
@@ -152,7 +160,8 @@ class LinkEmulator:
     def _loop(self) -> None:
         while not self._stop.is_set():
             t = self.device_time()
-            if self.faults.disconnect_after is not None and t >= self.faults.disconnect_after:
+            if (self.faults.disconnect_after is not None and self.stream_t0 is not None
+                    and t - self.stream_t0 >= self.faults.disconnect_after):
                 self.disconnected = True
                 return
             fd = self._active_fd()

@@ -2,7 +2,8 @@
 run-continuous and stop messages, streaming DATA_PACKET_MULTI packets of the poses it is given.
 
 Driven like the Flock emulator (position [F,S,3] m, rotation [F,S,3,3] at the measurement rate;
-measurement m reports source frame m % F). `emitted` lists the source frame of every data packet sent.
+run-continuous starts the source at its frame 0 and it loops). `emitted` lists the source frame of
+every data packet sent.
 """
 
 from __future__ import annotations
@@ -94,6 +95,7 @@ class BirdnetEmulator(LinkEmulator):
             self._reply(bn.RSP_RUN_CONTINUOUS)
             self.streaming = True
             self._next_m = int(np.floor(self.device_time() * self.rate)) + 1
+            self.stream_started(self._next_m, self.device_time())
         elif kind == bn.MSG_SINGLE_SHOT:
             if not self.awake:
                 return self._reply(bn.RSP_ILLEGAL)
@@ -115,7 +117,7 @@ class BirdnetEmulator(LinkEmulator):
         return self._cache[bird]
 
     def _emit(self, measurements: list[int]) -> None:
-        src = np.asarray(measurements, dtype=np.int64) % self.position.shape[0]
+        src = (np.asarray(measurements, dtype=np.int64) - self.origin) % self.position.shape[0]
         birds = [b for b in range(self.birds) if self.bird_status[b].data_format]
         if not birds:
             return

@@ -2,7 +2,7 @@
 streams (or, on POINT, sends) records of sensor poses it is given.
 
 Driven by arrays sampled at the measurement rate: position [F,S,3] metres and rotation [F,S,3,3]
-(sensor -> transmitter) for S birds; measurement m reports source frame m % F (the take loops).
+(sensor -> transmitter) for S birds; each '@' starts the source at its frame 0 and it loops.
 Ground truth for tests: `emitted` lists the source frame of every frame sent, `damaged` the
 (frame number, bird index) pairs that line faults touched. Not modelled: the hemisphere ambiguity
 (positions are sent as given, saturating at the full scale) and baud-rate pacing (a pty has none).
@@ -122,6 +122,7 @@ class FlockEmulator(LinkEmulator):
                 self.streaming = True
                 self.stream_starts.append(len(self.emitted))
                 self._next_m = int(np.floor(self.device_time() * self.rate)) + 1
+                self.stream_started(self._next_m, self.device_time())
         elif c == ord("B"):
             if self.streaming:
                 self.streaming = False
@@ -225,7 +226,7 @@ class FlockEmulator(LinkEmulator):
         if not measurements:
             return
         f = self.position.shape[0]
-        src = np.asarray(measurements, dtype=np.int64) % f
+        src = (np.asarray(measurements, dtype=np.int64) - self.origin) % f
         n_birds = max(1, min(self.units, self.birds)) if self.group else 1
         fmts = {self.formats[b].name for b in range(n_birds)}
         if len(fmts) == 1:

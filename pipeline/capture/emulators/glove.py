@@ -1,9 +1,10 @@
 """A CyberGlove interface unit on a pty: answers polls (`G`), streams (`S`, stopped by ^C), the queries
 `?G ?N ?S ?R ?M ?K ?v ?i` and the set commands, with 18 sensors driven by finger angles.
 
-Driven by angles [G,18] radians sampled at `rate` (record k reports row k % G); the bytes follow a
-Calibration (default offset 50, gain 0.4 degrees a count). `unplug_after` device seconds the glove
-reports itself unplugged (records carry the `e g` error pair). Line faults (dropped or inserted bytes)
+Driven by angles [G,18] radians sampled at `rate` (each `S` starts at row 0; it loops); the bytes follow a
+Calibration (default offset 50, gain 0.4 degrees a count). `unplug_after` device seconds into the
+first stream the glove comes unplugged (records then carry the `e g` error pair); `plugged=False`
+starts without a glove on the interface unit. Line faults (dropped or inserted bytes)
 come from Faults; flipping bit 7 is not offered because nothing in a glove record could detect it.
 Ground truth: `emitted` (source rows sent), `damaged` (record numbers touched by faults).
 """
@@ -20,7 +21,8 @@ _SET_ARGS = {"B": 1, "C": 3, "M": 3, "N": 1, "P": 3, "T": 4, "D": 1, "F": 1, "J"
 
 class GloveEmulator(LinkEmulator):
     def __init__(self, angles: np.ndarray, rate: float = 100.0, calibration: Calibration | None = None,
-                 right_handed: bool = True, unplug_after: float | None = None, clock_scale: float = 1.0,
+                 right_handed: bool = True, unplug_after: float | None = None, plugged: bool = True,
+                 clock_scale: float = 1.0,
                  faults: Faults | None = None) -> None:
         faults = faults or Faults()
         if "flip" in faults.kinds:
@@ -35,6 +37,7 @@ class GloveEmulator(LinkEmulator):
         self.rate = float(rate)
         self.right_handed = right_handed
         self.unplug_after = unplug_after
+        self.initially_plugged = plugged
         self.values = SENSORS
         self.streaming = False
         self._k = 0
@@ -43,7 +46,9 @@ class GloveEmulator(LinkEmulator):
         self.damaged: list[int] = []
 
     def plugged(self, t: float) -> bool:
-        return self.unplug_after is None or t < self.unplug_after
+        if not self.initially_plugged:
+            return False
+        return self.unplug_after is None or self.stream_t0 is None or t - self.stream_t0 < self.unplug_after
 
     def on_bytes(self, data: bytes) -> None:
         self._in += data
@@ -74,6 +79,7 @@ class GloveEmulator(LinkEmulator):
         elif c == "S":
             self.streaming = True
             self._k = int(t * self.rate) + 1
+            self.stream_started(self._k, t)
         elif c == "\x03":
             self.streaming = False
         elif c == "\x09":
@@ -101,7 +107,7 @@ class GloveEmulator(LinkEmulator):
 
     def _emit(self, ks: list[int], head: bytes) -> None:
         k = np.asarray(ks, dtype=np.int64)
-        rows = k % self.raw.shape[0]
+        rows = (k - self.origin) % self.raw.shape[0]
         t = self.device_time()
         n = len(rows)
         recs = np.empty((n, 2 + SENSORS), dtype=np.uint8)

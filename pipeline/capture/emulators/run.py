@@ -31,7 +31,8 @@ def _parser(kind: str) -> argparse.ArgumentParser:
         p.add_argument("--no-noise", action="store_true", help="exact poses (no tracker noise)")
     else:
         p.add_argument("--side", choices=("left", "right"), default="right")
-        p.add_argument("--unplug-after", type=float, help="report the glove unplugged after this many device seconds")
+        p.add_argument("--unplug-after", type=float,
+                       help="the glove comes unplugged this many device seconds into the stream")
     if kind == "birdnet":
         p.add_argument("--port", type=int, default=0,
                        help="TCP port on 127.0.0.1 (default: any free; MotionStar uses 6000)")
