@@ -15,7 +15,9 @@ alike, after a warm-up that compiles the shaders:
 Prints one JSON object: medians of frames/s and ms/frame per loop (wall and process CPU time, which
 counts llvmpipe's raster threads), and the overhead = median over rounds of pipeline time / bare
 time - 1 (each round's pair ran back to back, so load from other processes largely cancels), render
-only and with PNG writing. The GL renderer string says whether it ran on llvmpipe or a GPU.
+only and with PNG writing; and, steadiest on a shared machine, overhead_per_frame_interleaved: the
+median over every frame of pipeline / bare, the two timed milliseconds apart, alternating order.
+The GL renderer string says whether it ran on llvmpipe or a GPU.
 """
 
 from __future__ import annotations
@@ -72,18 +74,17 @@ def main(argv: list[str] | None = None) -> int:
         lights = [(sc.add(node.light, pose=np.eye(4)), off) for node, off in tt.scene.lights]
         return sc, cam, lights
 
-    parts = [(m.primitives[0], frames) for m, frames in
-             ((play.scene.bones, play.scene.geo.bones), (play.scene.joints, play.scene.geo.joints))]
-
     def bare(tt, animate: bool, write: bool, sc_cam_lights) -> list:
         sc, cam, lights = sc_cam_lights
-        figure = [sc.add(pyrender.Mesh([_prim(p, f[tt.frames[0]])])) for p, f in parts]
+        geo = tt.scene.geo  # instance transforms of the frames tt shows, looked up by geo.slot(frame)
+        parts = [(tt.scene.bones.primitives[0], geo.bones), (tt.scene.joints.primitives[0], geo.joints)]
+        figure = [sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[0])])])) for p, f in parts]
         images = []
         for k in range(n):
             if animate and k:
                 for i, (p, f) in enumerate(parts):
                     sc.remove_node(figure[i])
-                    figure[i] = sc.add(pyrender.Mesh([_prim(p, f[tt.frames[k]])]))
+                    figure[i] = sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[k])])]))
             sc.set_pose(cam, tt.camera_poses[k])
             for node, off in lights:
                 sc.set_pose(node, tt.camera_poses[k] @ off)
@@ -103,6 +104,37 @@ def main(argv: list[str] | None = None) -> int:
             return []
         return [tt.render(k)[0] if k < 2 else tt.render(k) and None for k in range(n)][:2]
 
+    def interleaved(tt, animate: bool, sc_cam_lights) -> tuple[list[float], list[float], list[float], list[float]]:
+        """Frame by frame, bare then pipeline (then the other way round on the next frame): each pair of
+        timings is milliseconds apart, so load from other processes hits both alike."""
+        sc, cam, lights = sc_cam_lights
+        geo = tt.scene.geo
+        parts = [(tt.scene.bones.primitives[0], geo.bones), (tt.scene.joints.primitives[0], geo.joints)]
+        figure = [sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[0])])])) for p, f in parts]
+        wb, wp, cb, cp = [], [], [], []
+        for k in range(n):
+            def b(k=k):
+                if animate:
+                    for i, (p, f) in enumerate(parts):
+                        sc.remove_node(figure[i])
+                        figure[i] = sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[k])])]))
+                sc.set_pose(cam, tt.camera_poses[k])
+                for node, off in lights:
+                    sc.set_pose(node, tt.camera_poses[k] @ off)
+                renderer.render(sc)
+
+            def p(k=k):
+                tt.render(k)
+
+            for fn, wall_t, cpu_t in ((b, wb, cb), (p, wp, cp))[:: 1 if k % 2 == 0 else -1]:
+                w0, c0 = time.perf_counter(), time.process_time()
+                fn()
+                wall_t.append(time.perf_counter() - w0)
+                cpu_t.append(time.process_time() - c0)
+        for node in figure:
+            sc.remove_node(node)
+        return wb, wp, cb, cp
+
     held_scene, play_scene = bare_scene(held), bare_scene(play)
     # warm-up (shader compilation, uploads, the shared renderer), and proof that both draw the same
     same = []
@@ -119,12 +151,18 @@ def main(argv: list[str] | None = None) -> int:
     }
     wall: dict[str, list[float]] = {k: [] for k in loops}
     cpu: dict[str, list[float]] = {k: [] for k in loops}
+    frame_ratios: dict[str, dict[str, list[float]]] = {"held": {"wall": [], "cpu": []},
+                                                       "play": {"wall": [], "cpu": []}}
     for _ in range(a.rounds):  # each round runs all loops back to back: pairs see the same machine load
         for name, fn in loops.items():
             w0, c0 = time.perf_counter(), time.process_time()
             fn()
             wall[name].append(time.perf_counter() - w0)
             cpu[name].append(time.process_time() - c0)
+        for key, tt, sc in (("held", held, held_scene), ("play", play, play_scene)):
+            wb, wp, cb, cp = interleaved(tt, key == "play", sc)
+            frame_ratios[key]["wall"] += [x / y for x, y in zip(wp, wb, strict=True)]
+            frame_ratios[key]["cpu"] += [x / y for x, y in zip(cp, cb, strict=True)]
     renderer.delete()
     shutil.rmtree(tmp, ignore_errors=True)
 
@@ -142,6 +180,8 @@ def main(argv: list[str] | None = None) -> int:
         "fps_median": {k: round(n / v, 2) for k, v in med.items()},
         "ms_per_frame_median": {k: round(1000.0 * v / n, 2) for k, v in med.items()},
         "cpu_ms_per_frame_median": {k: round(1000.0 * statistics.median(v) / n, 2) for k, v in cpu.items()},
+        "overhead_per_frame_interleaved": {k: {t: round(statistics.median(v[t]) - 1.0, 4) for t in v}
+                                           for k, v in frame_ratios.items()},
         "overhead_wall": {k: paired(x, b, wall) for k, (x, b) in pairs.items()},
         "overhead_cpu": {k: paired(x, b, cpu) for k, (x, b) in pairs.items()},
         "fps_rounds": {k: [round(n / x, 2) for x in v] for k, v in wall.items()},
