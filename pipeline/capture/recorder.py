@@ -131,7 +131,7 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
     readers: list[_Reader] = []
     journals: list[Journal] = []
     drivers: list = []
-    say = on_progress or (lambda s: print(s, file=sys.stderr, flush=True))
+    say = on_progress or _stderr_line
     old_handlers = None
     poller: threading.Thread | None = None
     if body.poll_hz is not None and not 0 < body.poll_hz <= 1000:
@@ -216,6 +216,11 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
     take = decode_take(out)
     write_take(take, out)
     return take
+
+
+def _stderr_line(text: str) -> None:
+    """A line on stderr; one starting with a carriage return overwrites the progress line in place."""
+    print(text, file=sys.stderr, end="" if text.startswith("\r") else "\n", flush=True)
 
 
 def _poll(drv, hz: float, stop: threading.Event) -> None:
