@@ -142,11 +142,12 @@ def emulated_demo_takes(folder: str | Path, motion: Motion, *, calibration_secon
     the same strapped sensors and transmitter in both. Device clocks run `clock_scale` times fast
     (the performance at 1x). Then: `impress calibrate folder/calib -o cal.json` and
     `impress ingest folder/take --calibration cal.json -o take.usdc`."""
-    from pipeline.capture.simulate import range_of_motion, rigid_model, strap_sensors
+    from pipeline.capture.simulate import neutral_pose, range_of_motion, rigid_model, strap_sensors
 
     folder = Path(folder)
     body = rigid_model(motion).resample(100.0)
-    rom = range_of_motion(body.skeleton, calibration_seconds, 100.0, seed=seed + 1, rest=body, at=(0.0, 0.95, 1.0),
+    rom = range_of_motion(body.skeleton, calibration_seconds, 100.0, seed=seed + 1, rest=neutral_pose(body),
+                          at=(0.0, 0.95, 1.0),
                           amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
                                          "knee_r": (70, 3, 3)})
     att = strap_sensors(body)
