@@ -48,6 +48,7 @@ class Task:
     args: tuple = ()
     deps: tuple[str, ...] = field(default=())
     members: tuple[str, ...] = ()  # the variants a chunk task makes
+    priority: int | None = None  # Dask priority (higher first); default by stage
 
     def __post_init__(self) -> None:
         self.deps = tuple(a.key for a in self.args if isinstance(a, Ref))
@@ -266,7 +267,7 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
         args = tuple(futures[a.key] if isinstance(a, Ref) else a for a in t.args)
         dask_key = f"{t.stage}-{t.label}-{t.key[:12]}-{token}"
         fut = client.submit(t.func, *args, key=dask_key, pure=False, retries=0,
-                            priority=_PRIORITY.get(t.stage, 0))
+                            priority=t.priority if t.priority is not None else _PRIORITY.get(t.stage, 0))
         futures[t.key] = fut
         by_dask_key[dask_key] = t
     try:
@@ -287,7 +288,8 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
 
 # Inputs first, then blends, then renders: a library is usable (root written) before its renders.
-_PRIORITY = {"load": 30, "analyze": 20, "variant": 10, "render": 0}
+# (plan_library orders the inputs among themselves: each input's analysis right after its load.)
+_PRIORITY = {"load": 1000, "analyze": 1000, "variant": 10, "render": 0}
 
 
 @contextlib.contextmanager

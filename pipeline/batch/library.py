@@ -167,8 +167,11 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             path = str(spec.input_path(name))
             lk = task_key(stage="load", sha=hashes[name], units=spec.units)
             ak = task_key(stage="analyze", load=lk, cycles=cycles)
-            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units)))
-            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles)))
+            # The standard first, each analysis right after its load: the first blends can start as
+            # soon as the standard and one impression are analysed, not after every input is parsed.
+            rank = 1000 - 2 * len(load_keys)
+            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units), priority=rank))
+            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles), priority=rank - 1))
             load_keys[name], analyze_keys[name] = lk, ak
             plan.labels[lk] = plan.labels[ak] = name
         return load_keys[name], analyze_keys[name]
