@@ -244,3 +244,20 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
     with library_lock(out), pytest.raises(InputError, match=r"another impress library run \(pid \d+\)"):
         build_library(SMALL, out, scheduler="serial", render=False, progress=False)
     assert not (out / "variants").exists()
+
+
+def test_demo_library(client, tmp_path):
+    """The demo's library (pipeline.batch.build_demo_library): the bundled Bandai walks, normal as the
+    standard, four impressions at four weights and two mixes, with the data's license (renders are
+    exercised by the crash test; here the layers only)."""
+    from pipeline.batch import build_demo_library
+
+    out = tmp_path / "demo"
+    root = build_demo_library(out, client=client, render=False, progress=False)
+    names = variants.list_variants(variants.open_root(root, load=False))
+    assert len(names) == 1 + 4 * 4 + 2 and {"bittersweet", "weary_temper", "tired_p150", "angry_m050"} <= set(names)
+    doc = json.loads((out / "library.json").read_text())
+    assert sorted(doc["inputs"]) == ["angry", "happy", "sad", "standard", "tired"]
+    assert (out / "licenses" / "LICENSE-dataset-1-CC-BY-NC-4.0.txt").is_file()
+    tired = skel.read_capture_layer(variants.open_root(root, "tired_p100"))
+    assert tired.num_frames > 30 and tired.skeleton.num_joints == 22
