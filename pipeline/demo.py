@@ -1,8 +1,12 @@
-"""`make demo`: the pipeline on the bundled real data (tests/data), printing where the outputs are.
+"""`make demo`: the whole pipeline on the bundled real data (tests/data), printing where to look.
 
-Today: every bundled BVH take is ingested into a USD capture layer and summarised. Later stages
-(emulated capture -> calibration, the impression library, renders, the review page) are added here as
-they land, each in its own step function.
+  [1] ingest    every bundled BVH take -> a USD capture layer (UsdSkel)
+  [2] capture   an emulated stage: a MotionStar (BIRDNET on loopback) and two CyberGloves (on ptys)
+                driven by the bundled normal walk, recorded through the real recorder into take folders
+  [3] solve     calibrate the joint centres from the range-of-motion take, ingest the performance
+  [4] library   the Bandai walks: normal as the standard, sad / happy / angry / tired as impressions at
+                five weights and one mix, blended on a Dask LocalCluster, with turntables, a contact
+                sheet, the kinematic features and the review page
 """
 
 from __future__ import annotations
@@ -13,6 +17,7 @@ from pathlib import Path
 from pipeline.ingest import ingest
 
 BUNDLED = Path(__file__).resolve().parent.parent / "tests" / "data" / "bvh"
+WALK = BUNDLED / "bandai" / "dataset-1_walk_normal_001.bvh"
 
 
 def step_ingest(out: Path) -> list[Path]:
@@ -25,11 +30,67 @@ def step_ingest(out: Path) -> list[Path]:
     return layers
 
 
-def run_demo(output: str | Path) -> None:
+def step_capture(out: Path, calibration_seconds: float = 20.0, take_seconds: float = 3.0) -> tuple[Path, Path]:
+    """Record a calibration take and a performance through the emulated devices into OUT/stage."""
+    from pipeline.capture.session import emulated_demo_takes
+    from pipeline.formats.bvh import read_bvh
+
+    calib, take = emulated_demo_takes(out / "stage", read_bvh(WALK), calibration_seconds=calibration_seconds,
+                                      take_seconds=take_seconds, clock_scale=10.0)
+    print(f"  calibration take: {calib}\n  performance take: {take}")
+    return calib, take
+
+
+def step_solve(out: Path, calib: Path, take: Path) -> Path:
+    """Calibrate from the range-of-motion take and ingest the performance with that calibration."""
+    from pipeline.solve import calibrate, write_calibration
+    from pipeline.solve.calibration import summary
+
+    cal = calibrate(calib)
+    cal_path = write_calibration(cal, out / "stage" / "cal.json")
+    print("  " + summary(cal, cal_path).replace("\n", "\n  "))
+    dest = out / "capture" / "walk_emulated.usdc"
+    print("  " + ingest(take, dest, calibration=cal_path))
+    return dest
+
+
+def step_library(out: Path, workers: int | None = None) -> Path:
+    """The impression library of the bundled Bandai walks, rendered and reviewed, with features."""
+    from pipeline.batch import build_demo_library
+
+    root = build_demo_library(out / "library", workers=workers)
+    lib = root.parent
+    features = lib / "features.csv"
+    if not features.exists():
+        from pipeline.analysis import write_library_features
+
+        write_library_features(lib)
+    return root
+
+
+def run_demo(output: str | Path, workers: int | None = None) -> None:
     out = Path(output).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    print(f"[1] ingest bundled BVH takes -> {out / 'capture'}")
+
+    def stage(n: int, what: str) -> None:
+        print(f"\n[{n}] {what}  ({time.perf_counter() - t0:.1f} s)", flush=True)
+
+    stage(1, f"ingest the bundled BVH takes -> {out / 'capture'}")
     step_ingest(out)
-    print(f"\ndemo finished in {time.perf_counter() - t0:.1f} s; outputs under {out}")
-    print(f"  capture layers: {out / 'capture'}  (open with usdview, or `impress inspect FILE`)")
+    stage(2, "emulated capture: BIRDNET MotionStar on loopback + two CyberGloves on ptys")
+    calib, take = step_capture(out)
+    stage(3, "solve: joint centres from the calibration take, then the performance's joint angles")
+    emulated = step_solve(out, calib, take)
+    stage(4, "impression library on Dask: blends, turntables, contact sheet, features, review page")
+    root = step_library(out, workers=workers)
+    lib = root.parent
+    print(f"\ndemo finished in {time.perf_counter() - t0:.1f} s. Where to look:")
+    print(f"  capture layers     {out / 'capture'}   (impress inspect FILE)")
+    print(f"  emulated take      {out / 'stage'}   -> {emulated}")
+    print(f"  asset root         {root}   (variant set 'impression'; usdview or any USD tool)")
+    print(f"  variant layers     {lib / 'variants'}")
+    print(f"  features           {lib / 'features.csv'}")
+    review = lib / "review" / "index.html"
+    if review.exists():
+        print(f"  review page        {review}   (open in a browser; no server needed)")
