@@ -64,6 +64,16 @@ def test_bundled_specs_parse():
     from pipeline.batch import demo_spec
 
     assert demo_spec() == DATA.resolve() / "library" / "walker.toml"
+
+
+def test_demo_spec_copy_works_from_anywhere(tmp_path):
+    from pipeline.batch import demo_spec
+
+    copy = demo_spec(tmp_path / "demo")
+    assert copy == tmp_path / "demo" / "walker.toml"
+    a, b = load_spec(demo_spec()), load_spec(copy)
+    assert a.standard == b.standard and a.impressions == b.impressions and a.licenses == b.licenses
+    assert [v.name for v in a.variants] == [v.name for v in b.variants]
     assert len(load_spec(DATA / "library" / "small.toml").variants) == 8
 
 

@@ -16,11 +16,20 @@ from typing import Any
 DEMO_SPEC = Path(__file__).resolve().parents[2] / "tests" / "data" / "library" / "walker.toml"
 
 
-def demo_spec() -> Path:
+def demo_spec(out_dir: str | Path | None = None) -> Path:
     """The demo library's spec: the bundled Bandai walks (tests/data/bvh/bandai), normal as the standard,
     sad / happy / angry / tired as impressions at -0.5, 0.5, 1.0, 1.5, two mixes, renders for review,
-    and the data's license copied into the library."""
-    return DEMO_SPEC
+    and the data's license copied into the library. With out_dir, a copy is written there as
+    walker.toml (its paths made absolute, so it works from anywhere) and that copy is returned."""
+    if out_dir is None:
+        return DEMO_SPEC
+    from pipeline.atomic import write_text_atomic
+
+    base = DEMO_SPEC.parent
+    text = DEMO_SPEC.read_text().replace('"../', f'"{base.parent.as_posix()}/')
+    dest = Path(out_dir) / DEMO_SPEC.name
+    write_text_atomic(dest, text)
+    return dest
 
 
 def build_demo_library(out_dir: str | Path, **kw: Any) -> Path:
