@@ -58,14 +58,7 @@ def step_library(out: Path, workers: int | None = None) -> Path:
     """The impression library of the bundled Bandai walks, rendered and reviewed, with features."""
     from pipeline.batch import build_demo_library
 
-    root = build_demo_library(out / "library", workers=workers)
-    lib = root.parent
-    features = lib / "features.csv"
-    if not features.exists():
-        from pipeline.analysis import write_library_features
-
-        write_library_features(lib)
-    return root
+    return build_demo_library(out / "library", workers=workers)
 
 
 def run_demo(output: str | Path, workers: int | None = None) -> None:

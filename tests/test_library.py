@@ -108,6 +108,20 @@ def test_library_json_says_what_was_made_from_what(library):
     assert (out / "licenses" / lic.name).read_bytes() == lic.read_bytes()
 
 
+def test_library_writes_the_features_of_every_variant_and_original(library):
+    out, _ = library
+    from pipeline.analysis import read_table
+
+    rows = {r["variant"]: r for r in read_table(out / "features.json")}
+    spec = load_spec(SMALL)
+    assert set(rows) == {v.name for v in spec.variants} | {f"original:{k}" for k in ("standard", "sad", "happy")}
+    recorded = {v["name"]: v for v in json.loads((out / "library.json").read_text())["variants"]}
+    for name, v in recorded.items():  # the analysis measures what the blend recorded
+        assert rows[name]["input"] == "walker.usda"  # library files named relative to the library
+        assert rows[name]["fundamental_hz"] == pytest.approx(v["fundamental_hz"], rel=0.01)
+    assert (out / "features.csv").read_text().startswith("input,")
+
+
 def test_rerun_redoes_nothing(library, client, capsys):
     out, root = library
     before = files_state(out)
@@ -115,7 +129,7 @@ def test_rerun_redoes_nothing(library, client, capsys):
     after = files_state(out)
     assert {k: v for k, v in after.items() if k != "library.json" and k != "walker.usda"} == \
         {k: v for k, v in before.items() if k != "library.json" and k != "walker.usda"}
-    assert "8/8 done (8 already done)" in capsys.readouterr().err
+    assert "9/9 done (9 already done)" in capsys.readouterr().err  # 8 layers and the features table
     assert json.loads((out / "library.json").read_text())["run"]["reused"] == 8
 
 

@@ -24,7 +24,7 @@ from pipeline.formats.bvh import read_bvh
 from pipeline.render.images import gif_frame_count, read_image, read_meta, write_gif
 from pipeline.render.review import read_library, sheet_grid, write_review
 from pipeline.usd.impression import write_blend_layer
-from pipeline.usd.skel import write_capture_layer
+from pipeline.usd.skel import read_capture_layer, write_capture_layer
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 BANDAI = "bandai/dataset-1_walk_{}_001.bvh"
@@ -71,6 +71,12 @@ def make_library(d: Path, bvh_path) -> Path:
     doc = {"format": "impress-library/1", "name": "walker", "root": "walker.usda", "spec": "walker.toml",
            "units": "cm", "inputs": {"standard": {"path": "normal.bvh", "sha256": "0"}}, "variants": entries}
     (d / "library.json").write_text(json.dumps(doc, indent=1))
+    # the features table a real library writes (pipeline.batch runs pipeline.analysis): the page plots it
+    from pipeline.analysis import make_row, write_table
+
+    rows = [make_row(read_capture_layer(d / v["layer"]), input=v["layer"], variant=v["name"], kind=v["kind"],
+                     impressions=v["impressions"], weights=v["weights"]) for v in entries]
+    write_table(rows, d / "features.csv")
     return d
 
 
@@ -160,7 +166,9 @@ def test_page_loads_in_headless_chromium_without_errors(review):
     assert errors == []
     refs = _Refs()
     refs.feed(page.read_text())
-    assert [im["src"] for im in images] == refs.images and len(images) == 1 + 7 + 2  # sheet, 7 turntables, plots
+    # sheet, 7 turntables, 2 joint-angle plots, the features against weight
+    assert [im["src"] for im in images] == refs.images and len(images) == 1 + 7 + 2 + 1
+    assert refs.images[-1] == "plots/features.png"
     bad = [im for im in images if not im["ok"]]
     assert bad == []
     assert all(im["width"] > 0 for im in images)

@@ -162,6 +162,13 @@ def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> l
             names, ws = ([], []) if imp == STANDARD else ([imp], [1.0])
             rows.append(make_row(load_motion(src, units=units), input=str(src), variant=f"original:{imp}",
                                  kind="original", impressions=names, weights=ws))
+    # The library's own files are named relative to it, so a library's table does not depend on where it
+    # was built (a LocalCluster run and a farm run give the same bytes) and survives a move.
+    here = library_dir.resolve()
+    for row in rows:
+        path = Path(str(row.get("input", ""))).resolve()
+        if here == path or here in path.parents:
+            row["input"] = path.relative_to(here).as_posix()
     return rows
 
 

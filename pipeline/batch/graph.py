@@ -220,6 +220,17 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     return TaskStore(lib).commit(job.key, record, [*frames, record["gif"]])
 
 
+def library_features(library: str, key: str) -> dict[str, Any]:
+    """The kinematic features of every variant and original (pipeline.analysis) as LIBRARY_DIR/features.csv
+    and features.json, the table the review page plots against weight."""
+    from pipeline.analysis import write_library_features
+
+    lib = Path(library)
+    csv_path, json_path = write_library_features(lib)
+    return TaskStore(lib).commit(key, {"stage": "features", "table": csv_path.relative_to(lib).as_posix()},
+                                 [csv_path, json_path])
+
+
 def review_library(library: str, key: str) -> dict[str, Any]:
     """The library's review page (contact sheet, turntables, plots, table) under LIBRARY_DIR/review/."""
     from pipeline.render.review import write_review

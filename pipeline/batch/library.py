@@ -26,7 +26,9 @@ from pipeline.batch.graph import Ref, RenderJob, Task, VariantJob
 from pipeline.batch.progress import Progress
 from pipeline.batch.spec import STANDARD, LibrarySpec, load_spec
 from pipeline.batch.store import (
+    FEATURES_CODE,
     RENDER_CODE,
+    REVIEW_CODE,
     TaskStore,
     library_lock,
     publish,
@@ -86,7 +88,7 @@ def build_library(
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
                             chunk=chunk)
         review = render and spec.render is not None and spec.render.review
-        bar = Progress(len(plan.work) + int(review), label=f"library {spec.name}", stream=stream, enabled=show)
+        bar = Progress(len(plan.work) + 1 + int(review), label=f"library {spec.name}", stream=stream, enabled=show)
         if swept:
             bar.message(f"removed {swept} temporary file(s) left by an interrupted run")
         bar.skip(len(plan.cached))
@@ -118,8 +120,10 @@ def build_library(
                     else:
                         failed(name, error)
         root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
-        review_key = _review(out, runner, bar, failures) if review else None
-        removed = TaskStore(out).prune([k for _, _, k in plan.work] + [review_key])
+        features_key = _library_task(out, runner, bar, failures, "features", FEATURES_CODE, graph.library_features)
+        review_key = _library_task(out, runner, bar, failures, "review", REVIEW_CODE, graph.review_library) \
+            if review else None
+        removed = TaskStore(out).prune([k for _, _, k in plan.work] + [features_key, review_key])
         if removed:
             bar.message(f"removed {len(removed)} file(s) of variants or options no longer in the spec")
         bar.draw(final=True)
@@ -333,21 +337,22 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
     return root
 
 
-def _review(out: Path, runner: Runner, bar: Progress, failures: dict[str, str]) -> str:
-    """The review page (pipeline.render.review) as one more task, redone only when library.json's
-    content (inputs, variants, renders) changed."""
+def _library_task(out: Path, runner: Runner, bar: Progress, failures: dict[str, str], stage: str,
+                  code: tuple[str, ...], fn: Any) -> str:
+    """One more task over the whole library (the features table, the review page), redone only when
+    library.json's content (inputs, variants, renders) or the code it runs changed."""
     doc = json.loads((out / "library.json").read_text())
-    key = task_key(RENDER_CODE, stage="review", library={k: v for k, v in doc.items() if k != "run"})
+    key = task_key(code, stage=stage, library={k: v for k, v in doc.items() if k != "run"})
     store = TaskStore(out)
     if store.lookup(key) is not None:
         bar.skip()
         return key
-    task = Task(key, "review", "review", graph.review_library, (str(out), key))
+    task = Task(key, stage, stage, fn, (str(out), key))
     for _, _, exc in runner.run([task]):
         if exc is None:
             bar.update(True)
         else:
-            failures["review"] = _describe(task, exc, Plan())
-            bar.message(f"FAILED review: {failures['review']}")
+            failures[stage] = _describe(task, exc, Plan())
+            bar.message(f"FAILED {stage}: {failures[stage]}")
             bar.update(False)
     return key

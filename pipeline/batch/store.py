@@ -29,6 +29,8 @@ STATE_DIR = ".impress"
 # Layers depend on the blend and USD code; renders and the review page on the render stage as well.
 LAYER_CODE = ("motion.py", "ingest.py", "atomic.py", "formats", "spectral", "usd", "batch/graph.py")
 RENDER_CODE = LAYER_CODE + ("render",)
+FEATURES_CODE = LAYER_CODE + ("analysis",)
+REVIEW_CODE = RENDER_CODE + ("analysis",)  # the page plots the features against weight
 
 
 def sha256_file(path: str | os.PathLike) -> str:

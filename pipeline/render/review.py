@@ -197,9 +197,21 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
                   title=f"{lib.name}: impressions x weights", cell_size=cell_size)
 
     plots = _plots(lib, motions, out / "plots", joints, busiest_joints, plot_joint_angles)
+    features = _features_plot(lib, out / "plots" / "features.png")
     page = out / "index.html"
-    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots))
+    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features))
     return page
+
+
+def _features_plot(lib: Library, png: Path) -> Path | None:
+    """The library's kinematic features (LIBRARY_DIR/features.json, pipeline.analysis) against weight, one
+    line per impression with the standard and the originals marked; None when the table is not there."""
+    table = lib.dir / "features.json"
+    if not table.is_file():
+        return None
+    from pipeline.analysis import plot_features_vs_weight, read_table
+
+    return plot_features_vs_weight(read_table(table), None, png, title=f"{lib.name}: features against weight")
 
 
 def _copy(src: Path, dest: Path) -> None:
@@ -281,7 +293,7 @@ td.n{text-align:right;font-variant-numeric:tabular-nums} a{color:#8ab4f8}
 """
 
 
-def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict]) -> str:
+def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features: Path | None = None) -> str:
     e = html.escape
 
     def rel(p: Path) -> str:
@@ -314,6 +326,11 @@ def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict]) -> str:
         for p in plots:
             parts.append(f'<figure><img src="{rel(p["path"])}" alt="joint angles, {e(p["impression"])}">'
                          f'<figcaption>{e(p["impression"])}: {e(", ".join(p["joints"]))}</figcaption></figure>')
+    if features is not None:
+        parts += ["<h2>Features against weight</h2>",
+                  f'<p class="facts">from {e(rel(lib.dir / "features.csv"))}: how far each impression moves a '
+                  "feature, and how far extrapolation takes it beyond the originals</p>",
+                  f'<img id="features" src="{rel(features)}" alt="kinematic features against weight">']
     parts += ["<h2>Variants</h2>", "<table><thead><tr>"]
     heads = ["variant", "kind", "impression", "weight", "fundamental (Hz)", "standard (Hz)", "frames", "fps",
              "clamped", "layer"]
