@@ -66,3 +66,14 @@ def test_other_user_mistakes(tmp_path, run_cli):
     rc, _, err = run_cli("inspect", tmp_path / "x.fbx")
     assert rc == 2 and "unknown motion format" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x.fbx"]
+
+
+def test_outputs_have_ordinary_permissions(tmp_path, run_cli):
+    import os
+    import stat
+
+    src = sample_data.bvh_file("bandai/dataset-1_walk_angry_001.bvh")
+    assert run_cli("ingest", src, "-o", tmp_path / "a.usdc")[0] == 0
+    mask = os.umask(0)
+    os.umask(mask)
+    assert stat.S_IMODE((tmp_path / "a.usdc").stat().st_mode) == 0o666 & ~mask
