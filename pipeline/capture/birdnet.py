@@ -22,7 +22,15 @@ import numpy as np
 
 from pipeline.capture.flock import DeviceError
 from pipeline.capture.frames import frames_from_slots
-from pipeline.capture.records import BY_CODE, FORMATS, INCH, Decoded, RecordFormat, fractions_to_pose, record_format
+from pipeline.capture.records import (
+    BY_CODE,
+    FORMATS,
+    INCH,
+    Decoded,
+    RecordFormat,
+    fractions_to_pose,
+    requested_format,
+)
 from pipeline.errors import InputError
 
 HEADER = struct.Struct(">HH4sBBBBHH")
@@ -350,10 +358,7 @@ class BirdnetDriver:
                  timeout: float = 2.0, name: str | None = None) -> None:
         self.port = port
         self.sensors = sensors
-        try:
-            self.fmt = record_format(fmt)
-        except ValueError as exc:
-            raise InputError(str(exc)) from None
+        self.fmt = requested_format(fmt)
         self.rate = rate
         self.timeout = timeout
         self.name = name or "birdnet"

@@ -16,7 +16,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from pipeline.capture.records import FORMATS, INCH, Decoded, RecordFormat, fractions_to_pose, record_format
+from pipeline.capture.records import (
+    FORMATS,
+    INCH,
+    Decoded,
+    RecordFormat,
+    fractions_to_pose,
+    requested_format,
+)
 from pipeline.errors import InputError
 
 # Command bytes (device-protocols.md 1.2)
@@ -281,10 +288,7 @@ class FlockDriver:
             raise InputError(f"report rate every {report_every}: choose from 1, 2, 8, 32")
         self.port = port
         self.sensors = sensors
-        try:
-            self.fmt = record_format(fmt)
-        except ValueError as exc:
-            raise InputError(str(exc)) from None
+        self.fmt = requested_format(fmt)
         self.hemisphere = hemisphere
         self.report_every = report_every
         self.pos_scale_override = pos_scale_in

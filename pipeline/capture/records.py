@@ -68,6 +68,16 @@ def record_format(name: str) -> RecordFormat:
     return FORMATS[key]
 
 
+def requested_format(name: str) -> RecordFormat:
+    """record_format for a format a user asked for: the same choices, as an InputError (one line, exit 2)."""
+    from pipeline.errors import InputError
+
+    try:
+        return record_format(name)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
+
+
 def pose_to_fractions(fmt: RecordFormat, position: np.ndarray, rotation: np.ndarray, pos_scale_m: float) -> np.ndarray:
     """Poses -> [N, words] fractions of full scale (angles wrapped into [-1, 1))."""
     position = np.asarray(position, dtype=np.float64).reshape(-1, 3)

@@ -21,15 +21,15 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
-import statistics  # noqa: E402
 import sys  # noqa: E402
-import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+
+from common import timed  # noqa: E402  (tools/bench/common.py)
 
 from pipeline.capture import birdnet, cyberglove, flock  # noqa: E402
 from pipeline.capture.frames import frames_from_slots  # noqa: E402
@@ -41,13 +41,6 @@ SENSORS, RATE = 16, 144.0
 FMT = FORMATS["POSITION/MATRIX"]
 
 
-def timed(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def poses(frames: int, seed: int = 0):

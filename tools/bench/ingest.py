@@ -22,18 +22,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
+from common import timed  # noqa: E402  (tools/bench/common.py)
+
 from pipeline import sample_data  # noqa: E402
 from pipeline.formats import bvh as our_bvh  # noqa: E402
 from pipeline.usd.skel import write_capture_layer  # noqa: E402
-
-
-def timed(fn, repeat: int) -> tuple[float, object]:
-    times, out = [], None
-    for _ in range(repeat):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
 
 
 def baseline_parse(path: Path) -> np.ndarray:

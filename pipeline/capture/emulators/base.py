@@ -79,6 +79,15 @@ class LinkEmulator:
         self.stream_t0: float | None = None  # device time of the first stream start
         self.error: BaseException | None = None
 
+    @staticmethod
+    def sensor_poses(position: np.ndarray, rotation: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The emulated sensors' poses as float arrays, position [F,S,3] and rotation [F,S,3,3]."""
+        position = np.asarray(position, dtype=np.float64)
+        rotation = np.asarray(rotation, dtype=np.float64)
+        if position.ndim != 3 or rotation.shape != position.shape[:2] + (3, 3):
+            raise ValueError("rotation must be [F,S,3,3] matching position [F,S,3]")
+        return position, rotation
+
     # -- transport
     def open_pty(self) -> str:
         master, slave = os.openpty()

@@ -19,11 +19,8 @@ class BirdnetEmulator(LinkEmulator):
     def __init__(self, position: np.ndarray, rotation: np.ndarray, rate: float = 100.0, full_scale_in: int = 144,
                  clock_scale: float = 1.0, faults: Faults | None = None) -> None:
         super().__init__(clock_scale, faults)
-        self.position = np.asarray(position, dtype=np.float64)
-        self.rotation = np.asarray(rotation, dtype=np.float64)
+        self.position, self.rotation = self.sensor_poses(position, rotation)
         f, s = self.position.shape[:2]
-        if self.rotation.shape != (f, s, 3, 3):
-            raise ValueError("rotation must be [F,S,3,3] matching position [F,S,3]")
         self.birds = s
         self.rate = float(rate)
         self.full_scale_in = int(full_scale_in)

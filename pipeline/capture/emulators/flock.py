@@ -31,11 +31,8 @@ class FlockEmulator(LinkEmulator):
                  ert: bool = False, clock_scale: float = 1.0, faults: Faults | None = None,
                  respond: bool = True) -> None:
         super().__init__(clock_scale, faults)
-        self.position = np.asarray(position, dtype=np.float64)
-        self.rotation = np.asarray(rotation, dtype=np.float64)
+        self.position, self.rotation = self.sensor_poses(position, rotation)
         f, s = self.position.shape[:2]
-        if self.rotation.shape != (f, s, 3, 3):
-            raise ValueError("rotation must be [F,S,3,3] matching position [F,S,3]")
         if not 1 <= s <= flock.MAX_BIRDS:
             raise ValueError(f"a flock has 1..{flock.MAX_BIRDS} birds, got {s}")
         self.birds = s
