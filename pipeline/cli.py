@@ -134,6 +134,7 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: one "
                    "per CPU); with --scheduler, wait for N workers")
     p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
+    p.add_argument("--no-features", action="store_true", help="skip the kinematic features table (features.csv)")
     p.add_argument("--clip-frames", type=int, metavar="N",
                    help="author variants longer than N frames as value clips of N frames")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -143,7 +144,8 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
 
         try:
             root = build_library(a.spec, a.output, scheduler=a.scheduler, workers=a.workers,
-                                 render=not a.no_render, clip_frames=a.clip_frames, progress=not a.quiet)
+                                 render=not a.no_render, features=not a.no_features, clip_frames=a.clip_frames,
+                                 progress=not a.quiet)
         except LibraryIncomplete as exc:
             for name, msg in exc.failures.items():
                 print(f"impress library: {name}: failed: {msg}", file=sys.stderr)

@@ -57,6 +57,7 @@ def build_library(
     scheduler: str | None = None,
     workers: int | None = None,
     render: bool = True,
+    features: bool = True,
     clip_frames: int | None = None,
     progress: bool | TextIO = True,
     client: Any = None,
@@ -69,6 +70,7 @@ def build_library(
     `client`: an existing distributed Client to use instead. chunk: blends per Dask task (default:
     about 16 tasks for the library's blends, at most 8 blends each; 1: a task per blend).
     render: turntables, contact sheet and review page when the spec has a [render] table.
+    features: the kinematic features table (features.csv / .json, pipeline.analysis) of every variant.
     clip_frames: variants longer than this are value clips of this many frames (default: the spec's
     clip_frames, else never)."""
     spec = load_spec(spec_path)
@@ -88,7 +90,8 @@ def build_library(
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
                             chunk=chunk)
         review = render and spec.render is not None and spec.render.review
-        bar = Progress(len(plan.work) + 1 + int(review), label=f"library {spec.name}", stream=stream, enabled=show)
+        bar = Progress(len(plan.work) + int(features) + int(review), label=f"library {spec.name}", stream=stream,
+                       enabled=show)
         if swept:
             bar.message(f"removed {swept} temporary file(s) left by an interrupted run")
         bar.skip(len(plan.cached))
@@ -120,7 +123,8 @@ def build_library(
                     else:
                         failed(name, error)
         root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
-        features_key = _library_task(out, runner, bar, failures, "features", FEATURES_CODE, graph.library_features)
+        features_key = _library_task(out, runner, bar, failures, "features", FEATURES_CODE, graph.library_features) \
+            if features else None
         review_key = _library_task(out, runner, bar, failures, "review", REVIEW_CODE, graph.review_library) \
             if review else None
         removed = TaskStore(out).prune([k for _, _, k in plan.work] + [features_key, review_key])

@@ -55,7 +55,7 @@ def timed_build(spec: Path, out: Path, **kw) -> tuple[float, float]:
     client = kw.get("client")
     c = _cpu(client)
     t = time.perf_counter()
-    build_library(spec, out, render=False, progress=False, **kw)
+    build_library(spec, out, render=False, features=False, progress=False, **kw)  # blends only (issue 7)
     wall = time.perf_counter() - t
     return wall, _cpu(client) - c
 
