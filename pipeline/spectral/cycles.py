@@ -20,7 +20,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.fft import irfft, next_fast_len, rfft
+from scipy.linalg.lapack import dgtsv
 from scipy.optimize import minimize_scalar
 
 from pipeline.errors import InputError
@@ -60,12 +61,81 @@ class CycleSelection:
         return self.start, int(np.floor(self.end - 1e-9)) + 1
 
 
+class FrameSpline:
+    """Cubic spline through samples at whole frames x0, x0 + 1, ... (not-a-knot ends): the same curve as
+    scipy's CubicSpline(x0 + arange(n), y, axis=0), built and evaluated without its generic machinery
+    (a tridiagonal solve for the knot slopes and Horner on gathered or sliced coefficients), which is
+    most of the cost of cycle selection otherwise. y [n,C] (n >= 4), evaluations [..., C]."""
+
+    def __init__(self, x0: float, y: np.ndarray):
+        y = np.asarray(y, dtype=np.float64)
+        n = y.shape[0]
+        self.x0, self.n = float(x0), n
+        slope = y[1:] - y[:-1]
+        # The knot slopes s: s[i-1] + 4 s[i] + s[i+1] = 3 (slope[i-1] + slope[i]), not-a-knot at both ends
+        # (CubicSpline's banded system with unit spacing).
+        b = np.empty((n,) + y.shape[1:], order="F")
+        b[1:-1] = 3.0 * (slope[:-1] + slope[1:])
+        b[0] = (5.0 * slope[0] + slope[1]) / 2.0
+        b[-1] = (slope[-2] + 5.0 * slope[-1]) / 2.0
+        d = np.full(n, 4.0)
+        d[0] = d[-1] = 1.0
+        du = np.ones(n - 1)
+        dl = np.ones(n - 1)
+        du[0] = 2.0
+        dl[-1] = 2.0
+        _, _, _, s, info = dgtsv(dl, d, du, b.reshape(n, -1), 1, 1, 1, 1)
+        if info != 0:
+            raise np.linalg.LinAlgError(f"spline solve failed ({info})")
+        s = s.reshape(y.shape)
+        t = s[:-1] + s[1:] - 2.0 * slope
+        # Per interval (and one more: the last knot, for whole-frame slices that end on it): Horner
+        # coefficients of the local offset w in [0, 1], highest power first.
+        c = np.zeros((n, 4) + y.shape[1:])
+        c[:-1, 0] = t
+        c[:-1, 1] = slope - s[:-1] - t
+        c[:-1, 2] = s[:-1]
+        c[:, 3] = y
+        c[-1, 2] = s[-1]
+        self.c = c
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.x0 + np.arange(self.n, dtype=np.float64)
+
+    def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
+        """Value (nu=0) or first derivative (nu=1) at frames t (any shape; extrapolated outside)."""
+        u = np.asarray(t, dtype=np.float64) - self.x0
+        i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
+        return self._horner(self.c[i], u - i, nu)
+
+    def shifted(self, first: int, count: int, offset: float, nu: int = 0) -> np.ndarray:
+        """Value or derivative at frames x0 + first + k + offset, k = 0..count-1 (offset >= 0): one slice
+        of intervals at one local offset, no gather. The points must lie within the knots."""
+        k = int(np.floor(offset))
+        w = offset - k
+        i0 = first + k
+        if i0 < 0 or i0 + count > self.n or (w > 0 and i0 + count > self.n - 1):
+            return self(self.x0 + first + np.arange(count) + offset, nu)
+        return self._horner(self.c[i0 : i0 + count], w, nu)
+
+    @staticmethod
+    def _horner(c: np.ndarray, w, nu: int) -> np.ndarray:
+        if not isinstance(w, float):
+            w = w.reshape(w.shape + (1,) * (c.ndim - 1 - w.ndim))
+        if nu == 0:
+            return ((c[:, 0] * w + c[:, 1]) * w + c[:, 2]) * w + c[:, 3]
+        return (3.0 * c[:, 0] * w + 2.0 * c[:, 1]) * w + c[:, 2]
+
+
 def normalised_autocorrelation(x: np.ndarray) -> np.ndarray:
     """[F,C] -> [F]: sum over channels of x[t].x[t+lag], divided by the energies of the two overlapping
     parts, so that a signal that repeats exactly after `lag` scores 1 however short the overlap."""
     f = x.shape[0]
-    spec = np.fft.rfft(np.ascontiguousarray(x.T), n=2 * f, axis=1)
-    acf = np.fft.irfft((spec.real**2 + spec.imag**2).sum(axis=0), n=2 * f)[:f]
+    # Zero-padded to a fast FFT size of at least 2F - 1 (no wrap-around; 2F itself can be twice a prime).
+    nfft = next_fast_len(2 * f - 1, real=True)
+    spec = rfft(x, n=nfft, axis=0)
+    acf = irfft((spec.real**2 + spec.imag**2).sum(axis=1), n=nfft)[:f]
     energy = np.cumsum((x * x).sum(axis=1))
     head = energy[::-1]  # sum over t <= F-1-lag
     tail = energy[-1] - np.concatenate([[0.0], energy[:-1]])  # sum over t >= lag
@@ -100,17 +170,18 @@ def coarse_period(x: np.ndarray, fps: float, max_lag: int, source: str = "motion
 
 
 def refine_period(
-    spline: CubicSpline, x: np.ndarray, lo: int, hi: float, period: float, span: float = 1.0
+    spline: FrameSpline, x: np.ndarray, lo: int, hi: float, period: float, span: float = 1.0
 ) -> float:
     """Sub-frame period: minimise the mean squared difference between the signal at frame t (x[t], the
     data itself) and at t + P (cubic interpolation) for whole frames t in [lo, hi - P], P within `span`
     frames of `period`. x [F,C] holds the frames the spline interpolates, from frame `lo0`."""
     a, b = max(period - span, 2.0), period + span
-    lo0 = int(round(spline.x[0]))
+    lo0 = int(round(spline.x0))
+    first = int(lo) - lo0
 
     def cost(p: float) -> float:
-        t = np.arange(int(lo), int(np.floor(hi - p)) + 1)
-        d = spline(t + p) - x[t - lo0]
+        count = int(np.floor(hi - p)) + 1 - int(lo)
+        d = spline.shifted(first, count, p) - x[first : first + count]
         return float(np.mean(d * d))
 
     res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
@@ -144,7 +215,7 @@ def select_cycles(
     strong = spread >= 0.1 * spread.max()
     lag, score = coarse_period(seg[:, strong], fps, max_lag=int(0.75 * (n - 1)), source=source)
     xs = x[lo:hi][:, strong]
-    spline = CubicSpline(np.arange(lo, hi, dtype=np.float64), xs, axis=0)
+    spline = FrameSpline(lo, xs)
     last = hi - 1.0  # last frame with data
     period = refine_period(spline, xs, lo, last, float(lag))
     if cycles * period > last - lo:
@@ -171,7 +242,7 @@ def select_cycles(
     )
 
 
-def _best_start(spline: CubicSpline, lo: int, last: float, period: float, cycles: int) -> int:
+def _best_start(spline: FrameSpline, lo: int, last: float, period: float, cycles: int) -> int:
     """The integer start frame whose range of cycles has the best-matching first and last cycles and
     the smoothest seam (value and velocity, the velocity weighted by period / 2 pi).
 
@@ -179,27 +250,27 @@ def _best_start(spline: CubicSpline, lo: int, last: float, period: float, cycles
     frame, so the first-versus-last-cycle cost of each start is a running sum over one period."""
     starts = np.arange(lo, int(np.floor(last - cycles * period)) + 1)
     length = cycles * period
-    t = np.arange(lo, int(np.floor(last - (cycles - 1) * period)) + 1, dtype=np.float64)
+    first = lo - int(round(spline.x0))
+    nt = int(np.floor(last - (cycles - 1) * period)) + 1 - lo
     cost = np.zeros(len(starts))
     if cycles > 1:
-        d = spline(t + (cycles - 1) * period) - spline(t)
+        d = spline.shifted(first, nt, (cycles - 1) * period) - spline.shifted(first, nt, 0.0)
         e = np.concatenate([[0.0], np.cumsum(np.mean(d * d, axis=1))])
         u = int(round(period))
         i = starts - lo
         cost += (e[np.minimum(i + u, len(e) - 1)] - e[i]) / u
-    s = starts.astype(np.float64)
-    dv = spline(s + length) - spline(s)
-    vel = spline.derivative()
-    dd = (vel(s + length) - vel(s)) * (period / (2 * np.pi))
+    ns = len(starts)
+    dv = spline.shifted(first, ns, length) - spline.shifted(first, ns, 0.0)
+    dd = (spline.shifted(first, ns, length, nu=1) - spline.shifted(first, ns, 0.0, nu=1)) * (period / (2 * np.pi))
     cost += np.mean(dv * dv, axis=1) + np.mean(dd * dd, axis=1)
     return int(starts[int(np.argmin(cost))])
 
 
-def periodicity(spline: CubicSpline, start: float, period: float, cycles: int) -> float:
+def periodicity(spline: FrameSpline, start: float, period: float, cycles: int) -> float:
     """RMS difference, degrees, between the first and last cycle of the range; for a single cycle,
     between it and the next (or the previous) cycle of the data, or else its two ends."""
     u = np.linspace(0.0, period, 32, endpoint=False)
-    lo, last = float(spline.x[0]), float(spline.x[-1])
+    lo, last = spline.x0, spline.x0 + spline.n - 1
     a, shift = float(start), (cycles - 1) * period
     if cycles == 1:
         if start + 2 * period <= last:

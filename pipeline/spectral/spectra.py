@@ -27,7 +27,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from pipeline.errors import InputError
 from pipeline.motion import Motion, Skeleton
@@ -39,7 +38,7 @@ from pipeline.spectral.channels import (
     rotation_channels,
     yaw,
 )
-from pipeline.spectral.cycles import CycleSelection, select_cycles
+from pipeline.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
 MIN_SAMPLES_PER_CYCLE = 64
 OVERSAMPLE = 2.0  # grid samples per source frame, at least
@@ -183,11 +182,10 @@ def analyze(
     m = _grid_size(sel.period)
     g = sel.cycles * m
     grid = sel.start + np.arange(g + 1) * (sel.period / m)  # + the end point, for the stride
-    frames = np.arange(a0, b, dtype=np.float64)
     values = np.concatenate([rot.reshape(b - a0, 3 * j), trans.reshape(b - a0, 3 * j)], axis=1)
     varies = np.ptp(values, axis=0) > 0
     sampled = np.repeat(values[:1], len(grid), axis=0)
-    sampled[:, varies] = CubicSpline(frames, values[:, varies], axis=0)(grid)
+    sampled[:, varies] = FrameSpline(a0, values[:, varies])(grid)
 
     # Canonical root: origin and heading out, stride out of its horizontal position.
     r = moving_root(motion)
