@@ -18,3 +18,31 @@ class InputError(Exception):
         if self.path is not None:
             prefix = f"{self.path}:{where}: " if where else f"{self.path}: "
         super().__init__(prefix + message)
+
+
+def read_json(path: object) -> object:
+    """The parsed JSON of a file a user gave, or an InputError naming it (missing, unreadable, invalid)."""
+    import json
+    from pathlib import Path
+
+    path = Path(str(path))
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("no such file", path) from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"invalid JSON: {exc}", path) from None
+
+
+def read_toml(path: object) -> dict:
+    """The parsed TOML of a file a user gave, or an InputError naming it (missing, unreadable, invalid)."""
+    import tomllib
+    from pathlib import Path
+
+    path = Path(str(path))
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise InputError("no such file", path) from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"invalid TOML: {exc}", path) from None

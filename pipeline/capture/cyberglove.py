@@ -9,7 +9,6 @@ decoder splits the stream at zero bytes and keeps the pieces of the right shape.
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.capture.flock import DeviceError
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 
 SENSORS = 18
 ABORT, REINIT, REBOOT = b"\x03", b"\x09", b"\x12"
@@ -75,10 +74,7 @@ def load_calibration(path: str | Path | None) -> Calibration:
     if path is None:
         return Calibration()
     path = Path(path)
-    try:
-        d = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"invalid JSON: {exc}", path) from None
+    d = read_json(path)
     if not isinstance(d, dict):
         raise InputError("expected a JSON object with 'offset' and 'gain'", path)
     return Calibration.from_dict(d, path)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.atomic import write_text_atomic
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 
 MAGIC = b"impress-journal/1\n"
 _HEAD = struct.Struct("<cdI")
@@ -133,7 +133,4 @@ def read_meta(path: str | os.PathLike) -> dict:
     if not meta.is_file():
         raise InputError("journal has no settings sidecar (the take ended before the device was configured)",
                          meta)
-    try:
-        return json.loads(meta.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"invalid JSON: {exc}", meta) from None
+    return read_json(meta)

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.atomic import atomic_path, write_text_atomic
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 
 FORMAT = "impress-take/1"
 GLOVE_SENSORS = 18
@@ -94,10 +94,7 @@ def read_take(folder: str | Path) -> Take:
     meta_path = folder / "take.json"
     if not meta_path.is_file():
         raise InputError("not a take folder (no take.json)", folder)
-    try:
-        meta = json.loads(meta_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"invalid JSON: {exc}", meta_path) from None
+    meta = read_json(meta_path)
     if not isinstance(meta, dict) or meta.get("format") != FORMAT:
         raise InputError(f"format is {meta.get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT!r}",
                          meta_path, "format")

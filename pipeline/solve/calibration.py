@@ -29,7 +29,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from pipeline.atomic import write_text_atomic
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 from pipeline.formats.take import Take, read_take
 from pipeline.solve.centres import SidePrior, distance_scale2, solve_centre
 from pipeline.solve.fit import fit_skeleton, root_point
@@ -272,10 +272,7 @@ def load_calibration(cal: Mapping | str | os.PathLike) -> tuple[dict, Rig]:
         path = Path(cal)
         if not path.is_file():
             raise InputError("no such calibration file", path)
-        try:
-            cal = json.loads(path.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise InputError(f"invalid JSON: {exc}", path) from None
+        cal = read_json(path)
     if not isinstance(cal, Mapping) or cal.get("format") != FORMAT:
         raise InputError(f"not a calibration (format must be {FORMAT!r})", source, "format")
     for key in ("rig", "joints", "segments", "root"):

@@ -25,14 +25,13 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_toml
 
 AXES = {"x": 0, "y": 1, "z": 2}
 
@@ -227,10 +226,7 @@ def load_rig(path: str | os.PathLike) -> Rig:
     path = Path(path)
     if not path.is_file():
         raise InputError("no such rig file", path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"invalid TOML: {exc}", path) from None
+    data = read_toml(path)
     return parse_rig(data, str(path))
 
 
