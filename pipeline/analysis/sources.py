@@ -9,7 +9,6 @@ the features of pipeline.analysis.features in their order.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Iterable, Mapping
@@ -17,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from pipeline.analysis.features import features_of
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 from pipeline.motion import Motion
 
 ROW_META = ("input", "variant", "kind", "impressions", "weights", "frames", "fps", "duration_s",
@@ -173,10 +172,7 @@ def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> l
 
 
 def _read_library_json(path: Path) -> dict[str, Any]:
-    try:
-        lib = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise InputError(f"not valid JSON ({exc.msg})", path, f"{exc.lineno}") from None
+    lib = read_json(path)
     if not isinstance(lib, dict):
         raise InputError("not a library description (expected a JSON object)", path)
     return lib

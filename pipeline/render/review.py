@@ -14,7 +14,6 @@ Every image lives under the review folder and is referenced by a relative path.
 from __future__ import annotations
 
 import html
-import json
 import os
 import shutil
 from collections.abc import Mapping, Sequence
@@ -25,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.atomic import atomic_path, write_text_atomic
-from pipeline.errors import InputError
+from pipeline.errors import InputError, read_json
 from pipeline.motion import Motion
 
 FORMAT = "impress-library/1"
@@ -72,10 +71,7 @@ def read_library(library_dir: str | os.PathLike) -> Library:
     path = library_dir / "library.json"
     if not path.is_file():
         raise InputError("no library.json (not a library folder)", library_dir)
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise InputError(f"not valid JSON ({exc})", path) from None
+    doc = read_json(path)
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
         raise InputError(f"format must be {FORMAT!r}, got {doc.get('format') if isinstance(doc, dict) else doc!r}",
                          path, "format")
