@@ -36,7 +36,8 @@ def moving_root(motion: Motion) -> int:
 def mean_rotations(quats: np.ndarray) -> np.ndarray:
     """[F,J,4] unit quaternions -> [J,4] per-joint mean rotation (the chordal L2 mean: the principal
     eigenvector of sum q q^T, which is insensitive to the sign of each quaternion)."""
-    m = np.einsum("fji,fjk->jik", quats, quats)
+    qt = quats.transpose(1, 0, 2)  # [J,F,4]
+    m = np.matmul(qt.transpose(0, 2, 1), qt)  # [J,4,4] (a batched matmul: einsum is ~5x slower here)
     _, vecs = np.linalg.eigh(m)
     mean = vecs[..., -1]
     # Same hemisphere as the first frame, for readable output (the rotation is the same either way).
@@ -66,14 +67,20 @@ def qconj(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
+def _log_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Components of unit quaternions -> components of their rotation vectors (angle in [0, pi]); the
+    arithmetic on whole component arrays (numpy is slow on a trailing axis of length 1, 3 or 4)."""
+    n = np.sqrt(x * x + y * y + z * z)
+    aw = np.abs(w)
+    ang = 2.0 * np.arctan2(n, aw)
+    scale = np.where(n > 1e-12, ang / np.maximum(n, 1e-300), 2.0 / np.maximum(aw, 1e-300))
+    scale = np.where(w < 0, -scale, scale)  # q and -q are one rotation: the one with w >= 0
+    return x * scale, y * scale, z * scale
+
+
 def qlog(q: np.ndarray) -> np.ndarray:
     """Unit quaternions [...,4] -> rotation vectors [...,3] (angle in [0, pi], radians)."""
-    q = np.where(q[..., 3:] < 0, -q, q)
-    v = q[..., :3]
-    n = np.linalg.norm(v, axis=-1, keepdims=True)
-    ang = 2.0 * np.arctan2(n, q[..., 3:])
-    scale = np.where(n > 1e-12, ang / np.maximum(n, 1e-300), 2.0 / np.maximum(q[..., 3:], 1e-300))
-    return v * scale
+    return np.stack(_log_parts(q[..., 0], q[..., 1], q[..., 2], q[..., 3]), axis=-1)
 
 
 def qexp(r: np.ndarray) -> np.ndarray:
@@ -84,8 +91,22 @@ def qexp(r: np.ndarray) -> np.ndarray:
 
 
 def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """[F,J,4] quats and [J,4] means -> [F,J,3] rotation vectors log(mean^-1 q), radians."""
-    return qlog(qmul(qconj(mean)[None], quats))
+    """[F,J,4] quats and [J,4] means -> [F,J,3] rotation vectors log(mean^-1 q), radians.
+
+    mean^-1 q is a fixed linear map of q per joint (the left-multiplication matrix of mean^-1): one
+    batched matmul to [J,4,F], whose rows are whole component arrays for the log."""
+    ax, ay, az, aw = -mean[:, 0], -mean[:, 1], -mean[:, 2], mean[:, 3]
+    left = np.stack(
+        [
+            np.stack([aw, -az, ay, ax], axis=-1),
+            np.stack([az, aw, -ax, ay], axis=-1),
+            np.stack([-ay, ax, aw, az], axis=-1),
+            np.stack([-ax, -ay, -az, aw], axis=-1),
+        ],
+        axis=-2,
+    )  # [J,4,4]: (mean^-1 q)_i = sum_k left[i,k] q_k, the Hamilton product of qmul
+    p = np.matmul(left, quats.transpose(1, 2, 0))  # [J,4,F]
+    return np.stack(_log_parts(p[:, 0], p[:, 1], p[:, 2], p[:, 3]), axis=-1).transpose(1, 0, 2)
 
 
 def rotations_from_channels(rotvec: np.ndarray, mean: np.ndarray) -> np.ndarray:
