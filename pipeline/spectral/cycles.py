@@ -17,6 +17,7 @@ a range of a whole number of cycles in it.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -178,11 +179,39 @@ def refine_period(
     a, b = max(period - span, 2.0), period + span
     lo0 = int(round(spline.x0))
     first = int(lo) - lo0
+    nc = x.shape[1]
+    # For P = k + w (k whole, 0 <= w < 1) the residual at every t is a cubic in w whose coefficients are
+    # rows of the spline's: its square summed over frames and channels is a degree-6 polynomial in w
+    # (from one 4x4 Gram matrix of those coefficients per k and count of frames, made once): each of
+    # the optimiser's evaluations is then a Horner step in floats.
+    sums: dict[tuple[int, int], list[float]] = {}
+    # Anti-diagonals of a 4x4 Gram matrix of coefficients ordered w^3, w^2, w, 1 -> the 7 coefficients
+    # of w^6 .. w^0 of the squared residual.
+    anti = np.zeros((16, 7))
+    for i in range(4):
+        for j in range(4):
+            anti[4 * i + j, i + j] = 1.0
+
+    def poly(k: int, count: int) -> list[float]:
+        if (k, count) not in sums:
+            rows = int(math.floor(hi - k)) + 1 - int(lo)  # the count at w = 0; at w > 0 it may be one less
+            r = spline.c[first + k : first + k + rows].copy()  # [rows,4,C]
+            r[:, 3] -= x[first : first + rows]
+            head = np.ascontiguousarray(r[: rows - 1].transpose(1, 0, 2)).reshape(4, -1)
+            g = head @ head.T  # sums over frames and channels of the coefficients' products
+            last = r[rows - 1]
+            sums[(k, rows - 1)] = (g.reshape(16) @ anti).tolist()
+            sums[(k, rows)] = ((g + last @ last.T).reshape(16) @ anti).tolist()
+        return sums[(k, count)]
 
     def cost(p: float) -> float:
-        count = int(np.floor(hi - p)) + 1 - int(lo)
-        d = spline.shifted(first, count, p) - x[first : first + count]
-        return float(np.mean(d * d))
+        k = int(math.floor(p))
+        w = p - k
+        count = int(math.floor(hi - p)) + 1 - int(lo)
+        v = 0.0
+        for coef in poly(k, count):
+            v = v * w + coef
+        return v / (count * nc)
 
     res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
     return float(res.x)
