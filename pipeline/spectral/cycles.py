@@ -89,15 +89,15 @@ class FrameSpline:
         if info != 0:
             raise np.linalg.LinAlgError(f"spline solve failed ({info})")
         s = s.reshape(y.shape)
-        t = s[:-1] + s[1:] - 2.0 * slope
         # Per interval (and one more: the last knot, for whole-frame slices that end on it): Horner
-        # coefficients of the local offset w in [0, 1], highest power first.
-        c = np.zeros((n, 4) + y.shape[1:])
-        c[:-1, 0] = t
-        c[:-1, 1] = slope - s[:-1] - t
-        c[:-1, 2] = s[:-1]
-        c[:, 3] = y
-        c[-1, 2] = s[-1]
+        # coefficients of the local offset w in [0, 1], highest power first, as c[power][interval].
+        c = np.empty((4,) + y.shape)
+        t = c[0, :-1]
+        np.subtract(s[:-1] + s[1:], 2.0 * slope, out=t)
+        np.subtract(slope - s[:-1], t, out=c[1, :-1])
+        c[:2, -1] = 0.0
+        c[2] = s
+        c[3] = y
         self.c = c
 
     @property
@@ -108,7 +108,7 @@ class FrameSpline:
         """Value (nu=0) or first derivative (nu=1) at frames t (any shape; extrapolated outside)."""
         u = np.asarray(t, dtype=np.float64) - self.x0
         i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
-        return self._horner(self.c[i], u - i, nu)
+        return self._horner(np.take(self.c, i, axis=1), u - i, nu)
 
     def shifted(self, first: int, count: int, offset: float, nu: int = 0) -> np.ndarray:
         """Value or derivative at frames x0 + first + k + offset, k = 0..count-1 (offset >= 0): one slice
@@ -118,15 +118,25 @@ class FrameSpline:
         i0 = first + k
         if i0 < 0 or i0 + count > self.n or (w > 0 and i0 + count > self.n - 1):
             return self(self.x0 + first + np.arange(count) + offset, nu)
-        return self._horner(self.c[i0 : i0 + count], w, nu)
+        return self._horner(self.c[:, i0 : i0 + count], w, nu)
 
     @staticmethod
     def _horner(c: np.ndarray, w, nu: int) -> np.ndarray:
         if not isinstance(w, float):
             w = w.reshape(w.shape + (1,) * (c.ndim - 1 - w.ndim))
         if nu == 0:
-            return ((c[:, 0] * w + c[:, 1]) * w + c[:, 2]) * w + c[:, 3]
-        return (3.0 * c[:, 0] * w + 2.0 * c[:, 1]) * w + c[:, 2]
+            v = c[0] * w
+            v += c[1]
+            v *= w
+            v += c[2]
+            v *= w
+            v += c[3]
+            return v
+        v = (3.0 * w) * c[0]
+        v += 2.0 * c[1]
+        v *= w
+        v += c[2]
+        return v
 
 
 def normalised_autocorrelation(x: np.ndarray) -> np.ndarray:
@@ -195,11 +205,11 @@ def refine_period(
     def poly(k: int, count: int) -> list[float]:
         if (k, count) not in sums:
             rows = int(math.floor(hi - k)) + 1 - int(lo)  # the count at w = 0; at w > 0 it may be one less
-            r = spline.c[first + k : first + k + rows].copy()  # [rows,4,C]
-            r[:, 3] -= x[first : first + rows]
-            head = np.ascontiguousarray(r[: rows - 1].transpose(1, 0, 2)).reshape(4, -1)
+            r = spline.c[:, first + k : first + k + rows].copy()  # [4,rows,C]
+            r[3] -= x[first : first + rows]
+            head = r[:, : rows - 1].reshape(4, -1)
             g = head @ head.T  # sums over frames and channels of the coefficients' products
-            last = r[rows - 1]
+            last = r[:, rows - 1]
             sums[(k, rows - 1)] = (g.reshape(16) @ anti).tolist()
             sums[(k, rows)] = ((g + last @ last.T).reshape(16) @ anti).tolist()
         return sums[(k, count)]

@@ -24,9 +24,11 @@ bin and can be evaluated at any phase.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.fft import rfft
 
 from pipeline.errors import InputError
 from pipeline.motion import Motion, Skeleton
@@ -48,7 +50,12 @@ STATIC_AMPLITUDE = 1e-9  # channels whose harmonics are all below this are evalu
 
 def _grid_size(period_frames: float) -> int:
     """Samples per cycle: even, 2^a 3^b 5^c (fast FFT sizes), >= OVERSAMPLE * period and >= 64."""
-    need = max(MIN_SAMPLES_PER_CYCLE, int(np.ceil(OVERSAMPLE * period_frames)))
+    return _fast_even_size(max(MIN_SAMPLES_PER_CYCLE, int(np.ceil(OVERSAMPLE * period_frames))))
+
+
+@lru_cache(maxsize=256)
+def _fast_even_size(need: int) -> int:
+    """The smallest even 2^a 3^b 5^c >= need."""
     best = None
     for a in range(1, 14):
         for b in range(0, 9):
@@ -169,7 +176,8 @@ def analyze(
     a0 = max(a - 2, 0)
     mean = mean_rotations(quats[a:b])
     rot = rotation_channels(quats[a0:b], mean)
-    turn_max = np.linalg.norm(rot, axis=-1).max(axis=0)  # [J] farthest from the mean, radians
+    jf = rot.transpose(1, 0, 2)  # [J,F,3], contiguous
+    turn_max = np.sqrt(np.einsum("jfc,jfc->jf", jf, jf).max(axis=1))  # [J] farthest from the mean, radians
     if turn_max.max() > MAX_TURN:
         jj = int(np.argmax(turn_max))
         raise InputError(
@@ -203,12 +211,17 @@ def analyze(
     # to ring at; it is blended linearly and added back (travel) or spread (loops) at synthesis.
     trend = (sampled[g] - sampled[0]) / sel.cycles
     phase = np.arange(g + 1) / m
-    sampled = sampled - phase[:, None] * trend
+    # Only the channels that vary (and the root's x, z) have more than a constant to transform.
+    cols = varies.copy()
+    cols[[cx, cz]] = True
+    series = sampled[:g, cols] - phase[:g, None] * trend[cols]
     stride = trend[[cx, cz]].copy()
     mean = mean.copy()
     mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
 
-    spec = np.fft.rfft(sampled[:g], axis=0).T / g  # [C,K]
+    spec = np.zeros((values.shape[1], g // 2 + 1), dtype=np.complex128)  # [C,K]
+    spec[cols] = rfft(series, axis=0).T / g
+    spec[~cols, 0] = sampled[0, ~cols]  # constants: the mean is the value
     spec[:, 1:] *= 2.0
     if g % 2 == 0:
         spec[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
