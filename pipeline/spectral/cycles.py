@@ -66,64 +66,71 @@ class FrameSpline:
     """Cubic spline through samples at whole frames x0, x0 + 1, ... (not-a-knot ends): the same curve as
     scipy's CubicSpline(x0 + arange(n), y, axis=0), built and evaluated without its generic machinery
     (a tridiagonal solve for the knot slopes and Horner on gathered or sliced coefficients), which is
-    most of the cost of cycle selection otherwise. y [n,C] (n >= 4), evaluations [..., C]."""
+    most of the cost of cycle selection otherwise. y [n,C] (n >= 4), or [C,n] with channels_first;
+    evaluations [T,C] (views of channel-major [C,T] results: `sample` gives those themselves)."""
 
-    def __init__(self, x0: float, y: np.ndarray):
-        y = np.asarray(y, dtype=np.float64)
-        n = y.shape[0]
+    def __init__(self, x0: float, y: np.ndarray, channels_first: bool = False):
+        yt = np.asarray(y, dtype=np.float64)
+        if not channels_first:
+            yt = yt.T
+        nc, n = yt.shape
         self.x0, self.n = float(x0), n
-        slope = y[1:] - y[:-1]
+        slope = yt[:, 1:] - yt[:, :-1]
         # The knot slopes s: s[i-1] + 4 s[i] + s[i+1] = 3 (slope[i-1] + slope[i]), not-a-knot at both ends
-        # (CubicSpline's banded system with unit spacing).
-        b = np.empty((n,) + y.shape[1:], order="F")
-        b[1:-1] = 3.0 * (slope[:-1] + slope[1:])
-        b[0] = (5.0 * slope[0] + slope[1]) / 2.0
-        b[-1] = (slope[-2] + 5.0 * slope[-1]) / 2.0
+        # (CubicSpline's banded system with unit spacing). [C,n] row-major is LAPACK's [n,C] column-major.
+        b = np.empty((nc, n))
+        np.multiply(slope[:, :-1] + slope[:, 1:], 3.0, out=b[:, 1:-1])
+        b[:, 0] = (5.0 * slope[:, 0] + slope[:, 1]) / 2.0
+        b[:, -1] = (slope[:, -2] + 5.0 * slope[:, -1]) / 2.0
         d = np.full(n, 4.0)
         d[0] = d[-1] = 1.0
         du = np.ones(n - 1)
         dl = np.ones(n - 1)
         du[0] = 2.0
         dl[-1] = 2.0
-        _, _, _, s, info = dgtsv(dl, d, du, b.reshape(n, -1), 1, 1, 1, 1)
+        _, _, _, st, info = dgtsv(dl, d, du, b.T, 1, 1, 1, 1)
         if info != 0:
             raise np.linalg.LinAlgError(f"spline solve failed ({info})")
-        s = s.reshape(y.shape)
+        sl = st.T  # [C,n]
         # Per interval (and one more: the last knot, for whole-frame slices that end on it): Horner
-        # coefficients of the local offset w in [0, 1], highest power first, as c[power][interval].
-        c = np.empty((4,) + y.shape)
-        t = c[0, :-1]
-        np.subtract(s[:-1] + s[1:], 2.0 * slope, out=t)
-        np.subtract(slope - s[:-1], t, out=c[1, :-1])
-        c[:2, -1] = 0.0
-        c[2] = s
-        c[3] = y
+        # coefficients of the local offset w in [0, 1], highest power first, as c[power][channel][interval].
+        c = np.empty((4, nc, n))
+        t = c[0, :, :-1]
+        np.subtract(sl[:, :-1] + sl[:, 1:], 2.0 * slope, out=t)
+        np.subtract(slope - sl[:, :-1], t, out=c[1, :, :-1])
+        c[:2, :, -1] = 0.0
+        c[2] = sl
+        c[3] = yt
         self.c = c
 
     @property
     def x(self) -> np.ndarray:
         return self.x0 + np.arange(self.n, dtype=np.float64)
 
-    def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
-        """Value (nu=0) or first derivative (nu=1) at frames t (any shape; extrapolated outside)."""
+    def sample(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
+        """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [C,T]."""
         u = np.asarray(t, dtype=np.float64) - self.x0
         i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
-        return self._horner(np.take(self.c, i, axis=1), u - i, nu)
+        return self._horner(np.take(self.c, i, axis=2), u - i, nu)
+
+    def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
+        """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [T,C]."""
+        return self.sample(t, nu).T
 
     def shifted(self, first: int, count: int, offset: float, nu: int = 0) -> np.ndarray:
-        """Value or derivative at frames x0 + first + k + offset, k = 0..count-1 (offset >= 0): one slice
-        of intervals at one local offset, no gather. The points must lie within the knots."""
+        """Value or derivative at frames x0 + first + k + offset, k = 0..count-1 (offset >= 0), [count,C]:
+        one slice of intervals at one local offset, no gather. The points must lie within the knots."""
         k = int(np.floor(offset))
         w = offset - k
         i0 = first + k
         if i0 < 0 or i0 + count > self.n or (w > 0 and i0 + count > self.n - 1):
             return self(self.x0 + first + np.arange(count) + offset, nu)
-        return self._horner(self.c[:, i0 : i0 + count], w, nu)
+        if w == 0.0:  # at the knots: the data and the knot slopes themselves (what Horner gives there)
+            return self.c[3 - nu, :, i0 : i0 + count].T
+        return self._horner(self.c[:, :, i0 : i0 + count], w, nu).T
 
     @staticmethod
     def _horner(c: np.ndarray, w, nu: int) -> np.ndarray:
-        if not isinstance(w, float):
-            w = w.reshape(w.shape + (1,) * (c.ndim - 1 - w.ndim))
         if nu == 0:
             v = c[0] * w
             v += c[1]
@@ -205,11 +212,13 @@ def refine_period(
     def poly(k: int, count: int) -> list[float]:
         if (k, count) not in sums:
             rows = int(math.floor(hi - k)) + 1 - int(lo)  # the count at w = 0; at w > 0 it may be one less
-            r = spline.c[:, first + k : first + k + rows].copy()  # [4,rows,C]
-            r[3] -= x[first : first + rows]
-            head = r[:, : rows - 1].reshape(4, -1)
+            i0 = first + k
+            head = spline.c[:, :, i0 : i0 + rows - 1].copy()  # [4,C,rows-1]
+            head[3] -= x[first : first + rows - 1].T
+            head = head.reshape(4, -1)
             g = head @ head.T  # sums over frames and channels of the coefficients' products
-            last = r[:, rows - 1]
+            last = spline.c[:, :, i0 + rows - 1].copy()
+            last[3] -= x[first + rows - 1]
             sums[(k, rows - 1)] = (g.reshape(16) @ anti).tolist()
             sums[(k, rows)] = ((g + last @ last.T).reshape(16) @ anti).tolist()
         return sums[(k, count)]

@@ -190,38 +190,42 @@ def analyze(
     m = _grid_size(sel.period)
     g = sel.cycles * m
     grid = sel.start + np.arange(g + 1) * (sel.period / m)  # + the end point, for the stride
-    values = np.concatenate([rot.reshape(b - a0, 3 * j), trans.reshape(b - a0, 3 * j)], axis=1)
-    varies = np.ptp(values, axis=0) > 0
-    sampled = np.repeat(values[:1], len(grid), axis=0)
-    sampled[:, varies] = FrameSpline(a0, values[:, varies])(grid)
+    # Channel-major [C,frames] / [C,grid] from here: rows are whole channels for the spline, the FFT
+    # and the selection of the channels that vary.
+    values = np.concatenate(
+        [rot.transpose(1, 2, 0).reshape(3 * j, b - a0), trans.transpose(1, 2, 0).reshape(3 * j, b - a0)]
+    )
+    varies = np.ptp(values, axis=1) > 0
+    sampled = np.repeat(values[:, :1], len(grid), axis=1)
+    sampled[varies] = FrameSpline(a0, values[varies], channels_first=True).sample(grid)
 
     # Canonical root: origin and heading out, stride out of its horizontal position.
     r = moving_root(motion)
     cx, cz = 3 * j + 3 * r, 3 * j + 3 * r + 2
-    origin = sampled[0, 3 * j + 3 * r : 3 * j + 3 * r + 3].copy()
-    travel = (sampled[g, [cx, cz]] - sampled[0, [cx, cz]]) / sel.cycles
+    origin = sampled[3 * j + 3 * r : 3 * j + 3 * r + 3, 0].copy()
+    travel = (sampled[[cx, cz], g] - sampled[[cx, cz], 0]) / sel.cycles
     heading = heading_of(travel)
     turn = yaw(-heading)
-    hor = sampled[:, [cx, cz]] - origin[[0, 2]]
+    hor = sampled[[cx, cz]].T - origin[[0, 2]]
     hor3 = np.stack([hor[:, 0], np.zeros(len(hor)), hor[:, 1]], axis=1)
     hor = turn.apply(hor3)[:, [0, 2]]
-    sampled[:, cx], sampled[:, cz] = hor[:, 0], hor[:, 1]
+    sampled[cx], sampled[cz] = hor[:, 0], hor[:, 1]
     # Per-cycle drift of every channel over the range (for the root's x, z: its stride). Taking it
     # out makes each channel continuous at the seam of the window, so the Fourier series has no jump
     # to ring at; it is blended linearly and added back (travel) or spread (loops) at synthesis.
-    trend = (sampled[g] - sampled[0]) / sel.cycles
+    trend = (sampled[:, g] - sampled[:, 0]) / sel.cycles
     phase = np.arange(g + 1) / m
     # Only the channels that vary (and the root's x, z) have more than a constant to transform.
     cols = varies.copy()
     cols[[cx, cz]] = True
-    series = sampled[:g, cols] - phase[:g, None] * trend[cols]
+    series = sampled[cols, :g] - trend[cols, None] * phase[:g]
     stride = trend[[cx, cz]].copy()
     mean = mean.copy()
     mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
 
-    spec = np.zeros((values.shape[1], g // 2 + 1), dtype=np.complex128)  # [C,K]
-    spec[cols] = rfft(series, axis=0).T / g
-    spec[~cols, 0] = sampled[0, ~cols]  # constants: the mean is the value
+    spec = np.zeros((values.shape[0], g // 2 + 1), dtype=np.complex128)  # [C,K]
+    spec[cols] = rfft(series, axis=1) / g
+    spec[~cols, 0] = sampled[~cols, 0]  # constants: the mean is the value
     spec[:, 1:] *= 2.0
     if g % 2 == 0:
         spec[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
