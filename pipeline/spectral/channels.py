@@ -90,21 +90,20 @@ def qexp(r: np.ndarray) -> np.ndarray:
     return np.concatenate([v, np.cos(a / 2)], axis=-1)
 
 
+# The left-multiplication matrix of a conjugate quaternion a* (a = x, y, z, w): row i, column k holds
+# _LEFT_SIGN[i, k] * a[_LEFT_INDEX[i, k]], the coefficient of q_k in (a* q)_i of qmul.
+_LEFT_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_LEFT_SIGN = np.array(
+    [[1.0, -1.0, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0], [-1.0, 1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, 1.0]]
+) * np.array([-1.0, -1.0, -1.0, 1.0])[_LEFT_INDEX]
+
+
 def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """[F,J,4] quats and [J,4] means -> [F,J,3] rotation vectors log(mean^-1 q), radians.
 
     mean^-1 q is a fixed linear map of q per joint (the left-multiplication matrix of mean^-1): one
     batched matmul to [J,4,F], whose rows are whole component arrays for the log."""
-    ax, ay, az, aw = -mean[:, 0], -mean[:, 1], -mean[:, 2], mean[:, 3]
-    left = np.stack(
-        [
-            np.stack([aw, -az, ay, ax], axis=-1),
-            np.stack([az, aw, -ax, ay], axis=-1),
-            np.stack([-ay, ax, aw, az], axis=-1),
-            np.stack([-ax, -ay, -az, aw], axis=-1),
-        ],
-        axis=-2,
-    )  # [J,4,4]: (mean^-1 q)_i = sum_k left[i,k] q_k, the Hamilton product of qmul
+    left = mean[:, _LEFT_INDEX] * _LEFT_SIGN  # [J,4,4]: (mean^-1 q)_i = sum_k left[i,k] q_k (qmul's product)
     p = np.matmul(left, quats.transpose(1, 2, 0))  # [J,4,F]
     return np.stack(_log_parts(p[:, 0], p[:, 1], p[:, 2], p[:, 3]), axis=-1).transpose(1, 0, 2)
 

@@ -152,8 +152,8 @@ def normalised_autocorrelation(x: np.ndarray) -> np.ndarray:
     f = x.shape[0]
     # Zero-padded to a fast FFT size of at least 2F - 1 (no wrap-around; 2F itself can be twice a prime).
     nfft = next_fast_len(2 * f - 1, real=True)
-    spec = rfft(x, n=nfft, axis=0)
-    acf = irfft((spec.real**2 + spec.imag**2).sum(axis=1), n=nfft)[:f]
+    spec = rfft(np.ascontiguousarray(x.T), n=nfft, axis=1)  # channel rows: contiguous transforms
+    acf = irfft((spec.real**2 + spec.imag**2).sum(axis=0), n=nfft)[:f]
     energy = np.cumsum((x * x).sum(axis=1))
     head = energy[::-1]  # sum over t <= F-1-lag
     tail = energy[-1] - np.concatenate([[0.0], energy[:-1]])  # sum over t >= lag
