@@ -223,13 +223,16 @@ def analyze(
     mean = mean.copy()
     mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
 
-    spec = np.zeros((values.shape[0], g // 2 + 1), dtype=np.complex128)  # [C,K]
-    spec[cols] = rfft(series, axis=1) / g
-    spec[~cols, 0] = sampled[~cols, 0]  # constants: the mean is the value
-    spec[:, 1:] *= 2.0
+    sub = rfft(series, axis=1)
+    sub /= g
+    sub[:, 1:] *= 2.0
     if g % 2 == 0:
-        spec[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
-    active = np.abs(spec[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
+        sub[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
+    spec = np.zeros((values.shape[0], g // 2 + 1), dtype=np.complex128)  # [C,K]
+    spec[cols] = sub
+    spec[~cols, 0] = sampled[~cols, 0]  # constants: the mean is the value
+    active = np.zeros(values.shape[0], dtype=bool)
+    active[cols] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
     src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
     return Spectrum(
         skeleton=motion.skeleton,
