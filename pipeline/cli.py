@@ -279,12 +279,16 @@ def _add_blend(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-COMMANDS = [_add_ingest, _add_inspect, _add_demo, _add_library, _add_render, _add_review, _add_analyze, _add_calibrate,
-            _add_capture, _add_blend]
+# In the order of the data flow, as `impress --help` lists them.
+COMMANDS = [_add_capture, _add_calibrate, _add_ingest, _add_inspect, _add_blend, _add_library, _add_render,
+            _add_review, _add_analyze, _add_demo]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="impress", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="impress",
+        description="USD production pipeline for motion capture: capture magnetic trackers and gloves, solve "
+                    "skeletons, synthesise impression variants in the frequency domain, review them.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in COMMANDS:
         add(sub)
