@@ -36,6 +36,22 @@ def read_json(path: object) -> object:
         raise InputError(f"not UTF-8 text (byte {exc.start})", path) from None
 
 
+def read_format_json(path: object, fmt: str, missing: str, missing_at: object | None = None) -> dict:
+    """A JSON document that declares `"format": fmt` (take.json, library.json): InputError `missing`
+    naming `missing_at` (default the file) when it is not there, naming the file and key when it does
+    not hold."""
+    from pathlib import Path
+
+    path = Path(str(path))
+    if not path.is_file():
+        raise InputError(missing, path if missing_at is None else missing_at)
+    doc = read_json(path)
+    if not isinstance(doc, dict) or doc.get("format") != fmt:
+        got = doc.get("format") if isinstance(doc, dict) else doc
+        raise InputError(f"format must be {fmt!r}, got {got!r}", path, "format")
+    return doc
+
+
 def read_toml(path: object) -> dict:
     """The parsed TOML of a file a user gave, or an InputError naming it (missing, unreadable, invalid)."""
     import tomllib

@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pipeline.atomic import atomic_path, write_text_atomic
-from pipeline.errors import InputError, read_json
+from pipeline.errors import InputError, read_format_json
 
 FORMAT = "impress-take/1"
 GLOVE_SENSORS = 18
@@ -92,12 +92,7 @@ def read_take(folder: str | Path) -> Take:
     """Read a take folder; InputError naming the file for anything missing or inconsistent."""
     folder = Path(folder)
     meta_path = folder / "take.json"
-    if not meta_path.is_file():
-        raise InputError("not a take folder (no take.json)", folder)
-    meta = read_json(meta_path)
-    if not isinstance(meta, dict) or meta.get("format") != FORMAT:
-        raise InputError(f"format is {meta.get('format') if isinstance(meta, dict) else None!r}, expected {FORMAT!r}",
-                         meta_path, "format")
+    meta = read_format_json(meta_path, FORMAT, "not a take folder (no take.json)", folder)
     for key in ("fps", "sensors"):
         if key not in meta:
             raise InputError(f"missing key {key!r}", meta_path, key)

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from pipeline.atomic import atomic_path, write_text_atomic
-from pipeline.errors import InputError, read_json
+from pipeline.errors import InputError, read_format_json
 from pipeline.motion import Motion
 
 FORMAT = "impress-library/1"
@@ -69,12 +69,7 @@ def read_library(library_dir: str | os.PathLike) -> Library:
     """Parse LIBRARY_DIR/library.json; InputError naming the file and key when it does not hold."""
     library_dir = Path(library_dir)
     path = library_dir / "library.json"
-    if not path.is_file():
-        raise InputError("no library.json (not a library folder)", library_dir)
-    doc = read_json(path)
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
-        raise InputError(f"format must be {FORMAT!r}, got {doc.get('format') if isinstance(doc, dict) else doc!r}",
-                         path, "format")
+    doc = read_format_json(path, FORMAT, "no library.json (not a library folder)", library_dir)
     raw = doc.get("variants")
     if not isinstance(raw, list) or not raw:
         raise InputError("no variants", path, "variants")

@@ -245,11 +245,12 @@ def _skeleton_from_usd(skel: UsdSkel.Skeleton, source: str) -> tuple[Skeleton, l
 
 
 def _frame_times(stage: Usd.Stage, attrs: list[Usd.Attribute]) -> np.ndarray:
-    samples = sorted(set().union(*[a.GetTimeSamples() for a in attrs if a]))
+    """Whole time codes of the stage's authored range, else the attributes' own time samples."""
     if stage.HasAuthoredTimeCodeRange():
         start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
         n = int(round(end - start)) + 1
         return start + np.arange(n, dtype=np.float64)
+    samples = sorted(set().union(*[a.GetTimeSamples() for a in attrs if a]))
     return np.array(samples or [0.0], dtype=np.float64)
 
 
