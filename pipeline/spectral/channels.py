@@ -16,7 +16,6 @@ is joint 0 and nothing travels.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from pipeline.motion import Motion
 
@@ -98,24 +97,39 @@ _LEFT_SIGN = np.array(
 ) * np.array([-1.0, -1.0, -1.0, 1.0])[_LEFT_INDEX]
 
 
+def _left_of_inverse(q: np.ndarray) -> np.ndarray:
+    """[...,4] unit quaternions -> [...,4,4] matrices L with (q^-1 p)_i = sum_k L[i,k] p_k (qmul's product)."""
+    return q[..., _LEFT_INDEX] * _LEFT_SIGN
+
+
 def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
     """[F,J,4] quats and [J,4] means -> [F,J,3] rotation vectors log(mean^-1 q), radians.
 
     mean^-1 q is a fixed linear map of q per joint (the left-multiplication matrix of mean^-1): one
     batched matmul to [J,4,F], whose rows are whole component arrays for the log."""
-    left = mean[:, _LEFT_INDEX] * _LEFT_SIGN  # [J,4,4]: (mean^-1 q)_i = sum_k left[i,k] q_k (qmul's product)
-    p = np.matmul(left, quats.transpose(1, 2, 0))  # [J,4,F]
-    return np.stack(_log_parts(p[:, 0], p[:, 1], p[:, 2], p[:, 3]), axis=-1).transpose(1, 0, 2)
+    return rotation_vectors(quats, mean).transpose(2, 0, 1)
+
+
+def rotation_vectors(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """rotation_channels channel-major: [F,J,4] quats and [J,4] means -> [J,3,F] (contiguous)."""
+    p = np.matmul(_left_of_inverse(mean), quats.transpose(1, 2, 0))  # [J,4,F]
+    return np.stack(_log_parts(p[:, 0], p[:, 1], p[:, 2], p[:, 3]), axis=1)
 
 
 def rotations_from_channels(rotvec: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Inverse of rotation_channels: [L,J,3] rotation vectors and [J,4] means -> [L,J,4] quats."""
-    return qmul(mean[None], qexp(rotvec))
+    """Inverse of rotation_channels: [L,J,3] rotation vectors and [J,4] means -> [L,J,4] quats.
 
-
-def yaw(theta: float) -> Rotation:
-    """Rotation by `theta` radians about +Y (the up axis): heading 0 walks along +Z."""
-    return Rotation.from_rotvec([0.0, float(theta), 0.0])
+    exp(r) as whole component arrays [J,4,L], then mean * exp(r) as one batched matmul by the
+    left-multiplication matrix of mean (that of the inverse of mean^-1)."""
+    r = rotvec.transpose(1, 2, 0)  # [J,3,L]
+    rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
+    half = 0.5 * np.sqrt(rx * rx + ry * ry + rz * rz)  # half the angle
+    e = np.empty((r.shape[0], 4, r.shape[2]))
+    np.cos(half, out=e[:, 3])
+    # sin(a/2) / a, with its limit 1/2 at a = 0 (sinc is sin(pi x) / (pi x))
+    np.multiply(r, (0.5 * np.sinc(half / np.pi))[:, None], out=e[:, :3])
+    q = np.matmul(_left_of_inverse(qconj(mean)), e)  # [J,4,L]
+    return np.ascontiguousarray(q.transpose(2, 0, 1))
 
 
 def heading_of(stride_xz: np.ndarray, min_stride: float = 0.02) -> float:

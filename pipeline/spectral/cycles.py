@@ -23,12 +23,19 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
 from scipy.linalg.lapack import dgtsv
-from scipy.optimize import minimize_scalar
 
 from pipeline.errors import InputError
 
 MIN_SCORE = 0.5  # normalised autocorrelation at the period below which a motion "does not repeat"
 MIN_PERIOD_S = 0.2  # shortest period considered (seconds), and at least 3 frames
+REFINE_GRID = 256  # points of the period search within its span (then Newton steps from the best)
+
+# Anti-diagonals of a 4x4 Gram matrix of cubic coefficients ordered w^3, w^2, w, 1 -> the 7 coefficients
+# of w^6 .. w^0 of the squared residual.
+_ANTI_DIAGONALS = np.zeros((16, 7))
+for _i in range(4):
+    for _j in range(4):
+        _ANTI_DIAGONALS[4 * _i + _j, _i + _j] = 1.0
 
 
 @dataclass(frozen=True)
@@ -191,49 +198,61 @@ def refine_period(
     spline: FrameSpline, x: np.ndarray, lo: int, hi: float, period: float, span: float = 1.0
 ) -> float:
     """Sub-frame period: minimise the mean squared difference between the signal at frame t (x[t], the
-    data itself) and at t + P (cubic interpolation) for whole frames t in [lo, hi - P], P within `span`
-    frames of `period`. x [F,C] holds the frames the spline interpolates, from frame `lo0`."""
+    data itself) and at t + P (cubic interpolation) over P within `span` frames of `period`, for the
+    whole frames t in [lo, hi - period - span]: the same frames for every P, so that the cost is a
+    smooth function of P (a count of frames that changed with P would make a step at every whole
+    frame, and a false minimum at some). x [F,C] holds the frames the spline interpolates."""
     a, b = max(period - span, 2.0), period + span
-    lo0 = int(round(spline.x0))
-    first = int(lo) - lo0
-    nc = x.shape[1]
+    first = int(lo) - int(round(spline.x0))
+    count = int(math.floor(hi - b)) + 1 - int(lo)
+    if count < 1:
+        return float(period)
+    xt = x[first : first + count].T  # [C,count]
     # For P = k + w (k whole, 0 <= w < 1) the residual at every t is a cubic in w whose coefficients are
-    # rows of the spline's: its square summed over frames and channels is a degree-6 polynomial in w
-    # (from one 4x4 Gram matrix of those coefficients per k and count of frames, made once): each of
-    # the optimiser's evaluations is then a Horner step in floats.
-    sums: dict[tuple[int, int], list[float]] = {}
-    # Anti-diagonals of a 4x4 Gram matrix of coefficients ordered w^3, w^2, w, 1 -> the 7 coefficients
-    # of w^6 .. w^0 of the squared residual.
-    anti = np.zeros((16, 7))
-    for i in range(4):
-        for j in range(4):
-            anti[4 * i + j, i + j] = 1.0
-
-    def poly(k: int, count: int) -> list[float]:
-        if (k, count) not in sums:
-            rows = int(math.floor(hi - k)) + 1 - int(lo)  # the count at w = 0; at w > 0 it may be one less
-            i0 = first + k
-            head = spline.c[:, :, i0 : i0 + rows - 1].copy()  # [4,C,rows-1]
-            head[3] -= x[first : first + rows - 1].T
-            head = head.reshape(4, -1)
-            g = head @ head.T  # sums over frames and channels of the coefficients' products
-            last = spline.c[:, :, i0 + rows - 1].copy()
-            last[3] -= x[first + rows - 1]
-            sums[(k, rows - 1)] = (g.reshape(16) @ anti).tolist()
-            sums[(k, rows)] = ((g + last @ last.T).reshape(16) @ anti).tolist()
-        return sums[(k, count)]
-
-    def cost(p: float) -> float:
-        k = int(math.floor(p))
-        w = p - k
-        count = int(math.floor(hi - p)) + 1 - int(lo)
-        v = 0.0
-        for coef in poly(k, count):
-            v = v * w + coef
-        return v / (count * nc)
-
-    res = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
-    return float(res.x)
+    # rows of the spline's: its square summed over frames and channels is a degree-6 polynomial in w,
+    # from one 4x4 Gram matrix of those coefficients per k.
+    p = a + (np.arange(REFINE_GRID) + 0.5) * ((b - a) / REFINE_GRID)  # the grid the minimum is sought on
+    ks = np.arange(int(math.floor(p[0])), int(math.floor(p[-1])) + 1)
+    table = np.empty((ks.size, 7))
+    for row, k in enumerate(ks):
+        head = spline.c[:, :, first + k : first + k + count].copy()  # [4,C,count]
+        head[3] -= xt
+        head = head.reshape(4, -1)
+        table[row] = (head @ head.T).reshape(16) @ _ANTI_DIAGONALS
+    # The minimum over [a, b]: the cost on the grid, then Newton steps within the best point's k.
+    piece = np.floor(p).astype(np.intp) - ks[0]
+    coef = table[piece].T  # [7,grid]
+    wg = p - np.floor(p)
+    v = coef[0].copy()
+    for c_row in coef[1:]:
+        v *= wg
+        v += c_row
+    i = int(np.argmin(v))
+    k = int(ks[piece[i]])
+    c = table[piece[i]].tolist()
+    d1 = [c[j] * (6 - j) for j in range(6)]
+    d2 = [d1[j] * (5 - j) for j in range(5)]
+    w_lo, w_hi = max(a - k, 0.0), min(b - k, 1.0)
+    w = best_w = float(wg[i])
+    best = float(v[i])
+    for _ in range(8):
+        g1 = g2 = 0.0
+        for c1 in d1:
+            g1 = g1 * w + c1
+        for c2 in d2:
+            g2 = g2 * w + c2
+        if not g2 > 0:
+            break
+        step = g1 / g2
+        w = min(max(w - step, w_lo), w_hi)
+        val = 0.0
+        for c0 in c:
+            val = val * w + c0
+        if val <= best:
+            best, best_w = val, w
+        if abs(step) < 1e-12:
+            break
+    return float(k + best_w)
 
 
 def select_cycles(

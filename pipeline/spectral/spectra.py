@@ -37,8 +37,7 @@ from pipeline.spectral.channels import (
     mean_rotations,
     moving_root,
     qmul,
-    rotation_channels,
-    yaw,
+    rotation_vectors,
 )
 from pipeline.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
@@ -160,24 +159,28 @@ def analyze(
     if not (0 <= lo < hi <= f):
         raise InputError(f"frame range {lo}:{hi} is outside the motion's frames 0:{f}", source)
 
-    # Detection on rotation channels relative to the mean over the searched range.
+    # Detection on rotation channels relative to the mean over the searched range. Channel-major
+    # [C,frames] / [C,grid] arrays from here: rows are whole channels for the spline, the FFT and the
+    # selection of the channels that vary.
     quats = motion.rotations
-    rot_all = rotation_channels(quats[lo:hi], mean_rotations(quats[lo:hi])).reshape(hi - lo, 3 * j)
-    moving = rot_all.std(axis=0) > 1e-4
-    if not moving.any():
+    rot_all = rotation_vectors(quats[lo:hi], mean_rotations(quats[lo:hi])).reshape(3 * j, hi - lo)
+    moving = np.flatnonzero(rot_all.std(axis=1) > 1e-4)
+    if not moving.size:
         raise InputError("no stable period: no joint rotates", source)
-    det = np.zeros((f, int(moving.sum())))
-    det[lo:hi] = rot_all[:, moving]
-    sel = select_cycles(det, motion.fps, cycles=cycles, frame_range=(lo, hi), source=source)
+    det = np.zeros((moving.size, f))
+    det[:, lo:hi] = rot_all[moving]
+    sel = select_cycles(det.T, motion.fps, cycles=cycles, frame_range=(lo, hi), source=source)
 
     # Channels over the frames the selected range needs (one frame beyond its end for the spline).
     a = sel.start
     b = min(int(np.ceil(sel.end)) + 2, f)
     a0 = max(a - 2, 0)
     mean = mean_rotations(quats[a:b])
-    rot = rotation_channels(quats[a0:b], mean)
-    jf = rot.transpose(1, 0, 2)  # [J,F,3], contiguous
-    turn_max = np.sqrt(np.einsum("jfc,jfc->jf", jf, jf).max(axis=1))  # [J] farthest from the mean, radians
+    values = np.empty((6 * j, b - a0))
+    rot = values[: 3 * j].reshape(j, 3, b - a0)
+    rot[...] = rotation_vectors(quats[a0:b], mean)
+    values[3 * j :].reshape(j, 3, b - a0)[...] = motion.translations[a0:b].transpose(1, 2, 0)
+    turn_max = np.sqrt(np.einsum("jcf,jcf->jf", rot, rot).max(axis=1))  # [J] farthest from the mean, radians
     if turn_max.max() > MAX_TURN:
         jj = int(np.argmax(turn_max))
         raise InputError(
@@ -186,53 +189,51 @@ def analyze(
             "periodic swing, cannot be blended as one",
             source,
         )
-    trans = motion.translations[a0:b].copy()
     m = _grid_size(sel.period)
     g = sel.cycles * m
     grid = sel.start + np.arange(g + 1) * (sel.period / m)  # + the end point, for the stride
-    # Channel-major [C,frames] / [C,grid] from here: rows are whole channels for the spline, the FFT
-    # and the selection of the channels that vary.
-    values = np.concatenate(
-        [rot.transpose(1, 2, 0).reshape(3 * j, b - a0), trans.transpose(1, 2, 0).reshape(3 * j, b - a0)]
-    )
-    varies = np.ptp(values, axis=1) > 0
-    sampled = np.repeat(values[:, :1], len(grid), axis=1)
-    sampled[varies] = FrameSpline(a0, values[varies], channels_first=True).sample(grid)
-
-    # Canonical root: origin and heading out, stride out of its horizontal position.
+    # Only the channels that vary, and the root's x, z (which the canonical frame below changes), are
+    # sampled and transformed: every other channel is a constant, its value its mean.
     r = moving_root(motion)
     cx, cz = 3 * j + 3 * r, 3 * j + 3 * r + 2
-    origin = sampled[3 * j + 3 * r : 3 * j + 3 * r + 3, 0].copy()
-    travel = (sampled[[cx, cz], g] - sampled[[cx, cz], 0]) / sel.cycles
+    cols = np.ptp(values, axis=1) > 0
+    cols[[cx, cz]] = True
+    rows = np.flatnonzero(cols)
+    sampled = FrameSpline(a0, values[rows], channels_first=True).sample(grid)  # [R,g+1]
+    ix, iz = int(np.searchsorted(rows, cx)), int(np.searchsorted(rows, cz))
+
+    # Canonical root: origin and heading out, stride out of its horizontal position (the range starts
+    # on a whole frame, where the spline is the data itself).
+    origin = values[cx : cx + 3, a - a0].copy()
+    travel = (sampled[[ix, iz], g] - sampled[[ix, iz], 0]) / sel.cycles
     heading = heading_of(travel)
-    turn = yaw(-heading)
-    hor = sampled[[cx, cz]].T - origin[[0, 2]]
-    hor3 = np.stack([hor[:, 0], np.zeros(len(hor)), hor[:, 1]], axis=1)
-    hor = turn.apply(hor3)[:, [0, 2]]
-    sampled[cx], sampled[cz] = hor[:, 0], hor[:, 1]
+    ch, sh = np.cos(heading), np.sin(heading)
+    hx, hz = sampled[ix] - origin[0], sampled[iz] - origin[2]
+    sampled[ix] = ch * hx - sh * hz  # turned by -heading about +Y
+    sampled[iz] = sh * hx + ch * hz
     # Per-cycle drift of every channel over the range (for the root's x, z: its stride). Taking it
     # out makes each channel continuous at the seam of the window, so the Fourier series has no jump
     # to ring at; it is blended linearly and added back (travel) or spread (loops) at synthesis.
-    trend = (sampled[:, g] - sampled[:, 0]) / sel.cycles
-    phase = np.arange(g + 1) / m
-    # Only the channels that vary (and the root's x, z) have more than a constant to transform.
-    cols = varies.copy()
-    cols[[cx, cz]] = True
-    series = sampled[cols, :g] - trend[cols, None] * phase[:g]
+    trend = np.zeros(6 * j)
+    trend[rows] = (sampled[:, g] - sampled[:, 0]) / sel.cycles
+    series = sampled[:, :g]
+    series -= np.outer(trend[rows], np.arange(g) / m)
     stride = trend[[cx, cz]].copy()
-    mean = mean.copy()
     mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
 
-    sub = rfft(series, axis=1)
-    sub /= g
-    sub[:, 1:] *= 2.0
+    # One-sided Fourier coefficients: rfft / g, the bins between 0 and Nyquist (their own conjugates'
+    # halves) doubled.
+    scale = np.full(g // 2 + 1, 2.0 / g)
+    scale[0] = 1.0 / g
     if g % 2 == 0:
-        sub[:, -1] *= 0.5  # the Nyquist bin is its own conjugate: counted once
-    spec = np.zeros((values.shape[0], g // 2 + 1), dtype=np.complex128)  # [C,K]
-    spec[cols] = sub
-    spec[~cols, 0] = sampled[~cols, 0]  # constants: the mean is the value
-    active = np.zeros(values.shape[0], dtype=bool)
-    active[cols] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
+        scale[-1] = 1.0 / g
+    sub = rfft(series, axis=1)
+    sub *= scale
+    spec = np.zeros((6 * j, g // 2 + 1), dtype=np.complex128)  # [C,K]
+    spec[rows] = sub
+    spec[~cols, 0] = values[~cols, 0]  # constants: the mean is the value
+    active = np.zeros(6 * j, dtype=bool)
+    active[rows] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
     src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
     return Spectrum(
         skeleton=motion.skeleton,

@@ -42,7 +42,7 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.motion import Motion, Skeleton
-from pipeline.spectral.channels import qconj, qexp, qlog, qmul, rotations_from_channels, wrap_angle
+from pipeline.spectral.channels import qmul, rotation_channels, rotations_from_channels, wrap_angle
 from pipeline.spectral.limits import clamp_to_limits
 from pipeline.spectral.spectra import Spectrum, analyze, source_label
 
@@ -213,16 +213,22 @@ def synthesize(
     dc = np.stack([s.coeffs[:, 0].real for s in specs])
     dc_out = dc[0] + w @ (dc[1:] - dc[0])
     amp = np.abs(ac)
-    ph = np.angle(ac)
-    # A bin without amplitude has no phase: it takes the standard's (or, for the standard, the first
-    # comparison's), so that it does not drag the others' phases.
+    amp_out = amp[0] + np.tensordot(w, amp[1:] - amp[0], axes=1)
+    # Phases relative to a base phasor: the angle of c_i conj(base) is the phase difference already
+    # wrapped to (-pi, pi], one arctan2 per bin and comparison and no explicit wrap. A bin without
+    # amplitude has no phase: the base is the standard's bin or, where it has none, the first
+    # comparison's that has one; a comparison without one takes the base's (difference 0), so that it
+    # does not drag the others' phases.
+    base, base_amp = ac[0], amp[0]
+    for i in range(1, n_in):
+        none = base_amp <= NEGLIGIBLE
+        base, base_amp = np.where(none, ac[i], base), np.where(none, amp[i], base_amp)
+    unit = np.divide(base, base_amp, out=np.ones_like(base), where=base_amp > 0)
+    out = amp_out * unit
     if n_in > 1:
-        ph[0] = np.where(amp[0] > NEGLIGIBLE, ph[0], ph[1])
-        ph[1:] = np.where(amp[1:] > NEGLIGIBLE, ph[1:], ph[0])
-    wb = w[:, None, None]
-    amp_out = amp[0] + (wb * (amp[1:] - amp[0])).sum(axis=0)
-    ph_out = ph[0] + (wb * wrap_angle(ph[1:] - ph[0])).sum(axis=0)
-    out = amp_out * np.exp(1j * ph_out)  # [R, k_use-1], bins 1..k_use-1
+        diff = np.angle(ac[1:] * unit.conj())
+        diff[amp[1:] <= NEGLIGIBLE] = 0.0
+        out *= np.exp(1j * np.tensordot(w, diff, axes=1))  # [R, k_use-1], bins 1..k_use-1
     if not variation:
         out[:, kk % n_cyc != 0] = 0.0
 
@@ -297,8 +303,8 @@ def _to_motion(
     # Mean rotations: standard * exp(sum w_i log(standard^-1 comparison_i)), per joint.
     mean0 = standard.mean_rotations
     if specs:
-        rel = np.stack([qlog(qmul(qconj(mean0), s.mean_rotations)) for s in specs])  # [n,J,3]
-        mean = qmul(mean0, qexp(np.einsum("i,ijk->jk", w, rel)))
+        rel = rotation_channels(np.stack([s.mean_rotations for s in specs]), mean0)  # [n,J,3]
+        mean = rotations_from_channels(np.tensordot(w, rel, axes=1)[None], mean0)[0]
     else:
         mean = mean0
 
@@ -309,9 +315,10 @@ def _to_motion(
         heading += float(w @ wrap_angle(np.array([s.heading for s in specs]) - standard.heading))
         origin = origin + w @ (np.stack([s.origin for s in specs]) - origin)
 
+    # The root's heading turns its mean rotation: yaw * (mean * exp(r)) = (yaw * mean) * exp(r).
+    mean = mean.copy()
+    mean[r] = qmul(np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)]), mean[r])
     quats = rotations_from_channels(x[:, : 3 * j].reshape(n, j, 3), mean)
-    c, s_ = np.cos(heading / 2), np.sin(heading / 2)
-    quats[:, r] = qmul(np.array([0.0, s_, 0.0, c]), quats[:, r])
 
     trans = x[:, 3 * j :].reshape(n, j, 3).copy()
     ch, sh = np.cos(heading), np.sin(heading)
