@@ -69,11 +69,17 @@ def qconj(q: np.ndarray) -> np.ndarray:
 def _log_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
     """Components of unit quaternions -> components of their rotation vectors (angle in [0, pi]); the
     arithmetic on whole component arrays (numpy is slow on a trailing axis of length 1, 3 or 4)."""
-    n = np.sqrt(x * x + y * y + z * z)
-    aw = np.abs(w)
-    ang = 2.0 * np.arctan2(n, aw)
-    scale = np.where(n > 1e-12, ang / np.maximum(n, 1e-300), 2.0 / np.maximum(aw, 1e-300))
-    scale = np.where(w < 0, -scale, scale)  # q and -q are one rotation: the one with w >= 0
+    n = x * x
+    n += y * y
+    n += z * z
+    np.sqrt(n, out=n)
+    # angle / |v| = 2 atan2(|v|, |w|) / |v|, whose limit 2 / |w| at |v| -> 0 atan2 keeps to the last
+    # bit for any |v| > 0 (and at |v| = 0 the vector is 0 whatever the scale). q and -q are one
+    # rotation: the one with w >= 0, so the scale takes w's sign.
+    scale = np.arctan2(n, np.abs(w))
+    scale *= 2.0
+    scale /= np.maximum(n, 1e-300, out=n)
+    np.copysign(scale, w, out=scale)
     return x * scale, y * scale, z * scale
 
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.fft import irfft, next_fast_len, rfft
@@ -79,34 +80,31 @@ class FrameSpline:
     def __init__(self, x0: float, y: np.ndarray, channels_first: bool = False):
         yt = np.asarray(y, dtype=np.float64)
         if not channels_first:
-            yt = yt.T
+            yt = np.ascontiguousarray(yt.T)  # channel rows: every pass below contiguous
         nc, n = yt.shape
         self.x0, self.n = float(x0), n
         slope = yt[:, 1:] - yt[:, :-1]
+        # Horner coefficients per interval (and one more: the last knot, for whole-frame slices that end
+        # on it) of the local offset w in [0, 1], highest power first, as c[power][channel][interval].
+        c = np.empty((4, nc, n))
         # The knot slopes s: s[i-1] + 4 s[i] + s[i+1] = 3 (slope[i-1] + slope[i]), not-a-knot at both ends
-        # (CubicSpline's banded system with unit spacing). [C,n] row-major is LAPACK's [n,C] column-major.
-        b = np.empty((nc, n))
-        np.multiply(slope[:, :-1] + slope[:, 1:], 3.0, out=b[:, 1:-1])
-        b[:, 0] = (5.0 * slope[:, 0] + slope[:, 1]) / 2.0
-        b[:, -1] = (slope[:, -2] + 5.0 * slope[:, -1]) / 2.0
-        d = np.full(n, 4.0)
-        d[0] = d[-1] = 1.0
-        du = np.ones(n - 1)
-        dl = np.ones(n - 1)
-        du[0] = 2.0
-        dl[-1] = 2.0
-        _, _, _, st, info = dgtsv(dl, d, du, b.T, 1, 1, 1, 1)
+        # (CubicSpline's banded system with unit spacing), solved in place in c[2]: [C,n] row-major is
+        # LAPACK's [n,C] column-major.
+        rhs = c[2]
+        np.multiply(slope[:, :-1] + slope[:, 1:], 3.0, out=rhs[:, 1:-1])
+        rhs[:, 0] = (5.0 * slope[:, 0] + slope[:, 1]) / 2.0
+        rhs[:, -1] = (slope[:, -2] + 5.0 * slope[:, -1]) / 2.0
+        dl, d, du = _not_a_knot_matrix(n)
+        _, _, _, st, info = dgtsv(dl, d, du, rhs.T, 0, 0, 0, 1)
         if info != 0:
             raise np.linalg.LinAlgError(f"spline solve failed ({info})")
-        sl = st.T  # [C,n]
-        # Per interval (and one more: the last knot, for whole-frame slices that end on it): Horner
-        # coefficients of the local offset w in [0, 1], highest power first, as c[power][channel][interval].
-        c = np.empty((4, nc, n))
+        if not np.may_share_memory(st, rhs):  # solved in place, as asked; else a copy came back
+            rhs[...] = st.T
+        sl = rhs
         t = c[0, :, :-1]
         np.subtract(sl[:, :-1] + sl[:, 1:], 2.0 * slope, out=t)
         np.subtract(slope - sl[:, :-1], t, out=c[1, :, :-1])
         c[:2, :, -1] = 0.0
-        c[2] = sl
         c[3] = yt
         self.c = c
 
@@ -151,6 +149,20 @@ class FrameSpline:
         v *= w
         v += c[2]
         return v
+
+
+@lru_cache(maxsize=64)
+def _not_a_knot_matrix(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Sub-, main and super-diagonal of the not-a-knot spline system on n unit-spaced knots."""
+    d = np.full(n, 4.0)
+    d[0] = d[-1] = 1.0
+    du = np.ones(n - 1)
+    dl = np.ones(n - 1)
+    du[0] = 2.0
+    dl[-1] = 2.0
+    for v in (dl, d, du):
+        v.flags.writeable = False
+    return dl, d, du
 
 
 def normalised_autocorrelation(x: np.ndarray) -> np.ndarray:
@@ -270,18 +282,15 @@ def select_cycles(
     lo, hi = (0, f_all) if frame_range is None else (int(frame_range[0]), int(frame_range[1]))
     if not (0 <= lo < hi <= f_all):
         raise InputError(f"frame range {lo}:{hi} is outside the motion's frames 0:{f_all}", source)
-    seg = x[lo:hi]
-    seg = seg - seg.mean(axis=0)
     n = hi - lo
     if n < 8:
         raise InputError(f"too short to find a period: {n} frames", source)
+    # Detect and refine on the channels that carry the motion (a tenth of the strongest's spread or more).
+    spread = x[lo:hi].std(axis=0)
+    xs = x[lo:hi][:, spread >= 0.1 * spread.max()]
     # Search periods up to what overlaps itself by a quarter, so that "too few cycles" can be told
     # apart from "no period".
-    # Detect and refine on the channels that carry the motion (a tenth of the strongest's spread or more).
-    spread = seg.std(axis=0)
-    strong = spread >= 0.1 * spread.max()
-    lag, score = coarse_period(seg[:, strong], fps, max_lag=int(0.75 * (n - 1)), source=source)
-    xs = x[lo:hi][:, strong]
+    lag, score = coarse_period(xs - xs.mean(axis=0), fps, max_lag=int(0.75 * (n - 1)), source=source)
     spline = FrameSpline(lo, xs)
     last = hi - 1.0  # last frame with data
     period = refine_period(spline, xs, lo, last, float(lag))
@@ -347,5 +356,6 @@ def periodicity(spline: FrameSpline, start: float, period: float, cycles: int) -
         else:
             d = spline(start + period) - spline(start)
             return float(np.degrees(np.sqrt(np.mean(d * d))))
-    d = spline(a + u + shift) - spline(a + u)
+    ends = spline.sample(np.concatenate([a + u + shift, a + u]))  # [C,64]: one evaluation for both
+    d = ends[:, :32] - ends[:, 32:]
     return float(np.degrees(np.sqrt(np.mean(d * d))))

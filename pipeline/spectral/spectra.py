@@ -167,8 +167,11 @@ def analyze(
     moving = np.flatnonzero(rot_all.std(axis=1) > 1e-4)
     if not moving.size:
         raise InputError("no stable period: no joint rotates", source)
-    det = np.zeros((moving.size, f))
-    det[:, lo:hi] = rot_all[moving]
+    if hi - lo == f:
+        det = rot_all[moving]
+    else:
+        det = np.zeros((moving.size, f))
+        det[:, lo:hi] = rot_all[moving]
     sel = select_cycles(det.T, motion.fps, cycles=cycles, frame_range=(lo, hi), source=source)
 
     # Channels over the frames the selected range needs (one frame beyond its end for the spline).

@@ -109,11 +109,12 @@ def time_shift(standard: Spectrum, comparison: Spectrum) -> float:
         return 0.0
     harm = bins // n
     cross = (standard.coeffs[:j3, bins] * comparison.coeffs[:j3, bins].conj()).sum(axis=0)  # [H]
-    # R(d) = sum_h Re(cross_h exp(-2 pi i h d)); on the grid d = m / 256 this is one FFT.
+    # R(d) = sum_h Re(cross_h exp(-2 pi i h d)) = sum_h Re(conj(cross_h) exp(2 pi i h d)); on the grid
+    # d = m / size this is one real inverse FFT (up to a positive factor, which argmax ignores).
     size = max(256, 2 * int(harm[-1]) + 2)
-    z = np.zeros(size, dtype=np.complex128)
-    z[harm] = cross
-    r = np.fft.fft(z).real
+    z = np.zeros(size // 2 + 1, dtype=np.complex128)
+    z[harm] = cross.conj()
+    r = np.fft.irfft(z, n=size)
     d = int(np.argmax(r)) / size
     om = 2 * np.pi * harm
     for _ in range(4):
@@ -122,7 +123,10 @@ def time_shift(standard: Spectrum, comparison: Spectrum) -> float:
         g2 = float(-(om * om * e.real).sum())  # R''(d)
         if g2 >= 0:
             break
-        d += float(np.clip(-g1 / g2, -1.0 / size, 1.0 / size))
+        step = min(max(-g1 / g2, -1.0 / size), 1.0 / size)
+        d += step
+        if abs(step) < 1e-13:
+            break
     return float((d + 0.5) % 1.0 - 0.5)
 
 
@@ -213,7 +217,9 @@ def synthesize(
     dc = np.stack([s.coeffs[:, 0].real for s in specs])
     dc_out = dc[0] + w @ (dc[1:] - dc[0])
     amp = np.abs(ac)
-    amp_out = amp[0] + np.tensordot(w, amp[1:] - amp[0], axes=1)
+    amp_out = amp[0].copy()
+    for i in range(1, n_in):
+        amp_out += w[i - 1] * (amp[i] - amp[0])
     # Phases relative to a base phasor: the angle of c_i conj(base) is the phase difference already
     # wrapped to (-pi, pi], one arctan2 per bin and comparison and no explicit wrap. A bin without
     # amplitude has no phase: the base is the standard's bin or, where it has none, the first
@@ -223,12 +229,17 @@ def synthesize(
     for i in range(1, n_in):
         none = base_amp <= NEGLIGIBLE
         base, base_amp = np.where(none, ac[i], base), np.where(none, amp[i], base_amp)
-    unit = np.divide(base, base_amp, out=np.ones_like(base), where=base_amp > 0)
-    out = amp_out * unit
+    # (where no input has a phase the blended amplitude is negligible too: the bin is left 0)
+    unit = base / np.maximum(base_amp, 1e-300)
+    out = amp_out * unit  # [R, k_use-1], bins 1..k_use-1
     if n_in > 1:
-        diff = np.angle(ac[1:] * unit.conj())
-        diff[amp[1:] <= NEGLIGIBLE] = 0.0
-        out *= np.exp(1j * np.tensordot(w, diff, axes=1))  # [R, k_use-1], bins 1..k_use-1
+        turn = np.zeros(amp_out.shape)
+        for i in range(1, n_in):
+            diff = np.angle(ac[i] * unit.conj())
+            diff[amp[i] <= NEGLIGIBLE] = 0.0
+            diff *= w[i - 1]
+            turn += diff
+        out *= np.exp(1j * turn)
     if not variation:
         out[:, kk % n_cyc != 0] = 0.0
 
