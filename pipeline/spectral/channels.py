@@ -27,15 +27,22 @@ def moving_root(motion: Motion) -> int:
     t = motion.translations
     if t.shape[0] == 0:
         return 0
-    span = (t.max(axis=0) - t.min(axis=0)).max(axis=1)
+    span = np.ptp(t.reshape(t.shape[0], -1), axis=0).reshape(-1, 3).max(axis=1)
     moving = np.flatnonzero(span > MOVING_TRANSLATION_M)
     return int(moving[0]) if moving.size else 0
 
 
-def mean_rotations(quats: np.ndarray) -> np.ndarray:
-    """[F,J,4] unit quaternions -> [J,4] per-joint mean rotation (the chordal L2 mean: the principal
-    eigenvector of sum q q^T, which is insensitive to the sign of each quaternion)."""
+def mean_rotations(quats: np.ndarray, exact: bool = True) -> np.ndarray:
+    """[F,J,4] unit quaternions -> [J,4] per-joint mean rotation: the chordal L2 mean, the principal
+    eigenvector of sum q q^T, which is insensitive to the sign of each quaternion. With exact=False,
+    the normalised sum of the quaternions turned into the first frame's hemisphere: the same to first
+    order in the spread, for a reference rotation that only has to be central (about 3x cheaper)."""
     qt = quats.transpose(1, 0, 2)  # [J,F,4]
+    if not exact:
+        side = np.matmul(qt, quats[0][:, :, None])  # [J,F,1]: q . q_0
+        np.copysign(1.0, side, out=side)
+        mean = np.matmul(side.transpose(0, 2, 1), qt)[:, 0]  # [J,4]
+        return mean / np.sqrt((mean * mean).sum(axis=1))[:, None]
     m = np.matmul(qt.transpose(0, 2, 1), qt)  # [J,4,4] (a batched matmul: einsum is ~5x slower here)
     _, vecs = np.linalg.eigh(m)
     mean = vecs[..., -1]

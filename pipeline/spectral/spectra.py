@@ -23,9 +23,9 @@ bin and can be evaluated at any phase.
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 from scipy.fft import rfft
@@ -137,7 +137,7 @@ def _name_of(motion: Motion, source: str) -> str:
     for key in ("impression", "name", "style"):
         if isinstance(meta.get(key), str) and meta[key]:
             return meta[key]
-    return Path(source).stem if source else ""
+    return os.path.splitext(os.path.basename(source))[0] if source else ""  # Path(source).stem, cheaper
 
 
 def analyze(
@@ -163,7 +163,7 @@ def analyze(
     # [C,frames] / [C,grid] arrays from here: rows are whole channels for the spline, the FFT and the
     # selection of the channels that vary.
     quats = motion.rotations
-    rot_all = rotation_vectors(quats[lo:hi], mean_rotations(quats[lo:hi])).reshape(3 * j, hi - lo)
+    rot_all = rotation_vectors(quats[lo:hi], mean_rotations(quats[lo:hi], exact=False)).reshape(3 * j, hi - lo)
     moving = np.flatnonzero(rot_all.std(axis=1) > 1e-4)
     if not moving.size:
         raise InputError("no stable period: no joint rotates", source)
