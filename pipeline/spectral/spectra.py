@@ -42,7 +42,11 @@ from pipeline.spectral.channels import (
 from pipeline.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
 MIN_SAMPLES_PER_CYCLE = 64
-OVERSAMPLE = 2.0  # grid samples per source frame, at least
+# Grid samples per source frame, at least: the spectrum then holds the data's content up to 1.5x its
+# frame Nyquist, so the spline's own content above it folds back at the input's frames as it did when
+# sampled. Weights 0 and 1 give the walks back to 0.0105 degrees RMS at worst, as with 2.0 (1.25:
+# 0.0118); each blend has a quarter fewer bins than with 2.0.
+OVERSAMPLE = 1.5
 MAX_TURN = np.radians(170.0)  # beyond this from its mean a joint's rotation vector could wrap at 180
 STATIC_AMPLITUDE = 1e-9  # channels whose harmonics are all below this are evaluated as constants
 
@@ -80,7 +84,7 @@ class Spectrum:
     trend: [C] per-cycle drift of each channel over the range (taken out before the FFT; the root's
         canonical x, z entries are its stride).
     selection: the CycleSelection (start frame, period, cycles, score, periodicity).
-    samples_per_cycle: M, the phase grid's samples per cycle (even, >= 64 and >= twice the frames per
+    samples_per_cycle: M, the phase grid's samples per cycle (even, >= 64 and >= 1.5 times the frames per
         cycle); name, source, metadata: the impression name, the file and the motion's metadata.
     """
 
