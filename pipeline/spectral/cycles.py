@@ -328,17 +328,23 @@ def _best_start(spline: FrameSpline, lo: int, last: float, period: float, cycles
     length = cycles * period
     first = lo - int(round(spline.x0))
     nt = int(np.floor(last - (cycles - 1) * period)) + 1 - lo
+    nc = spline.c.shape[1]
+
+    def at(count: int, offset: float, nu: int = 0) -> np.ndarray:  # [C,count], channel rows
+        return spline.shifted(first, count, offset, nu).T
+
+    def mean_square(d: np.ndarray) -> np.ndarray:  # [C,T] -> [T], over channels
+        return np.einsum("ct,ct->t", d, d) / nc
+
     cost = np.zeros(len(starts))
     if cycles > 1:
-        d = spline.shifted(first, nt, (cycles - 1) * period) - spline.shifted(first, nt, 0.0)
-        e = np.concatenate([[0.0], np.cumsum(np.mean(d * d, axis=1))])
+        e = np.concatenate([[0.0], np.cumsum(mean_square(at(nt, (cycles - 1) * period) - at(nt, 0.0)))])
         u = int(round(period))
         i = starts - lo
         cost += (e[np.minimum(i + u, len(e) - 1)] - e[i]) / u
     ns = len(starts)
-    dv = spline.shifted(first, ns, length) - spline.shifted(first, ns, 0.0)
-    dd = (spline.shifted(first, ns, length, nu=1) - spline.shifted(first, ns, 0.0, nu=1)) * (period / (2 * np.pi))
-    cost += np.mean(dv * dv, axis=1) + np.mean(dd * dd, axis=1)
+    cost += mean_square(at(ns, length) - at(ns, 0.0))
+    cost += mean_square(at(ns, length, 1) - at(ns, 0.0, 1)) * (period / (2 * np.pi)) ** 2
     return int(starts[int(np.argmin(cost))])
 
 

@@ -296,7 +296,11 @@ def _evaluate(
         z = np.zeros((coeffs.shape[0], size), dtype=np.complex128)
         z[:, idx] = shifted[:, keep]
         z = z.reshape(coeffs.shape[0], -1, n_frames).sum(axis=1)
-        return (np.fft.ifft(z, axis=1) * n_frames).real.T
+        # Re(ifft(z) L) is the real inverse FFT of z's Hermitian part, (z_m + conj(z_-m)) / 2: half the work.
+        half = n_frames // 2 + 1
+        herm = z[:, :half] + z[:, (-np.arange(half)) % n_frames].conj()
+        herm *= 0.5 * n_frames
+        return np.fft.irfft(herm, n=n_frames, axis=1).T
     phase = np.arange(n_frames) * step
     e = np.exp((2j * np.pi / n_cyc) * np.outer(phase, kk))
     return (e @ shifted.T).real
