@@ -297,6 +297,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from pipeline.runtime import tune_allocator
+
+    tune_allocator()  # the allocator settings the pipeline's processes run with (pipeline/runtime.py)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

@@ -28,6 +28,7 @@ from typing import Any
 from pipeline.batch.spec import VariantSpec
 from pipeline.batch.store import TaskStore
 from pipeline.errors import InputError
+from pipeline.runtime import ONE_USD_THREAD_ENV
 
 Outcome = tuple[str, "dict[str, Any] | None", "str | None"]  # variant name, record, error
 
@@ -274,13 +275,30 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     token = secrets.token_hex(4)
     futures: dict[str, Any] = {}
     by_dask_key: dict[str, Task] = {}
+    # Runs of tasks alike (same function, arity and priority: a library's blend chunks) go to the
+    # scheduler in one client.map, one graph update for all of them instead of one per task (each
+    # update costs the scheduler ~1 ms of CPU, which a worker on the same machine loses).
+    batch: list[Task] = []
+
+    def flush() -> None:
+        if not batch:
+            return
+        t0 = batch[0]
+        keys = [f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in batch]
+        columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in batch], strict=True)
+        futs = client.map(t0.func, *columns, key=keys, pure=False, retries=0, priority=_priority(t0))
+        for t, k, fut in zip(batch, keys, futs, strict=True):
+            futures[t.key] = fut
+            by_dask_key[k] = t
+        batch.clear()
+
     for t in tasks:
-        args = tuple(futures[a.key] if isinstance(a, Ref) else a for a in t.args)
-        dask_key = f"{t.stage}-{t.label}-{t.key[:12]}-{token}"
-        fut = client.submit(t.func, *args, key=dask_key, pure=False, retries=0,
-                            priority=t.priority if t.priority is not None else _PRIORITY.get(t.stage, 0))
-        futures[t.key] = fut
-        by_dask_key[dask_key] = t
+        if batch and (t.func, len(t.args), _priority(t)) != (batch[0].func, len(batch[0].args), _priority(batch[0])):
+            flush()
+        if any(isinstance(a, Ref) and a.key not in futures for a in t.args):
+            flush()  # its parents are in the batch
+        batch.append(t)
+    flush()
     try:
         # Results come back in batches, one gather per batch: a round trip per task would cost more
         # than a small blend does.
@@ -294,6 +312,10 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     finally:
         for fut in futures.values():
             fut.release()
+
+
+def _priority(task: Task) -> int:
+    return task.priority if task.priority is not None else _PRIORITY.get(task.stage, 0)
 
 
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
@@ -322,6 +344,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
                 client.wait_for_workers(1, timeout=60)
             if library:
                 probe_workers(client, library)
+            _set_up_workers(client)
             yield client
         finally:
             client.close()
@@ -330,17 +353,26 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
 
     n = workers or os.cpu_count() or 1
     # No root-task queuing: every ready task goes to a worker at once, so a worker never waits a round
-    # trip to the scheduler between two short tasks. And glibc's trim threshold back at its usual
-    # scale: Dask's 64 KiB returns freed memory to the OS so eagerly that a blend's many medium-sized
-    # arrays page-fault again and again (measured here: 11.5 -> 9.8 ms per variant on a worker).
-    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf")}):
+    # trip to the scheduler between two short tasks. No statistical profiler in the workers: on a
+    # machine whose every core runs a worker, its sampling thread takes CPU from the blends (2 workers
+    # on 2 cores: 0.50 -> 0.45 s a library, tools/bench/library.py). USD on one thread per worker
+    # (pipeline/runtime.py); the workers' allocator is set by the ImpressWorker plugin, on any cluster.
+    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf"),
+                          "distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR, env={"MALLOC_TRIM_THRESHOLD_": str(1 << 28)})
+                               silence_logs=logging.ERROR, env=dict(ONE_USD_THREAD_ENV))
     try:
         with Client(cluster) as client:
+            _set_up_workers(client)
             yield client
     finally:
         cluster.close()
+
+
+def _set_up_workers(client: Any) -> None:
+    from pipeline.batch.worker_setup import ImpressWorker
+
+    client.register_plugin(ImpressWorker())
 
 
 def _worker_sees(library: str) -> str:

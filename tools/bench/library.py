@@ -24,10 +24,13 @@ from pathlib import Path
 # one core, like one single-threaded worker (set before numpy is imported).
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
+# And USD on one thread, as in every worker: pipeline.runtime.ONE_USD_THREAD_ENV, set before pxr loads.
+os.environ.update({"PXR_WORK_THREAD_LIMIT": "1", "TF_ENV_SETTING_ALERTS_ENABLED": "0"})
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from pipeline.batch.graph import dask_client  # noqa: E402
 from pipeline.batch.library import _auto_chunk, build_library  # noqa: E402
+from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator  # noqa: E402
 from pipeline.sample_data import bvh_file  # noqa: E402
 
 IMPRESSIONS = ("sad", "happy", "angry", "tired")
@@ -65,6 +68,10 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     a = ap.parse_args()
+    # This process runs the serial baseline as one worker would: the allocator as the impress command
+    # runs it (pipeline/runtime.py).
+    print(f"allocator tuned as the impress command runs (pipeline/runtime.py): {tune_allocator()}")
+    assert all(os.environ.get(k) == v for k, v in ONE_USD_THREAD_ENV.items()), "USD thread settings drifted"
     tmp = Path(tempfile.mkdtemp(prefix="impress-bench-library-"))
     try:
         spec = write_spec(tmp)
