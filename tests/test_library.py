@@ -275,3 +275,35 @@ def test_demo_library(client, tmp_path):
     assert (out / "licenses" / "LICENSE-dataset-1-CC-BY-NC-4.0.txt").is_file()
     tired = skel.read_capture_layer(variants.open_root(root, "tired_p100"))
     assert tired.num_frames > 30 and tired.skeleton.num_joints == 22
+
+
+def _worker_settings() -> dict:
+    """Inside a worker: its USD thread limit and, over a few blends, faults and CPU per wall second."""
+    import resource
+    import time
+
+    from pxr import Work
+
+    from pipeline.formats.bvh import read_bvh
+    from pipeline.sample_data import bvh_file
+    from pipeline.spectral import analyze, synthesize
+
+    normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
+    sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
+    for _ in range(10):
+        synthesize(analyze(normal), [(analyze(sad), 0.5)])
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    wall, cpu = time.perf_counter(), time.process_time()
+    for _ in range(30):
+        synthesize(analyze(normal), [(analyze(sad), 0.5)])
+    return {"usd_threads": Work.GetConcurrencyLimit(),
+            "faults": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / 30,
+            "cpu_per_wall": (time.process_time() - cpu) / (time.perf_counter() - wall)}
+
+
+def test_workers_run_blends_on_one_thread_without_refaulting(client):
+    # Dask starts workers with a 64 KiB trim threshold: untuned, every blend re-faulted its arrays.
+    for worker, got in client.run(_worker_settings).items():
+        assert got["usd_threads"] == 1, worker
+        assert got["faults"] < 50, worker
+        assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task

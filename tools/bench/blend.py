@@ -1,8 +1,9 @@
 """Benchmark: one impression blend of 3 cycles of a 22-joint walk (Bandai normal vs sad), no file I/O.
 
-    .venv/bin/python tools/bench/blend.py [--repeat N]
+    .venv/bin/python tools/bench/blend.py [--repeat N] [--glibc-defaults]
 
-Runs on one core (affinity pinned, BLAS threads 1) and reports medians of:
+Runs on one core (affinity pinned, BLAS threads 1), with the allocator as the impress command runs it
+(pipeline/runtime.py; --glibc-defaults to leave glibc's own thresholds), and reports medians of:
 * synthesize        pipeline.spectral.synthesize on analysed inputs: the per-blend cost of a library
                     (each input is analysed once and blended many times);
 * baseline          the same algorithm written channel by channel (one amplitude/phase blend and one
@@ -10,7 +11,7 @@ Runs on one core (affinity pinned, BLAS threads 1) and reports medians of:
 * analyze           pipeline.spectral.analyze of one walk (cycles, channels, spectra);
 * blend             analyze both + synthesize: a blend from scratch;
 * blend()           pipeline.spectral.blend on the same two motions again (analyses remembered);
-and where the time of synthesize goes (its steps timed one by one on the same inputs).
+and where the time of analyze and of synthesize goes (their steps timed one by one on the same inputs).
 """
 
 from __future__ import annotations
@@ -27,12 +28,14 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+from scipy.fft import rfft  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from pipeline.formats.bvh import read_bvh  # noqa: E402
 from pipeline.motion import Motion  # noqa: E402
+from pipeline.runtime import tune_allocator  # noqa: E402
 from pipeline.sample_data import bvh_file  # noqa: E402
 from pipeline.spectral import Spectrum, analyze, blend, synthesize, time_shift  # noqa: E402
 
@@ -101,7 +104,11 @@ def median_ms(fn, repeat: int) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
+    ap.add_argument("--glibc-defaults", action="store_true",
+                    help="leave glibc's malloc thresholds as they are (impress sets them: pipeline/runtime.py)")
     args = ap.parse_args(argv)
+    tuned = False if args.glibc_defaults else tune_allocator()
+    print(f"allocator: {'tuned as the impress command runs it' if tuned else 'glibc defaults'}")
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
     normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
@@ -146,13 +153,15 @@ def main(argv: list[str] | None = None) -> int:
     ac = rng.normal(size=(2, rows, k - 1)) + 1j * rng.normal(size=(2, rows, k - 1))
     x = rng.normal(size=(frames, s_std.coeffs.shape[0])) * 0.1
 
-    def bins_blend():
-        amp, ph = np.abs(ac), np.angle(ac)
-        ph[0] = np.where(amp[0] > 1e-12, ph[0], ph[1])
-        ph[1:] = np.where(amp[1:] > 1e-12, ph[1:], ph[0])
+    def bins_blend():  # as synthesize does it for one comparison
+        amp = np.abs(ac)
         amp_out = amp[0] + 0.5 * (amp[1] - amp[0])
-        ph_out = ph[0] + 0.5 * sy.wrap_angle(ph[1] - ph[0])
-        return amp_out * np.exp(1j * ph_out)
+        none = amp[0] <= sy.NEGLIGIBLE
+        base, base_amp = np.where(none, ac[1], ac[0]), np.where(none, amp[1], amp[0])
+        unit = base / np.maximum(base_amp, 1e-300)
+        diff = np.angle(ac[1] * unit.conj())
+        diff[amp[1] <= sy.NEGLIGIBLE] = 0.0
+        return amp_out * unit * np.exp(1j * (0.5 * diff))
 
     steps = [
         ("alignment (time_shift)", lambda: sy.time_shift(s_std, s_cmp)),
@@ -170,7 +179,48 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {label:<46}{ms:7.3f} ms  {100 * ms / t_syn:5.1f}%")
     rest = t_syn - seen
     print(f"  {'the rest (padding, drift, means, info)':<46}{rest:7.3f} ms  {100 * rest / t_syn:5.1f}%")
+    analyze_steps(sad, t_an_cmp, max(r // 4, 10))
     return 0
+
+
+def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
+    """Where analyze's time goes, on one input: its steps, timed one by one on the same data."""
+    from pipeline.spectral import cycles as cy
+    from pipeline.spectral.channels import mean_rotations, rotation_vectors
+    from pipeline.spectral.spectra import _grid_size
+
+    q, f, j = motion.rotations, motion.num_frames, motion.skeleton.num_joints
+    ref = mean_rotations(q, exact=False)
+    det = rotation_vectors(q, ref).reshape(3 * j, f)
+    det = det[det.std(axis=1) > 1e-4]
+    sel = cy.select_cycles(det.T, motion.fps)
+    a, b = sel.start, min(int(np.ceil(sel.end)) + 2, f)
+    a0 = max(a - 2, 0)
+    mean = mean_rotations(q[a:b])
+    rows = np.concatenate([rotation_vectors(q[a0:b], mean).reshape(3 * j, -1),
+                           motion.translations[a0:b].transpose(1, 2, 0).reshape(3 * j, -1)])
+    rows = rows[np.ptp(rows, axis=1) > 0]
+    m = _grid_size(sel.period)
+    grid = sel.start + np.arange(3 * m + 1) * (sel.period / m)
+    spline = cy.FrameSpline(a0, rows, channels_first=True)
+    series = spline.sample(grid)[:, :-1]
+    steps = [
+        ("detection channels (mean, rotation vectors)", lambda: rotation_vectors(q, mean_rotations(q, exact=False))),
+        ("cycle selection (period, refinement, start)", lambda: cy.select_cycles(det.T, motion.fps)),
+        ("channels of the range (exact mean, vectors)", lambda: rotation_vectors(q[a0:b], mean_rotations(q[a:b]))),
+        ("spline through the range's channels", lambda: cy.FrameSpline(a0, rows, channels_first=True)),
+        ("samples on the phase grid", lambda: spline.sample(grid)),
+        ("FFT of the varying channels", lambda: rfft(series, axis=1)),
+    ]
+    print(f"\nwhere analyze's time goes (the sad walk: {f} frames, {len(det)} detection channels, {len(rows)} varying "
+          f"channels, {3 * m} grid samples; each step alone, median):")
+    seen = 0.0
+    for label, fn in steps:
+        ms = median_ms(fn, repeat)
+        seen += ms
+        print(f"  {label:<46}{ms:7.3f} ms  {100 * ms / total:5.1f}%")
+    rest = total - seen
+    print(f"  {'the rest (root frame, drift, checks, Spectrum)':<46}{rest:7.3f} ms  {100 * rest / total:5.1f}%")
 
 
 if __name__ == "__main__":

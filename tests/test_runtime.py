@@ -1,0 +1,64 @@
+"""The process settings of impress's own processes (pipeline/runtime.py): with the allocator tuned, a
+loop of blends from scratch page-faults nothing back in (glibc's defaults re-fault ~1.7 MB per blend in
+some processes), and USD limited by the environment runs on the caller's thread alone."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator
+
+ROOT = Path(__file__).resolve().parents[1]
+
+BLENDS = textwrap.dedent(
+    """
+    import json, resource, sys, time
+    sys.path.insert(0, {root!r})
+    from pipeline.formats.bvh import read_bvh
+    from pipeline.runtime import tune_allocator
+    from pipeline.sample_data import bvh_file
+    from pipeline.spectral import analyze, synthesize
+    from pipeline.usd.skel import write_capture_layer
+    tuned = tune_allocator()
+    normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
+    sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
+    def blend(i):
+        r = synthesize(analyze(normal), [(analyze(sad), 0.5)])
+        write_capture_layer(r.motion, {out!r} + f"/v{{i % 4}}.usdc")
+    for i in range(20):
+        blend(i)
+    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    wall, cpu = time.perf_counter(), time.process_time()
+    for i in range(40):
+        blend(i)
+    print(json.dumps({{"tuned": tuned, "faults": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / 40,
+                      "cpu_per_wall": (time.process_time() - cpu) / (time.perf_counter() - wall)}}))
+    """
+)
+
+
+def _run_blends(tmp_path: Path, env: dict[str, str]) -> dict:
+    code = BLENDS.format(root=str(ROOT), out=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                         env={**os.environ, **env}, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc mallopt")
+def test_tuned_allocator_faults_nothing_back_in_between_blends(tmp_path):
+    assert tune_allocator() is True
+    got = _run_blends(tmp_path, dict(ONE_USD_THREAD_ENV))
+    assert got["tuned"] is True
+    # Per blend from scratch (analyses, synthesis, a layer written): ~4 with the settings (the layer's
+    # file), ~430 in a process whose default heap falls into returning and re-faulting its top.
+    assert got["faults"] < 50
+    # One USD thread, limited before USD started: nothing runs beside the blends (limited later by
+    # Work.SetConcurrencyLimit, a dispatcher thread spins: 1.93 here).
+    assert got["cpu_per_wall"] < 1.2
