@@ -116,7 +116,25 @@ class FrameSpline:
         """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [C,T]."""
         u = np.asarray(t, dtype=np.float64) - self.x0
         i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
-        return self._horner(np.take(self.c, i, axis=2), u - i, nu)
+        w = u - i
+        c = self.c
+        # Horner with each power's coefficients gathered as it is needed: a [C,T] temporary at a time
+        # rather than one [4,C,T] gather (the resampling of a range is ~0.5 MB of them).
+        if nu == 0:
+            v = c[0].take(i, axis=1)
+            v *= w
+            v += c[1].take(i, axis=1)
+            v *= w
+            v += c[2].take(i, axis=1)
+            v *= w
+            v += c[3].take(i, axis=1)
+            return v
+        v = c[0].take(i, axis=1)
+        v *= 3.0 * w
+        v += 2.0 * c[1].take(i, axis=1)
+        v *= w
+        v += c[2].take(i, axis=1)
+        return v
 
     def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
         """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [T,C]."""
