@@ -73,9 +73,10 @@ def qconj(q: np.ndarray) -> np.ndarray:
     return q * np.array([-1.0, -1.0, -1.0, 1.0])
 
 
-def _log_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Components of unit quaternions -> components of their rotation vectors (angle in [0, pi]); the
-    arithmetic on whole component arrays (numpy is slow on a trailing axis of length 1, 3 or 4)."""
+def _log_scale(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Components of unit quaternions -> the factor that turns their vector parts into rotation vectors
+    (angle in [0, pi]); the arithmetic on whole component arrays (numpy is slow on a trailing axis of
+    length 1, 3 or 4)."""
     n = x * x
     n += y * y
     n += z * z
@@ -87,6 +88,12 @@ def _log_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> tu
     scale *= 2.0
     scale /= np.maximum(n, 1e-300, out=n)
     np.copysign(scale, w, out=scale)
+    return scale
+
+
+def _log_parts(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Components of unit quaternions -> components of their rotation vectors."""
+    scale = _log_scale(x, y, z, w)
     return x * scale, y * scale, z * scale
 
 
@@ -123,10 +130,12 @@ def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
     return rotation_vectors(quats, mean).transpose(2, 0, 1)
 
 
-def rotation_vectors(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """rotation_channels channel-major: [F,J,4] quats and [J,4] means -> [J,3,F] (contiguous)."""
+def rotation_vectors(quats: np.ndarray, mean: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+    """rotation_channels channel-major: [F,J,4] quats and [J,4] means -> [J,3,F] (contiguous, or
+    written into `out`)."""
     p = np.matmul(_left_of_inverse(mean), quats.transpose(1, 2, 0))  # [J,4,F]
-    return np.stack(_log_parts(p[:, 0], p[:, 1], p[:, 2], p[:, 3]), axis=1)
+    scale = _log_scale(p[:, 0], p[:, 1], p[:, 2], p[:, 3])
+    return np.multiply(p[:, :3], scale[:, None], out=out)
 
 
 def rotations_from_channels(rotvec: np.ndarray, mean: np.ndarray) -> np.ndarray:

@@ -184,8 +184,7 @@ def analyze(
     a0 = max(a - 2, 0)
     mean = mean_rotations(quats[a:b])
     values = np.empty((6 * j, b - a0))
-    rot = values[: 3 * j].reshape(j, 3, b - a0)
-    rot[...] = rotation_vectors(quats[a0:b], mean)
+    rot = rotation_vectors(quats[a0:b], mean, out=values[: 3 * j].reshape(j, 3, b - a0))
     values[3 * j :].reshape(j, 3, b - a0)[...] = motion.translations[a0:b].transpose(1, 2, 0)
     turn_max = np.sqrt(np.einsum("jcf,jcf->jf", rot, rot).max(axis=1))  # [J] farthest from the mean, radians
     if turn_max.max() > MAX_TURN:
