@@ -139,11 +139,15 @@ def rotation_vectors(quats: np.ndarray, mean: np.ndarray, out: np.ndarray | None
 
 
 def rotations_from_channels(rotvec: np.ndarray, mean: np.ndarray) -> np.ndarray:
-    """Inverse of rotation_channels: [L,J,3] rotation vectors and [J,4] means -> [L,J,4] quats.
+    """Inverse of rotation_channels: [L,J,3] rotation vectors and [J,4] means -> [L,J,4] quats."""
+    return rotations_from_vectors(rotvec.transpose(1, 2, 0), mean)
+
+
+def rotations_from_vectors(r: np.ndarray, mean: np.ndarray) -> np.ndarray:
+    """Inverse of rotation_vectors: channel-major [J,3,L] rotation vectors and [J,4] means -> [L,J,4].
 
     exp(r) as whole component arrays [J,4,L], then mean * exp(r) as one batched matmul by the
     left-multiplication matrix of mean (that of the inverse of mean^-1)."""
-    r = rotvec.transpose(1, 2, 0)  # [J,3,L]
     rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
     half = 0.5 * np.sqrt(rx * rx + ry * ry + rz * rz)  # half the angle
     e = np.empty((r.shape[0], 4, r.shape[2]))

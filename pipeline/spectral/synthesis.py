@@ -42,7 +42,13 @@ import numpy as np
 
 from pipeline.errors import InputError
 from pipeline.motion import Motion, Skeleton
-from pipeline.spectral.channels import qmul, rotation_channels, rotations_from_channels, wrap_angle
+from pipeline.spectral.channels import (
+    qmul,
+    rotation_channels,
+    rotations_from_channels,
+    rotations_from_vectors,
+    wrap_angle,
+)
 from pipeline.spectral.limits import clamp_to_limits
 from pipeline.spectral.spectra import Spectrum, analyze, source_label
 
@@ -243,11 +249,11 @@ def synthesize(
     if not variation:
         out[:, kk % n_cyc != 0] = 0.0
 
-    # ---- evaluate the series at the output frames --------------------------------------------------
+    # ---- evaluate the series at the output frames (channel rows [C,L]) -------------------------------
     u = np.arange(n_frames) * (f_used / fps_out)  # cycles since the start
-    x = np.repeat(dc_out[None, :], n_frames, axis=0)
+    x = np.repeat(dc_out[:, None], n_frames, axis=1)
     if rows.size:
-        x[:, rows] += _evaluate(out, n_cyc, delta_out, n_frames, f_used / fps_out, out_cycles if whole else None)
+        x[rows] += _evaluate(out, n_cyc, delta_out, n_frames, f_used / fps_out, out_cycles if whole else None)
 
     # Drift: the root's travel goes on (the walk walks); every other channel's drift is spread over
     # the window for a loop (its seam closes; the mean is kept) or repeats with each window for a clip
@@ -257,11 +263,11 @@ def synthesize(
     travel = np.zeros(dc_out.size, dtype=bool)
     r = standard.root
     travel[[3 * j + 3 * r, 3 * j + 3 * r + 2]] = True
-    x[:, travel] += np.outer(u, trend[travel])
+    x[travel] += np.outer(trend[travel], u)
     if loop:
-        x[:, ~travel] += trend[~travel] * (n_cyc / 2.0)
+        x[~travel] += trend[~travel, None] * (n_cyc / 2.0)
     else:
-        x[:, ~travel] += np.outer(np.mod(u, n_cyc), trend[~travel])
+        x[~travel] += np.outer(trend[~travel], np.mod(u, n_cyc))
 
     motion, clamped, heading = _to_motion(standard, comps, w, x, fps_out, j)
     ch, sh = np.cos(heading), np.sin(heading)
@@ -281,7 +287,7 @@ def synthesize(
 def _evaluate(
     coeffs: np.ndarray, n_cyc: int, delta: float, n_frames: int, step: float, loop_cycles: float | None
 ) -> np.ndarray:
-    """[R,K'] one-sided coefficients of bins 1..K' -> [L,R] values Re sum_k b_k e^{2 pi i k (n step -
+    """[R,K'] one-sided coefficients of bins 1..K' -> [R,L] values Re sum_k b_k e^{2 pi i k (n step -
     delta) / N} at frames n = 0..L-1. A loop of whole cycles puts every bin on a whole number of turns
     per L frames, so the sum is one inverse FFT of length L (bins folded modulo L, which is what
     sampling does); a clip evaluates the series directly."""
@@ -300,18 +306,18 @@ def _evaluate(
         half = n_frames // 2 + 1
         herm = z[:, :half] + z[:, (-np.arange(half)) % n_frames].conj()
         herm *= 0.5 * n_frames
-        return np.fft.irfft(herm, n=n_frames, axis=1).T
+        return np.fft.irfft(herm, n=n_frames, axis=1)
     phase = np.arange(n_frames) * step
-    e = np.exp((2j * np.pi / n_cyc) * np.outer(phase, kk))
-    return (e @ shifted.T).real
+    e = np.exp((2j * np.pi / n_cyc) * np.outer(kk, phase))
+    return (shifted @ e).real
 
 
 def _to_motion(
     standard: Spectrum, comps: Sequence[tuple[Spectrum, float]], w: np.ndarray, x: np.ndarray, fps_out: float, j: int
 ) -> tuple[Motion, int, float]:
-    """Channel values [L,C] back to a Motion over the standard's skeleton; also the samples clamped
+    """Channel values [C,L] back to a Motion over the standard's skeleton; also the samples clamped
     and the blended heading (radians about +Y)."""
-    n = x.shape[0]
+    n = x.shape[1]
     r = standard.root
     specs = [s for s, _ in comps]
 
@@ -333,9 +339,9 @@ def _to_motion(
     # The root's heading turns its mean rotation: yaw * (mean * exp(r)) = (yaw * mean) * exp(r).
     mean = mean.copy()
     mean[r] = qmul(np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)]), mean[r])
-    quats = rotations_from_channels(x[:, : 3 * j].reshape(n, j, 3), mean)
+    quats = rotations_from_vectors(x[: 3 * j].reshape(j, 3, n), mean)
 
-    trans = x[:, 3 * j :].reshape(n, j, 3).copy()
+    trans = np.ascontiguousarray(x[3 * j :].reshape(j, 3, n).transpose(2, 0, 1))
     ch, sh = np.cos(heading), np.sin(heading)
     hx, hz = trans[:, r, 0].copy(), trans[:, r, 2].copy()
     trans[:, r, 0] = origin[0] + ch * hx + sh * hz

@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     rng = np.random.default_rng(0)
     coeffs = rng.normal(size=(rows, k - 1)) + 1j * rng.normal(size=(rows, k - 1))
     ac = rng.normal(size=(2, rows, k - 1)) + 1j * rng.normal(size=(2, rows, k - 1))
-    x = rng.normal(size=(frames, s_std.coeffs.shape[0])) * 0.1
+    x = rng.normal(size=(s_std.coeffs.shape[0], frames)) * 0.1  # channel rows, as synthesize has them
 
     def bins_blend():  # as synthesize does it for one comparison
         amp = np.abs(ac)
