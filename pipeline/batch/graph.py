@@ -20,6 +20,7 @@ import contextlib
 import logging
 import os
 import secrets
+import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -269,7 +270,8 @@ def run_serial(tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
 def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     """Submit the plan to a distributed Client and yield each task's outcome as it completes. Inputs
     are submitted once and passed to their dependents as futures, so each worker fetches a parsed input
-    at most once."""
+    at most once; the results of loads and analyses stay on the workers (their outcome's result is
+    None)."""
     from distributed import as_completed
 
     token = secrets.token_hex(4)
@@ -301,17 +303,34 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     flush()
     try:
         # Results come back in batches, one gather per batch: a round trip per task would cost more
-        # than a small blend does.
-        for batch in as_completed(list(futures.values())).batches():
-            ok = [f for f in batch if f.status == "finished"]
+        # than a small blend does, in CPU the workers beside this process lose. While many tasks are
+        # still to come, completions are let gather for a moment first (fewer, larger gathers: 20 ->
+        # about 8 a library); near the end each is fetched at once. A parsed input or a spectrum stays
+        # on the workers (its dependents' business only): it is not fetched at all.
+        pending = len(futures)
+        crowd = 2 * max(1, len(client.scheduler_info().get("workers", {})))
+        ac = as_completed(list(futures.values()))
+        while pending:
+            batch = ac.next_batch(block=True)
+            if pending - len(batch) > crowd:
+                time.sleep(COALESCE_S)
+                batch += ac.next_batch(block=False)
+            pending -= len(batch)
+            ok = [f for f in batch if f.status == "finished" and by_dask_key[f.key].stage not in _KEPT_ON_WORKERS]
             for fut, result in zip(ok, client.gather(ok) if ok else [], strict=True):
                 yield by_dask_key[fut.key], result, None
             for fut in batch:
                 if fut.status != "finished":
                     yield by_dask_key[fut.key], None, fut.exception()
+                elif by_dask_key[fut.key].stage in _KEPT_ON_WORKERS:
+                    yield by_dask_key[fut.key], None, None
     finally:
         for fut in futures.values():
             fut.release()
+
+
+COALESCE_S = 0.015  # how long completions may gather before one fetch, while many tasks are to come
+_KEPT_ON_WORKERS = ("load", "analyze")  # results only other tasks use
 
 
 def _priority(task: Task) -> int:
