@@ -155,3 +155,13 @@ def test_cli_refuses_bad_spec_before_any_work(tmp_path, run_cli):
     assert "mix[0].weights.angry" in stderr and "Traceback" not in stderr
     assert len(stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.parametrize(("n", "k"), [(25, 5), (3, 3), (1, 1), (7, 2), (100, 16)])
+def test_guided_chunks_cover_every_blend_once_largest_first(n, k):
+    from pipeline.batch.library import _guided_bounds
+
+    bounds = _guided_bounds(n, k)
+    sizes = [b - a for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    assert bounds[0] == 0 and bounds[-1] == n and sum(sizes) == n
+    assert sizes == sorted(sizes, reverse=True) and len(sizes) <= k

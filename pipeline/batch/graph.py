@@ -281,17 +281,21 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     # scheduler in one client.map, one graph update for all of them instead of one per task (each
     # update costs the scheduler ~1 ms of CPU, which a worker on the same machine loses).
     batch: list[Task] = []
+    deal = _dealer(client)
 
     def flush() -> None:
         if not batch:
             return
         t0 = batch[0]
-        keys = [f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in batch]
-        columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in batch], strict=True)
-        futs = client.map(t0.func, *columns, key=keys, pure=False, retries=0, priority=_priority(t0))
-        for t, k, fut in zip(batch, keys, futs, strict=True):
-            futures[t.key] = fut
-            by_dask_key[k] = t
+        for worker, tasks_ in deal(t0.stage, list(batch)):
+            keys = [f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in tasks_]
+            columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in tasks_],
+                          strict=True)
+            where = {"workers": [worker], "allow_other_workers": True} if worker else {}
+            futs = client.map(t0.func, *columns, key=keys, pure=False, retries=0, priority=_priority(t0), **where)
+            for t, k, fut in zip(tasks_, keys, futs, strict=True):
+                futures[t.key] = fut
+                by_dask_key[k] = t
         batch.clear()
 
     for t in tasks:
@@ -327,6 +331,28 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     finally:
         for fut in futures.values():
             fut.release()
+
+
+def _dealer(client: Any) -> Callable[[str, list[Task]], list[tuple[str | None, list[Task]]]]:
+    """Placement hints: loads, and blend chunks, dealt round-robin over the workers in plan order
+    (loose: any worker may still take or steal a task). Left to itself the scheduler puts a task only
+    where its inputs already are, so whichever worker happened to analyse the standard and an
+    impression got every blend of that impression (measured: 114 ms of one worker's idle tail in a
+    0.4 s library on two). Dealt, each worker fetches each spectrum at most once and the blends split
+    evenly. Analyses follow their loads; renders are left to the scheduler."""
+    workers = sorted(client.scheduler_info().get("workers", {}))
+    turn = {"load": 0, "variant": 0}
+
+    def deal(stage: str, tasks: list[Task]) -> list[tuple[str | None, list[Task]]]:
+        if len(workers) < 2 or stage not in turn:
+            return [(None, tasks)]
+        hands: dict[str, list[Task]] = {}
+        for t in tasks:
+            hands.setdefault(workers[turn[stage] % len(workers)], []).append(t)
+            turn[stage] += 1
+        return list(hands.items())
+
+    return deal
 
 
 COALESCE_S = 0.015  # how long completions may gather before one fetch, while many tasks are to come

@@ -68,7 +68,7 @@ def build_library(
     scheduler: None for a LocalCluster of `workers` processes (default one per CPU), "tcp://host:port"
     for a running cluster (waiting for `workers` workers when given), or "serial" for no Dask at all;
     `client`: an existing distributed Client to use instead. chunk: blends per Dask task (default:
-    about 16 tasks for the library's blends, at most 8 blends each; 1: a task per blend).
+    about 16 tasks for the library's blends, of falling sizes; 1: a task per blend).
     render: turntables, contact sheet and review page when the spec has a [render] table.
     features: the kinematic features table (features.csv / .json, pipeline.analysis) of every variant.
     clip_frames: variants longer than this are value clips of this many frames (default: the spec's
@@ -155,7 +155,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
                  chunk: int | None = None) -> Plan:
     """The tasks that make what the store does not hold yet: loads and analyses of the inputs those
     need, the standard, blends in chunks of `chunk` variants of the same impressions (default: about
-    16 chunks, at most 8 blends each), and renders."""
+    16 chunks of falling sizes, the first at most 8 blends, largest first), and renders."""
     plan = Plan()
     store = TaskStore(out)
     hashes = {STANDARD: sha256_file(spec.standard)}
@@ -209,18 +209,24 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         else:
             pending.setdefault(v.impressions, []).append(job)
     size = chunk or _auto_chunk(sum(len(j) for j in pending.values()))
+    parts = []
     for imps, jobs in pending.items():
         n_chunks = -(-len(jobs) // size)
-        for c in range(n_chunks):
-            part = tuple(jobs[c * len(jobs) // n_chunks:(c + 1) * len(jobs) // n_chunks])
-            key = task_key(stage="chunk", members=[j.key for j in part])
-            names = tuple(j.variant.name for j in part)
-            label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
-            _, ak = input_tasks(STANDARD)
-            args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
-            variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names))
-            for j in part:
-                plan.chunk_of[j.variant.name] = key
+        bounds = _guided_bounds(len(jobs), n_chunks) if chunk is None else \
+            [c * len(jobs) // n_chunks for c in range(n_chunks + 1)]
+        parts += [(imps, tuple(jobs[a:b])) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    # Largest chunks first, of every impression (the Dask runner deals them out in this order): the
+    # workers finish on small ones, together.
+    parts.sort(key=lambda p: -len(p[1]))
+    for imps, part in parts:
+        key = task_key(stage="chunk", members=[j.key for j in part])
+        names = tuple(j.variant.name for j in part)
+        label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
+        _, ak = input_tasks(STANDARD)
+        args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
+        variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names))
+        for j in part:
+            plan.chunk_of[j.variant.name] = key
 
     render_tasks: list[Task] = []
     if render and spec.render is not None:
@@ -240,6 +246,19 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
                                      members=(v.name,)))
     plan.tasks = needed + variant_tasks + render_tasks
     return plan
+
+
+def _guided_bounds(n: int, k: int) -> list[int]:
+    """Bounds of k chunks of n jobs whose sizes fall linearly (k, k-1, ..., 1 parts of the whole, the
+    remainder to the first): the same number of tasks as equal chunks, the last ones small."""
+    total = k * (k + 1) // 2
+    sizes = [n * (k - c) // total for c in range(k)]
+    for c in range(n - sum(sizes)):
+        sizes[c] += 1
+    bounds = [0]
+    for size in sizes:
+        bounds.append(bounds[-1] + size)
+    return bounds
 
 
 def _auto_chunk(blends: int) -> int:
