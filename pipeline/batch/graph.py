@@ -366,7 +366,7 @@ def _priority(task: Task) -> int:
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
 
 # Inputs first, then blends, then renders: a library is usable (root written) before its renders.
-# (plan_library orders the inputs among themselves: each input's analysis right after its load.)
+# (plan_library orders the inputs: the standard first, its loads before their analyses.)
 _PRIORITY = {"load": 1000, "analyze": 1000, "variant": 10, "render": 0}
 
 

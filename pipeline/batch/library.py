@@ -175,11 +175,9 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             path = str(spec.input_path(name))
             lk = task_key(stage="load", sha=hashes[name], units=spec.units)
             ak = task_key(stage="analyze", load=lk, cycles=cycles)
-            # The standard first, each analysis right after its load: the first blends can start as
-            # soon as the standard and one impression are analysed, not after every input is parsed.
-            rank = 1000 - 2 * len(load_keys)
-            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units), priority=rank))
-            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles), priority=rank - 1))
+            # The standard first; loads, then analyses (each a batch: one graph update on Dask).
+            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units)))
+            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles)))
             load_keys[name], analyze_keys[name] = lk, ak
             plan.labels[lk] = plan.labels[ak] = name
         return load_keys[name], analyze_keys[name]
@@ -244,6 +242,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             dep = plan.cached[vkey] if vkey in plan.cached else Ref(plan.chunk_of.get(v.name, vkey))
             render_tasks.append(Task(key, "render", v.name, graph.render_variant, (job, dep),
                                      members=(v.name,)))
+    needed.sort(key=lambda t: t.stage != "load")  # stable: inputs in order, loads before analyses
     plan.tasks = needed + variant_tasks + render_tasks
     return plan
 
