@@ -149,11 +149,18 @@ def rotations_from_vectors(r: np.ndarray, mean: np.ndarray) -> np.ndarray:
     exp(r) as whole component arrays [J,4,L], then mean * exp(r) as one batched matmul by the
     left-multiplication matrix of mean (that of the inverse of mean^-1)."""
     rx, ry, rz = r[:, 0], r[:, 1], r[:, 2]
-    half = 0.5 * np.sqrt(rx * rx + ry * ry + rz * rz)  # half the angle
+    half = rx * rx
+    half += ry * ry
+    half += rz * rz
+    np.sqrt(half, out=half)
+    half *= 0.5  # half the angle
     e = np.empty((r.shape[0], 4, r.shape[2]))
     np.cos(half, out=e[:, 3])
-    # sin(a/2) / a, with its limit 1/2 at a = 0 (sinc is sin(pi x) / (pi x))
-    np.multiply(r, (0.5 * np.sinc(half / np.pi))[:, None], out=e[:, :3])
+    # sin(a/2) / a (-> 1/2 as a -> 0, to the last bit for any a > 0; at a = 0 the vector is 0 anyway)
+    scale = np.sin(half)
+    scale /= np.maximum(half, 1e-300, out=half)
+    scale *= 0.5
+    np.multiply(r, scale[:, None], out=e[:, :3])
     q = np.matmul(_left_of_inverse(qconj(mean)), e)  # [J,4,L]
     return np.ascontiguousarray(q.transpose(2, 0, 1))
 
