@@ -6,7 +6,8 @@ a range of a whole number of cycles in it.
    correlates as well, is not taken for it). A best correlation below 0.5 means the motion does not
    repeat: it is refused with a message, not blended into garbage.
 2. The period is refined below a frame by minimising the mean squared difference between the motion
-   and itself one period later (cubic interpolation between frames).
+   and itself one period later (cubic interpolation between frames), over the same frames for every
+   candidate period (a smooth cost, minimised exactly: a grid, then Newton steps on its polynomial).
 3. Among all start frames, the range of N cycles is the one whose first and last cycles agree best and
    whose end joins its start most smoothly (value and velocity): the seam of the loop made from it.
    The period is then refined once more on that range alone.

@@ -163,7 +163,8 @@ def analyze(
     if not (0 <= lo < hi <= f):
         raise InputError(f"frame range {lo}:{hi} is outside the motion's frames 0:{f}", source)
 
-    # Detection on rotation channels relative to the mean over the searched range. Channel-major
+    # Detection on rotation channels relative to a central rotation of the searched range (the
+    # normalised hemisphere-aligned sum: any central reference serves to find a period). Channel-major
     # [C,frames] / [C,grid] arrays from here: rows are whole channels for the spline, the FFT and the
     # selection of the channels that vary.
     quats = motion.rotations
