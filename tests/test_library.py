@@ -307,3 +307,15 @@ def test_workers_run_blends_on_one_thread_without_refaulting(client):
         assert got["usd_threads"] == 1, worker
         assert got["faults"] < 50, worker
         assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task
+
+
+def test_blend_chunks_are_dealt_over_the_workers_by_thread(client):
+    from pipeline.batch.graph import Task, _dealer
+
+    workers = sorted(client.scheduler_info()["workers"])
+    tasks = [Task(f"k{i}", "variant", f"v{i}", len) for i in range(5)]
+    hands = dict(_dealer(client)("variant", tasks))
+    assert sorted(hands) == workers  # 2 single-threaded workers: alternate, in plan order
+    assert [t.key for t in hands[workers[0]]] == ["k0", "k2", "k4"]
+    assert [t.key for t in hands[workers[1]]] == ["k1", "k3"]
+    assert _dealer(client)("render", tasks) == [(None, tasks)]  # renders: the scheduler's choice

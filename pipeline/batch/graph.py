@@ -339,16 +339,19 @@ def _dealer(client: Any) -> Callable[[str, list[Task]], list[tuple[str | None, l
     where its inputs already are, so whichever worker happened to analyse the standard and an
     impression got every blend of that impression (measured: 114 ms of one worker's idle tail in a
     0.4 s library on two). Dealt, each worker fetches each spectrum at most once and the blends split
-    evenly. Analyses follow their loads; renders are left to the scheduler."""
-    workers = sorted(client.scheduler_info().get("workers", {}))
+    evenly. A worker gets one turn per thread it has. Analyses follow their loads; renders are left
+    to the scheduler."""
+    info = client.scheduler_info().get("workers", {})
+    threads = {w: max(1, int(info[w].get("nthreads") or 1)) for w in sorted(info)}
+    seats = [w for level in range(max(threads.values(), default=0)) for w, n in threads.items() if n > level]
     turn = {"load": 0, "variant": 0}
 
     def deal(stage: str, tasks: list[Task]) -> list[tuple[str | None, list[Task]]]:
-        if len(workers) < 2 or stage not in turn:
+        if len(threads) < 2 or stage not in turn:
             return [(None, tasks)]
         hands: dict[str, list[Task]] = {}
         for t in tasks:
-            hands.setdefault(workers[turn[stage] % len(workers)], []).append(t)
+            hands.setdefault(seats[turn[stage] % len(seats)], []).append(t)
             turn[stage] += 1
         return list(hands.items())
 
