@@ -1,8 +1,8 @@
 """Process settings for the pipeline's own processes: the `impress` command and its Dask workers.
 
-Allocator: glibc's malloc, by default, adjusts its mmap threshold as memory is freed and returns the top of the
-heap to the system whenever more than twice that threshold lies free there. A blend allocates and
-frees a few hundred arrays of 10 KiB to 1 MiB; depending on how the heap happens to be laid out, in
+Allocator: glibc's malloc, by default, adjusts its mmap threshold as memory is freed and returns the
+top of the heap to the system whenever more than twice that threshold lies free there. A blend
+allocates and frees a few hundred arrays of 10 KiB to 1 MiB; depending on how the heap is laid out, in
 about one process in four the same ~1.7 MB is returned and page-faulted back in on every blend
 (measured here: 430 minor faults and +0.6 ms on a 4.8 ms blend from scratch), and Dask's own worker
 setting (MALLOC_TRIM_THRESHOLD_ = 64 KiB, for memory reporting) makes that the rule. Fixed thresholds
