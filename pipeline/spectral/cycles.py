@@ -117,25 +117,9 @@ class FrameSpline:
         """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [C,T]."""
         u = np.asarray(t, dtype=np.float64) - self.x0
         i = np.clip(np.floor(u), 0, self.n - 2).astype(np.intp)
-        w = u - i
-        c = self.c
-        # Horner with each power's coefficients gathered as it is needed: a [C,T] temporary at a time
-        # rather than one [4,C,T] gather (the resampling of a range is ~0.5 MB of them).
-        if nu == 0:
-            v = c[0].take(i, axis=1)
-            v *= w
-            v += c[1].take(i, axis=1)
-            v *= w
-            v += c[2].take(i, axis=1)
-            v *= w
-            v += c[3].take(i, axis=1)
-            return v
-        v = c[0].take(i, axis=1)
-        v *= 3.0 * w
-        v += 2.0 * c[1].take(i, axis=1)
-        v *= w
-        v += c[2].take(i, axis=1)
-        return v
+        # Each power's coefficients gathered as Horner needs them: a [C,T] temporary at a time rather
+        # than one [4,C,T] gather (the resampling of a range is ~0.5 MB of them).
+        return self._horner(lambda p: self.c[p].take(i, axis=1), u - i, nu)
 
     def __call__(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
         """Value (nu=0) or first derivative (nu=1) at frames t [T] (extrapolated outside): [T,C]."""
@@ -151,22 +135,23 @@ class FrameSpline:
             return self(self.x0 + first + np.arange(count) + offset, nu)
         if w == 0.0:  # at the knots: the data and the knot slopes themselves (what Horner gives there)
             return self.c[3 - nu, :, i0 : i0 + count].T
-        return self._horner(self.c[:, :, i0 : i0 + count], w, nu).T
+        return self._horner(lambda p: self.c[p, :, i0 : i0 + count], w, nu).T
 
     @staticmethod
-    def _horner(c: np.ndarray, w, nu: int) -> np.ndarray:
+    def _horner(coef, w, nu: int) -> np.ndarray:
+        """Value or first derivative from coef(p), the [C,...] coefficients of power p (w^3 first)."""
         if nu == 0:
-            v = c[0] * w
-            v += c[1]
+            v = coef(0) * w
+            v += coef(1)
             v *= w
-            v += c[2]
+            v += coef(2)
             v *= w
-            v += c[3]
+            v += coef(3)
             return v
-        v = (3.0 * w) * c[0]
-        v += 2.0 * c[1]
+        v = (3.0 * w) * coef(0)
+        v += 2.0 * coef(1)
         v *= w
-        v += c[2]
+        v += coef(2)
         return v
 
 
