@@ -171,14 +171,8 @@ def main(argv: list[str] | None = None) -> int:
         ("channels -> rotations, root travel, Motion", lambda: sy._to_motion(s_std, [(s_cmp, 0.5)], w, x, 30.0,
                                                                               s_std.num_joints)),
     ]
-    print("\nwhere synthesize's time goes (each step alone, median):")
-    seen = 0.0
-    for label, fn in steps:
-        ms = median_ms(fn, r)
-        seen += ms
-        print(f"  {label:<46}{ms:7.3f} ms  {100 * ms / t_syn:5.1f}%")
-    rest = t_syn - seen
-    print(f"  {'the rest (padding, drift, means, info)':<46}{rest:7.3f} ms  {100 * rest / t_syn:5.1f}%")
+    print_steps("where synthesize's time goes (each step alone, median):", steps, t_syn, r,
+                "the rest (padding, drift, means, info)")
     analyze_steps(sad, t_an_cmp, max(r // 4, 10))
     return 0
 
@@ -212,15 +206,21 @@ def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
         ("samples on the phase grid", lambda: spline.sample(grid)),
         ("FFT of the varying channels", lambda: rfft(series, axis=1)),
     ]
-    print(f"\nwhere analyze's time goes (the sad walk: {f} frames, {len(det)} detection channels, {len(rows)} varying "
-          f"channels, {3 * m} grid samples; each step alone, median):")
+    print_steps(f"where analyze's time goes (the sad walk: {f} frames, {len(det)} detection channels, {len(rows)} "
+                f"varying channels, {3 * m} grid samples; each step alone, median):", steps, total, repeat,
+                "the rest (root frame, drift, checks, Spectrum)")
+
+
+def print_steps(title: str, steps: list, total: float, repeat: int, rest_label: str) -> None:
+    """Each (label, fn) step's median and share of `total` ms, and what the steps leave of it."""
+    print("\n" + title)
     seen = 0.0
     for label, fn in steps:
         ms = median_ms(fn, repeat)
         seen += ms
         print(f"  {label:<46}{ms:7.3f} ms  {100 * ms / total:5.1f}%")
     rest = total - seen
-    print(f"  {'the rest (root frame, drift, checks, Spectrum)':<46}{rest:7.3f} ms  {100 * rest / total:5.1f}%")
+    print(f"  {rest_label:<46}{rest:7.3f} ms  {100 * rest / total:5.1f}%")
 
 
 if __name__ == "__main__":
