@@ -222,30 +222,7 @@ def synthesize(
     # ---- the blend, per bin: signed means, amplitudes and wrapped phases separately --------------------
     dc = np.stack([s.coeffs[:, 0].real for s in specs])
     dc_out = dc[0] + w @ (dc[1:] - dc[0])
-    amp = np.abs(ac)
-    amp_out = amp[0].copy()
-    for i in range(1, n_in):
-        amp_out += w[i - 1] * (amp[i] - amp[0])
-    # Phases relative to a base phasor: the angle of c_i conj(base) is the phase difference already
-    # wrapped to (-pi, pi], one arctan2 per bin and comparison and no explicit wrap. A bin without
-    # amplitude has no phase: the base is the standard's bin or, where it has none, the first
-    # comparison's that has one; a comparison without one takes the base's (difference 0), so that it
-    # does not drag the others' phases.
-    base, base_amp = ac[0], amp[0]
-    for i in range(1, n_in):
-        none = base_amp <= NEGLIGIBLE
-        base, base_amp = np.where(none, ac[i], base), np.where(none, amp[i], base_amp)
-    # (where no input has a phase the blended amplitude is negligible too: the bin is left 0)
-    unit = base / np.maximum(base_amp, 1e-300)
-    out = amp_out * unit  # [R, k_use-1], bins 1..k_use-1
-    if n_in > 1:
-        turn = np.zeros(amp_out.shape)
-        for i in range(1, n_in):
-            diff = np.angle(ac[i] * unit.conj())
-            diff[amp[i] <= NEGLIGIBLE] = 0.0
-            diff *= w[i - 1]
-            turn += diff
-        out *= np.exp(1j * turn)
+    out = _blend_bins(ac, w)  # [R, k_use-1], bins 1..k_use-1
     if not variation:
         out[:, kk % n_cyc != 0] = 0.0
 
@@ -282,6 +259,38 @@ def synthesize(
         loop_travel=[float(v) for v in stride * out_cycles],
     )
     return BlendResult(motion=motion, info=info)
+
+
+def _blend_bins(ac: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """[n_in,R,K] aligned coefficients (the standard's first) and [n_in-1] weights -> [R,K] blended
+    coefficients: amplitudes blended as values, phases by their wrapped differences.
+
+    Phases are taken relative to a base phasor: the angle of c_i conj(base) is the phase difference
+    already wrapped to (-pi, pi], one arctan2 per bin and comparison and no explicit wrap. A bin without
+    amplitude has no phase: the base is the standard's bin or, where it has none, the first
+    comparison's that has one; a comparison without one takes the base's (difference 0), so that it
+    does not drag the others' phases."""
+    n_in = ac.shape[0]
+    amp = np.abs(ac)
+    amp_out = amp[0].copy()
+    for i in range(1, n_in):
+        amp_out += w[i - 1] * (amp[i] - amp[0])
+    base, base_amp = ac[0], amp[0]
+    for i in range(1, n_in):
+        none = base_amp <= NEGLIGIBLE
+        base, base_amp = np.where(none, ac[i], base), np.where(none, amp[i], base_amp)
+    # (where no input has a phase the blended amplitude is negligible too: the bin is left 0)
+    unit = base / np.maximum(base_amp, 1e-300)
+    out = amp_out * unit
+    if n_in > 1:
+        turn = np.zeros(amp_out.shape)
+        for i in range(1, n_in):
+            diff = np.angle(ac[i] * unit.conj())
+            diff[amp[i] <= NEGLIGIBLE] = 0.0
+            diff *= w[i - 1]
+            turn += diff
+        out *= np.exp(1j * turn)
+    return out
 
 
 def _evaluate(

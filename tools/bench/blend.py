@@ -153,19 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     ac = rng.normal(size=(2, rows, k - 1)) + 1j * rng.normal(size=(2, rows, k - 1))
     x = rng.normal(size=(s_std.coeffs.shape[0], frames)) * 0.1  # channel rows, as synthesize has them
 
-    def bins_blend():  # as synthesize does it for one comparison
-        amp = np.abs(ac)
-        amp_out = amp[0] + 0.5 * (amp[1] - amp[0])
-        none = amp[0] <= sy.NEGLIGIBLE
-        base, base_amp = np.where(none, ac[1], ac[0]), np.where(none, amp[1], amp[0])
-        unit = base / np.maximum(base_amp, 1e-300)
-        diff = np.angle(ac[1] * unit.conj())
-        diff[amp[1] <= sy.NEGLIGIBLE] = 0.0
-        return amp_out * unit * np.exp(1j * (0.5 * diff))
-
     steps = [
         ("alignment (time_shift)", lambda: sy.time_shift(s_std, s_cmp)),
-        ("amplitude/phase blend of the bins", bins_blend),
+        ("amplitude/phase blend of the bins", lambda: sy._blend_bins(ac, w)),
         ("series at the output frames (inverse FFT)",
          lambda: sy._evaluate(coeffs, s_std.cycles, 0.1, frames, s_std.cycles / frames, float(s_std.cycles))),
         ("channels -> rotations, root travel, Motion", lambda: sy._to_motion(s_std, [(s_cmp, 0.5)], w, x, 30.0,
