@@ -74,21 +74,31 @@ def main(argv: list[str] | None = None) -> int:
         lights = [(sc.add(node.light, pose=np.eye(4)), off) for node, off in tt.scene.lights]
         return sc, cam, lights
 
-    def bare(tt, animate: bool, write: bool, sc_cam_lights) -> list:
-        sc, cam, lights = sc_cam_lights
-        geo = tt.scene.geo  # instance transforms of the frames tt shows, looked up by geo.slot(frame)
+    def bare_figure(tt, sc):
+        """The figure's parts (primitive, instance transforms of the frames tt shows, looked up by
+        geo.slot(frame)) and its nodes in the bare scene, at tt's first frame."""
+        geo = tt.scene.geo
         parts = [(tt.scene.bones.primitives[0], geo.bones), (tt.scene.joints.primitives[0], geo.joints)]
-        figure = [sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[0])])])) for p, f in parts]
+        return parts, [sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[0])])])) for p, f in parts]
+
+    def bare_frame(tt, sc_cam_lights, parts, figure, k: int, swap: bool):
+        """Frame k in the bare scene: the figure's meshes replaced when `swap`, camera and lights posed."""
+        sc, cam, lights = sc_cam_lights
+        if swap:
+            for i, (p, f) in enumerate(parts):
+                sc.remove_node(figure[i])
+                figure[i] = sc.add(pyrender.Mesh([_prim(p, f[tt.scene.geo.slot(tt.frames[k])])]))
+        sc.set_pose(cam, tt.camera_poses[k])
+        for node, off in lights:
+            sc.set_pose(node, tt.camera_poses[k] @ off)
+        return renderer.render(sc)[0]
+
+    def bare(tt, animate: bool, write: bool, sc_cam_lights) -> list:
+        sc = sc_cam_lights[0]
+        parts, figure = bare_figure(tt, sc)
         images = []
         for k in range(n):
-            if animate and k:
-                for i, (p, f) in enumerate(parts):
-                    sc.remove_node(figure[i])
-                    figure[i] = sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[k])])]))
-            sc.set_pose(cam, tt.camera_poses[k])
-            for node, off in lights:
-                sc.set_pose(node, tt.camera_poses[k] @ off)
-            color, _ = renderer.render(sc)
+            color = bare_frame(tt, sc_cam_lights, parts, figure, k, animate and k > 0)
             if write:
                 write_png(tmp / f"bare_{k:04d}.png", color, compression=a.compression)
             if k < 2:
@@ -107,21 +117,12 @@ def main(argv: list[str] | None = None) -> int:
     def interleaved(tt, animate: bool, sc_cam_lights) -> tuple[list[float], list[float], list[float], list[float]]:
         """Frame by frame, bare then pipeline (then the other way round on the next frame): each pair of
         timings is milliseconds apart, so load from other processes hits both alike."""
-        sc, cam, lights = sc_cam_lights
-        geo = tt.scene.geo
-        parts = [(tt.scene.bones.primitives[0], geo.bones), (tt.scene.joints.primitives[0], geo.joints)]
-        figure = [sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[0])])])) for p, f in parts]
+        sc = sc_cam_lights[0]
+        parts, figure = bare_figure(tt, sc)
         wb, wp, cb, cp = [], [], [], []
         for k in range(n):
             def b(k=k):
-                if animate:
-                    for i, (p, f) in enumerate(parts):
-                        sc.remove_node(figure[i])
-                        figure[i] = sc.add(pyrender.Mesh([_prim(p, f[geo.slot(tt.frames[k])])]))
-                sc.set_pose(cam, tt.camera_poses[k])
-                for node, off in lights:
-                    sc.set_pose(node, tt.camera_poses[k] @ off)
-                renderer.render(sc)
+                bare_frame(tt, sc_cam_lights, parts, figure, k, animate)
 
             def p(k=k):
                 tt.render(k)
