@@ -277,33 +277,22 @@ def test_demo_library(client, tmp_path):
     assert tired.num_frames > 30 and tired.skeleton.num_joints == 22
 
 
-def _worker_settings() -> dict:
-    """Inside a worker: its USD thread limit and, over a few blends, faults and CPU per wall second."""
-    import resource
-    import time
+def _worker_settings(layer_dir: str) -> dict:
+    """Inside a worker: its USD thread limit, and blend_figures over a few blends (layers in a folder
+    of its own)."""
+    import os
 
     from pxr import Work
+    from test_runtime import blend_figures
 
-    from pipeline.formats.bvh import read_bvh
-    from pipeline.sample_data import bvh_file
-    from pipeline.spectral import analyze, synthesize
-
-    normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
-    sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
-    for _ in range(10):
-        synthesize(analyze(normal), [(analyze(sad), 0.5)])
-    faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    wall, cpu = time.perf_counter(), time.process_time()
-    for _ in range(30):
-        synthesize(analyze(normal), [(analyze(sad), 0.5)])
-    return {"usd_threads": Work.GetConcurrencyLimit(),
-            "faults": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / 30,
-            "cpu_per_wall": (time.process_time() - cpu) / (time.perf_counter() - wall)}
+    own = os.path.join(layer_dir, str(os.getpid()))
+    os.makedirs(own)
+    return {"usd_threads": Work.GetConcurrencyLimit(), **blend_figures(own, warm=10, timed=30)}
 
 
-def test_workers_run_blends_on_one_thread_without_refaulting(client):
+def test_workers_run_blends_on_one_thread_without_refaulting(client, tmp_path):
     # Dask starts workers with a 64 KiB trim threshold: untuned, every blend re-faulted its arrays.
-    for worker, got in client.run(_worker_settings).items():
+    for worker, got in client.run(_worker_settings, str(tmp_path)).items():
         assert got["usd_threads"] == 1, worker
         assert got["faults"] < 50, worker
         assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task

@@ -17,35 +17,49 @@ from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator
 
 ROOT = Path(__file__).resolve().parents[1]
 
-BLENDS = textwrap.dedent(
-    """
-    import json, resource, sys, time
-    sys.path.insert(0, {root!r})
+def blend_figures(layer_dir: str, warm: int = 20, timed: int = 40) -> dict:
+    """In this process: minor faults and CPU per wall second over `timed` blends from scratch of the
+    real normal and sad walks, each written as a layer (after `warm` untimed ones)."""
+    import resource
+    import time
+
     from pipeline.formats.bvh import read_bvh
-    from pipeline.runtime import tune_allocator
     from pipeline.sample_data import bvh_file
     from pipeline.spectral import analyze, synthesize
     from pipeline.usd.skel import write_capture_layer
-    tuned = tune_allocator()
+
     normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
-    def blend(i):
+
+    def blend(i: int) -> None:
         r = synthesize(analyze(normal), [(analyze(sad), 0.5)])
-        write_capture_layer(r.motion, {out!r} + f"/v{{i % 4}}.usdc")
-    for i in range(20):
+        write_capture_layer(r.motion, os.path.join(layer_dir, f"v{i % 4}.usdc"))
+
+    for i in range(warm):
         blend(i)
     faults = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
     wall, cpu = time.perf_counter(), time.process_time()
-    for i in range(40):
+    for i in range(timed):
         blend(i)
-    print(json.dumps({{"tuned": tuned, "faults": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / 40,
-                      "cpu_per_wall": (time.process_time() - cpu) / (time.perf_counter() - wall)}}))
+    return {"faults": (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - faults) / timed,
+            "cpu_per_wall": (time.process_time() - cpu) / (time.perf_counter() - wall)}
+
+
+# A fresh process: the allocator tuned first, then the same blends.
+BLENDS = textwrap.dedent(
+    """
+    import json, sys
+    sys.path[:0] = [{root!r}, {tests!r}]
+    from pipeline.runtime import tune_allocator
+    tuned = tune_allocator()
+    from test_runtime import blend_figures
+    print(json.dumps({{"tuned": tuned, **blend_figures({out!r})}}))
     """
 )
 
 
 def _run_blends(tmp_path: Path, env: dict[str, str]) -> dict:
-    code = BLENDS.format(root=str(ROOT), out=str(tmp_path))
+    code = BLENDS.format(root=str(ROOT), tests=str(ROOT / "tests"), out=str(tmp_path))
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
                          env={**os.environ, **env}, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
