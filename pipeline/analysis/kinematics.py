@@ -1,43 +1,16 @@
-"""Vectorised kinematic primitives for the features: quaternion algebra in scipy (x, y, z, w) order,
-fourth-order time derivatives (of positions, and of rotations through the log chart), sub-sample peaks
-and time averages. Every function works on whole [F, ...] arrays at once."""
+"""Vectorised kinematic primitives for the features: fourth-order time derivatives (of positions, and
+of rotations through the log chart, with the spectral stage's quaternion algebra in scipy (x, y, z, w)
+order), sub-sample peaks and time averages. Every function works on whole [F, ...] arrays at once."""
 
 from __future__ import annotations
 
 import numpy as np
 
+from pipeline.spectral.channels import qconj, qlog, qmul
+
 # Fourth-order first-derivative stencils (offsets 0..4 one-sided at the ends, -2..2 in the interior).
 _D_START = np.array([[-25.0, 48.0, -36.0, 16.0, -3.0], [-3.0, -10.0, 18.0, -6.0, 1.0]]) / 12.0
 _D_MID = np.array([1.0, -8.0, 0.0, 8.0, -1.0]) / 12.0
-
-
-def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Hamilton product a*b of quaternions [..., 4] (x, y, z, w)."""
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
-
-
-def qconj(q: np.ndarray) -> np.ndarray:
-    return q * np.array([-1.0, -1.0, -1.0, 1.0])
-
-
-def qlog(q: np.ndarray) -> np.ndarray:
-    """Rotation vectors [..., 3] (axis * angle, radians, angle in [0, pi]) of unit quaternions [..., 4]."""
-    q = np.where(q[..., 3:4] < 0, -q, q)
-    v = q[..., :3]
-    n = np.linalg.norm(v, axis=-1)
-    angle = 2.0 * np.arctan2(n, q[..., 3])
-    scale = np.where(n > 1e-12, angle / np.maximum(n, 1e-300), 2.0)
-    return v * scale[..., None]
 
 
 def derivative(x: np.ndarray, dt: float) -> np.ndarray:

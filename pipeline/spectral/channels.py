@@ -102,13 +102,6 @@ def qlog(q: np.ndarray) -> np.ndarray:
     return np.stack(_log_parts(q[..., 0], q[..., 1], q[..., 2], q[..., 3]), axis=-1)
 
 
-def qexp(r: np.ndarray) -> np.ndarray:
-    """Rotation vectors [...,3] -> unit quaternions [...,4]."""
-    a = np.linalg.norm(r, axis=-1, keepdims=True)
-    v = r * (0.5 * np.sinc(a / (2 * np.pi)))
-    return np.concatenate([v, np.cos(a / 2)], axis=-1)
-
-
 # The left-multiplication matrix of a conjugate quaternion a* (a = x, y, z, w): row i, column k holds
 # _LEFT_SIGN[i, k] * a[_LEFT_INDEX[i, k]], the coefficient of q_k in (a* q)_i of qmul.
 _LEFT_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
