@@ -298,13 +298,68 @@ def test_workers_run_blends_on_one_thread_without_refaulting(client, tmp_path):
         assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task
 
 
-def test_blend_chunks_are_dealt_over_the_workers_by_thread(client):
-    from pipeline.batch.graph import Task, _dealer
+def test_blend_chunks_not_queued_are_dealt_over_the_workers_by_thread(client):
+    from pipeline.batch.graph import Task, _dealer, cluster_facts
 
-    workers = sorted(client.scheduler_info()["workers"])
+    threads = cluster_facts(client)["threads"]
+    workers = sorted(threads)
+    assert list(threads.values()) == [1, 1]
     tasks = [Task(f"k{i}", "variant", f"v{i}", len) for i in range(5)]
-    hands = dict(_dealer(client)("variant", tasks))
+    hands = dict(_dealer(threads)("variant", tasks))
     assert sorted(hands) == workers  # 2 single-threaded workers: alternate, in plan order
     assert [t.key for t in hands[workers[0]]] == ["k0", "k2", "k4"]
     assert [t.key for t in hands[workers[1]]] == ["k1", "k3"]
-    assert _dealer(client)("render", tasks) == [(None, tasks)]  # renders: the scheduler's choice
+    assert _dealer(threads)("render", tasks) == [(None, tasks)]  # renders: the scheduler's choice
+    # Those the scheduler queues get no hint (a hint would make them not root-ish, so not queued).
+    hands = dict(_dealer(threads, queued={"k1", "k2"})("variant", tasks))
+    assert [t.key for t in hands[None]] == ["k1", "k2"]
+    assert [t.key for t in hands[workers[0]]] == ["k0", "k4"] and [t.key for t in hands[workers[1]]] == ["k3"]
+
+
+def _rootish(prefix: str, dask_scheduler=None) -> dict:
+    return {k: dask_scheduler.is_rootish(ts) for k, ts in dask_scheduler.tasks.items() if k.startswith(prefix)}
+
+
+def test_the_scheduler_queues_the_chunks_the_runner_leaves_unhinted(client, tmp_path):
+    """The runner's prediction of which tasks the scheduler queues (and so leaves without placement
+    hints) is the scheduler's own: the blend chunks when there are more than twice the cluster's
+    threads of them, whatever the number of inputs, but not the standard (one task, placed where its
+    inputs are) nor a mix of one variant (a group of its own); in the small library (4 chunks on 2
+    threads), none. Without queuing (worker-saturation inf), nothing is predicted queued."""
+    from pipeline.batch.graph import _queued_tasks, cluster_facts, run_dask
+    from pipeline.batch.library import plan_library
+
+    facts = cluster_facts(client)
+    assert facts["saturation"] < float("inf")
+    spec = tmp_path / "more.toml"
+    spec.write_text(SMALL.read_text().replace("weights = [-0.5, 0.5, 1.0]", "weights = [-0.5, 0.5, 1.0, 1.5, 2.0]")
+                    .replace('"../', f'"{DATA}/'))
+    for path, n_queued in ((SMALL, 0), (spec, 6)):
+        plan = plan_library(load_spec(path), tmp_path / path.stem, clip_frames=None, render=False)
+        keys_of = {t.key: f"{t.stage}-{t.label}-{t.key[:12]}-x" for t in plan.tasks}
+        predicted = _queued_tasks(facts, plan.tasks, keys_of)
+        assert len(predicted) == n_queued, path.name
+        assert _queued_tasks({**facts, "saturation": float("inf")}, plan.tasks, keys_of) == set()
+        seen: dict = {}
+        for _task, _result, exc in run_dask(client, plan.tasks):  # ask the scheduler while tasks are alive
+            assert exc is None
+            seen = seen or client.run_on_scheduler(_rootish, "variant-")
+        assert len(seen) == sum(1 for t in plan.tasks if t.stage == "variant")
+        assert {k for k, rootish in seen.items() if rootish} == {k for k in seen if k.split("-")[-2] in
+                                                                 {p[:12] for p in predicted}}, path.name
+
+
+def test_a_stale_record_is_not_taken_for_this_runs_outcome(library, client, tmp_path):
+    """Records are read back from the store instead of fetched from the workers, so one left by an
+    earlier run must not pass for this run's: a variant whose layer was damaged is redone, and when
+    that fails it is reported failed, not made."""
+    out = tmp_path / "walker"
+    shutil.copytree(library[0], out)
+    layer = out / "variants" / "sad_p050.usdc"
+    layer.unlink()
+    layer.mkdir()  # the layer cannot be written back under its name now
+    (layer / "keep").write_text("")
+    with pytest.raises(LibraryIncomplete) as info:
+        build_library(SMALL, out, client=client, render=False, progress=False)
+    assert list(info.value.failures) == ["sad_p050"]
+    assert "sad_p050" not in variants.list_variants(variants.open_root(out / "walker.usda", load=False))

@@ -10,17 +10,20 @@
 
 Every task is an ordinary module-level function (picklable by reference), and every output is written
 by the worker straight into LIBRARY_DIR (shared storage, as on any render farm) atomically, then
-committed to the TaskStore; the client gets small records back. `run_dask` submits a plan to a
-distributed Client; `run_serial` runs the same plan in-process (the benchmark's baseline).
+committed to the TaskStore; the client reads the records back from there (or, failing that, gets
+them from the task). `run_dask` submits a plan to a distributed Client, whose scheduler queues the blend
+chunks where it can and otherwise gets them dealt over the workers; `run_serial` runs the same plan
+in-process (the benchmark's baseline).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import logging
+import math
 import os
 import secrets
-import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +54,9 @@ class Task:
     deps: tuple[str, ...] = field(default=())
     members: tuple[str, ...] = ()  # the variants a chunk task makes
     priority: int | None = None  # Dask priority (higher first); default by stage
+    # Its result read back from what the task stored (a function and its arguments, run by the
+    # client), None from it when it cannot say: then the result is fetched from the worker.
+    read_back: tuple[Callable[..., Any], tuple] | None = None
 
     def __post_init__(self) -> None:
         self.deps = tuple(a.key for a in self.args if isinstance(a, Ref))
@@ -118,6 +124,21 @@ def make_variants(jobs: tuple[VariantJob, ...], std_spectrum: Any, *spectra: Any
             out.append((job.variant.name, make_variant(job, std_spectrum, *spectra), None))
         except Exception as exc:  # noqa: BLE001 - reported with the variant's name; the others go on
             out.append((job.variant.name, None, describe_error(exc)))
+    return out
+
+
+def stored_outcomes(library: str, members: tuple[tuple[str, str], ...]) -> list[Outcome] | None:
+    """A chunk's outcomes as its task returned them, read from the records its variants committed to
+    the TaskStore ((name, key) of each); None when one is missing (that variant failed, and its error
+    is in the task's result only) or not visible yet on this machine's view of shared storage. The
+    records the plan runs were cleared when it was made (`TaskStore.forget`), so a record is this run's."""
+    store = TaskStore(Path(library))
+    out: list[Outcome] = []
+    for name, key in members:
+        try:
+            out.append((name, json.loads(store.record_path(key).read_text()), None))
+        except (OSError, ValueError):
+            return None
     return out
 
 
@@ -281,14 +302,16 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
     # scheduler in one client.map, one graph update for all of them instead of one per task (each
     # update costs the scheduler ~1 ms of CPU, which a worker on the same machine loses).
     batch: list[Task] = []
-    deal = _dealer(client)
+    keys_of = {t.key: f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in tasks}
+    facts = cluster_facts(client)
+    deal = _dealer(facts["threads"], queued=_queued_tasks(facts, tasks, keys_of))
 
     def flush() -> None:
         if not batch:
             return
         t0 = batch[0]
         for worker, tasks_ in deal(t0.stage, list(batch)):
-            keys = [f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in tasks_]
+            keys = [keys_of[t.key] for t in tasks_]
             columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in tasks_],
                           strict=True)
             where = {"workers": [worker], "allow_other_workers": True} if worker else {}
@@ -306,59 +329,105 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
         batch.append(t)
     flush()
     try:
-        # Results come back in batches, one gather per batch: a round trip per task would cost more
-        # than a small blend does, in CPU the workers beside this process lose. While many tasks are
-        # still to come, completions are let gather for a moment first (fewer, larger gathers: 20 ->
-        # about 8 a library); near the end each is fetched at once. A parsed input or a spectrum stays
-        # on the workers (its dependents' business only): it is not fetched at all.
+        # A parsed input or a spectrum stays on the workers (its dependents' business only): it is
+        # not fetched at all. A blend chunk's records are read from the library's store, where the
+        # workers committed them (Task.read_back): no round trip to a worker, whose event loop would
+        # take the CPU from its blends (this process's loop: 0.070 -> 0.052 CPU-s a library on 2
+        # workers, tools/bench/library.py). What is fetched (a render's record, a failed chunk's
+        # errors) is fetched in one gather per batch of completions.
         pending = len(futures)
-        crowd = 2 * max(1, len(client.scheduler_info().get("workers", {})))
         ac = as_completed(list(futures.values()))
         while pending:
             batch = ac.next_batch(block=True)
-            if pending - len(batch) > crowd:
-                time.sleep(COALESCE_S)
-                batch += ac.next_batch(block=False)
             pending -= len(batch)
-            ok = [f for f in batch if f.status == "finished" and by_dask_key[f.key].stage not in _KEPT_ON_WORKERS]
-            for fut, result in zip(ok, client.gather(ok) if ok else [], strict=True):
-                yield by_dask_key[fut.key], result, None
+            results: dict[str, Any] = {}
             for fut in batch:
+                t = by_dask_key[fut.key]
                 if fut.status != "finished":
-                    yield by_dask_key[fut.key], None, fut.exception()
-                elif by_dask_key[fut.key].stage in _KEPT_ON_WORKERS:
-                    yield by_dask_key[fut.key], None, None
+                    yield t, None, fut.exception()
+                elif t.stage in _KEPT_ON_WORKERS:
+                    yield t, None, None
+                elif t.read_back is not None and (r := t.read_back[0](*t.read_back[1])) is not None:
+                    yield t, r, None
+                else:
+                    results[fut.key] = fut
+            for key, result in zip(results, client.gather(list(results.values())) if results else [], strict=True):
+                yield by_dask_key[key], result, None
     finally:
         for fut in futures.values():
             fut.release()
 
 
-def _dealer(client: Any) -> Callable[[str, list[Task]], list[tuple[str | None, list[Task]]]]:
-    """Placement hints: loads, and blend chunks, dealt round-robin over the workers in plan order
-    (loose: any worker may still take or steal a task). Left to itself the scheduler puts a task only
-    where its inputs already are, so whichever worker happened to analyse the standard and an
-    impression got every blend of that impression (measured: 114 ms of one worker's idle tail in a
-    0.4 s library on two). Dealt, each worker fetches each spectrum at most once and the blends split
-    evenly. A worker gets one turn per thread it has. Analyses follow their loads; renders are left
-    to the scheduler."""
-    info = client.scheduler_info().get("workers", {})
-    threads = {w: max(1, int(info[w].get("nthreads") or 1)) for w in sorted(info)}
-    seats = [w for level in range(max(threads.values(), default=0)) for w, n in threads.items() if n > level]
+def cluster_facts(client: Any) -> dict[str, Any]:
+    """What placement needs to know of the cluster, in one round trip: each worker's threads, and how
+    its scheduler queues root-ish tasks (`_scheduler_facts`). A scheduler that does not run client
+    code (distributed.scheduler.pickle off) is taken as one that does not queue."""
+    try:
+        return client.run_on_scheduler(_scheduler_facts)
+    except Exception:  # noqa: BLE001 - any refusal: the workers from scheduler_info, no queuing
+        info = client.scheduler_info().get("workers", {})
+        return {"threads": {w: int(i.get("nthreads") or 1) for w, i in info.items()}, "saturation": math.inf,
+                "rootish": (0, 0)}
+
+
+def _scheduler_facts(dask_scheduler: Any) -> dict[str, Any]:
+    return {"threads": {w: ws.nthreads for w, ws in dask_scheduler.workers.items()},
+            "saturation": float(getattr(dask_scheduler, "WORKER_SATURATION", math.inf)),
+            "rootish": (getattr(dask_scheduler, "rootish_tg_threshold", 0),
+                        getattr(dask_scheduler, "rootish_tg_dependencies_threshold", 0))}
+
+
+def _queued_tasks(facts: dict[str, Any], tasks: Sequence[Task], keys_of: dict[str, str]) -> set[str]:
+    """The tasks (keys) the scheduler will queue and hand to whichever worker has a free slot (dynamic
+    balance, inputs fetched where needed): its queuing is on, and the task's group is root-ish there:
+    more tasks than twice the cluster's threads, depending on few task groups (distributed's
+    `Scheduler.is_rootish`; a group is the key's prefix, `dask.utils.key_split`). Tasks with placement
+    hints are never root-ish, so only those not queued get any."""
+    from dask.utils import key_split
+
+    if not math.isfinite(facts["saturation"]) or not facts["threads"]:
+        return set()
+    group_of = {t.key: key_split(keys_of[t.key]) for t in tasks}
+    members: dict[str, list[Task]] = {}
+    for t in tasks:
+        members.setdefault(group_of[t.key], []).append(t)
+    groups_max, tasks_max = facts["rootish"]
+    threads = sum(facts["threads"].values())
+    queued: set[str] = set()
+    for group in members.values():
+        deps = {group_of[d] for t in group for d in t.deps if d in group_of}
+        if len(group) > 2 * threads and len(deps) < groups_max and sum(len(members[g]) for g in deps) < tasks_max:
+            queued.update(t.key for t in group)
+    return queued
+
+
+def _dealer(threads: dict[str, int], queued: set[str] = frozenset()
+            ) -> Callable[[str, list[Task]], list[tuple[str | None, list[Task]]]]:
+    """Placement hints: loads, and blend chunks the scheduler does not queue (`_queued_tasks`), dealt
+    round-robin over the workers in plan order (loose: any worker may still take or steal a task).
+    Left to itself the scheduler puts a task it does not queue only where its inputs already are, so
+    whichever worker happened to analyse the standard and an impression got every blend of that
+    impression (measured: 114 ms of one worker's idle tail in a 0.4 s library on two), and its work
+    stealing does not move tasks of a few milliseconds. Dealt, each worker fetches each spectrum at
+    most once and the blends split evenly. A worker gets one turn per thread it has. Analyses follow
+    their loads; renders are left to the scheduler."""
+    seats = [w for level in range(max(threads.values(), default=0)) for w in sorted(threads) if threads[w] > level]
     turn = {"load": 0, "variant": 0}
 
     def deal(stage: str, tasks: list[Task]) -> list[tuple[str | None, list[Task]]]:
-        if len(threads) < 2 or stage not in turn:
+        free = [t for t in tasks if t.key in queued]
+        if len(threads) < 2 or stage not in turn or len(free) == len(tasks):
             return [(None, tasks)]
-        hands: dict[str, list[Task]] = {}
+        hands: dict[str | None, list[Task]] = {None: free} if free else {}
         for t in tasks:
-            hands.setdefault(seats[turn[stage] % len(seats)], []).append(t)
-            turn[stage] += 1
+            if t.key not in queued:
+                hands.setdefault(seats[turn[stage] % len(seats)], []).append(t)
+                turn[stage] += 1
         return list(hands.items())
 
     return deal
 
 
-COALESCE_S = 0.015  # how long completions may gather before one fetch, while many tasks are to come
 _KEPT_ON_WORKERS = ("load", "analyze")  # results only other tasks use
 
 
@@ -367,6 +436,29 @@ def _priority(task: Task) -> int:
 
 
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
+
+# The LocalCluster impress starts, set for many tasks of a few milliseconds on a machine whose every
+# core runs a worker (tools/bench/library.py, 2 workers on 2 cores):
+LOCAL_CLUSTER_CONFIG = {
+    # Queuing: each single-threaded worker holds one task running and one ready (ceil(1.1) slots), and
+    # takes the next from the scheduler's queue as it frees one: the workers finish together (the
+    # last one done 35 -> 8 ms after the first, median of 12 builds) where a static deal of the
+    # blends left one idle while the other finished its share.
+    "distributed.scheduler.worker-saturation": 1.1,
+    # ... for every blend chunk: they depend on one spectrum per input, which every worker fetches
+    # once, so they are root-ish whatever the number of inputs (the default 5 stops at 4 inputs).
+    "distributed.scheduler.rootish-taskgroup": 1000,
+    "distributed.scheduler.rootish-taskgroup-dependencies": 1000,
+    # No statistical profiler in the workers: its sampling thread takes CPU from the blends (0.50 ->
+    # 0.45 s a library).
+    "distributed.worker.profile.enabled": False,
+    # Housekeeping at a calmer pace. An idle 2-worker cluster used 84 ms of CPU a second (44 in this
+    # process: scheduler and nannies; 40 in the workers), mostly the 20 ms event-loop tick of every
+    # server, the nannies' 100 ms memory polls and the 0.5 s system monitors; with these, 15 ms.
+    "distributed.admin.tick.interval": "1s",  # (blocked-loop warnings still at distributed.admin.tick.limit)
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 
 # Inputs first, then blends, then renders: a library is usable (root written) before its renders.
 # (plan_library orders the inputs: the standard first, its loads before their analyses.)
@@ -400,13 +492,9 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
     import dask
 
     n = workers or os.cpu_count() or 1
-    # No root-task queuing: every ready task goes to a worker at once, so a worker never waits a round
-    # trip to the scheduler between two short tasks. No statistical profiler in the workers: on a
-    # machine whose every core runs a worker, its sampling thread takes CPU from the blends (2 workers
-    # on 2 cores: 0.50 -> 0.45 s a library, tools/bench/library.py). USD on one thread per worker
+    # The LocalCluster's settings (LOCAL_CLUSTER_CONFIG); USD on one thread per worker
     # (pipeline/runtime.py); the workers' allocator is set by the ImpressWorker plugin, on any cluster.
-    with dask.config.set({"distributed.scheduler.worker-saturation": float("inf"),
-                          "distributed.worker.profile.enabled": False}):
+    with dask.config.set(LOCAL_CLUSTER_CONFIG):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
                                silence_logs=logging.ERROR, env=dict(ONE_USD_THREAD_ENV))
     try:

@@ -195,6 +195,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         if record is not None:
             plan.cached[key] = record
             continue
+        store.forget(key)
         job = VariantJob(
             library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
             comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
@@ -203,7 +204,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         if v.kind == "standard":
             lk, ak = input_tasks(STANDARD)
             variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
-                                      (job, Ref(lk), Ref(ak)), members=(v.name,)))
+                                      (job, Ref(lk), Ref(ak)), members=(v.name,), read_back=_records_of(out, [job])))
         else:
             pending.setdefault(v.impressions, []).append(job)
     size = chunk or _auto_chunk(sum(len(j) for j in pending.values()))
@@ -213,8 +214,8 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         bounds = _guided_bounds(len(jobs), n_chunks) if chunk is None else \
             [c * len(jobs) // n_chunks for c in range(n_chunks + 1)]
         parts += [(imps, tuple(jobs[a:b])) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
-    # Largest chunks first, of every impression (the Dask runner deals them out in this order): the
-    # workers finish on small ones, together.
+    # Largest chunks first, of every impression (the Dask scheduler queues them, or the runner deals
+    # them out, in this order): the workers finish on small ones, together.
     parts.sort(key=lambda p: -len(p[1]))
     for imps, part in parts:
         key = task_key(stage="chunk", members=[j.key for j in part])
@@ -222,7 +223,8 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
         _, ak = input_tasks(STANDARD)
         args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
-        variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names))
+        variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names,
+                                  read_back=_records_of(out, part)))
         for j in part:
             plan.chunk_of[j.variant.name] = key
 
@@ -245,6 +247,11 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     needed.sort(key=lambda t: t.stage != "load")  # stable: inputs in order, loads before analyses
     plan.tasks = needed + variant_tasks + render_tasks
     return plan
+
+
+def _records_of(out: Path, jobs: Iterable[VariantJob]) -> tuple:
+    """Task.read_back of a task making these variants: their records, from the store."""
+    return graph.stored_outcomes, (str(out), tuple((j.variant.name, j.key) for j in jobs))
 
 
 def _guided_bounds(n: int, k: int) -> list[int]:
@@ -353,10 +360,18 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
                 "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
     }
-    write_text_atomic(out / "library.json", json.dumps(doc, indent=2) + "\n")
+    write_text_atomic(out / "library.json", _library_json(doc))
     for p in (root, out / "library.json", *(out / x["path"] for x in licenses)):
         publish(p)
     return root
+
+
+def _library_json(doc: dict[str, Any]) -> str:
+    """library.json's text: indented, one line per variant (diffs name the variant that changed, and
+    json's C encoder writes the rows: 1.8 -> 0.7 ms for 101 variants; `indent` takes the Python one)."""
+    head = json.dumps({**doc, "variants": []}, indent=2)
+    rows = ",\n    ".join(json.dumps(v) for v in doc["variants"])
+    return (head.replace('"variants": []', '"variants": [\n    ' + rows + "\n  ]", 1) if rows else head) + "\n"
 
 
 def _library_task(out: Path, runner: Runner, bar: Progress, failures: dict[str, str], stage: str,

@@ -101,31 +101,28 @@ class TaskStore:
                 return None
         return record
 
+    def forget(self, key: str) -> None:
+        """Drop the record of a task about to run again (one that `lookup` found invalid): a record in
+        the store is then always of a finished run of its task."""
+        with contextlib.suppress(FileNotFoundError):
+            self.record_path(key).unlink()
+
     def prune(self, keep: Iterable[str]) -> list[str]:
         """Delete the outputs of records not in `keep` (a spec that lost a variant, options that
         changed) unless a kept record names the same file, and those records. Only files this store
         recorded are ever deleted. Returns the deleted paths, relative to the library."""
         keep = set(keep)
+        records = [p for p in self.dir.glob("*.json") if not p.name.startswith(".")] if self.dir.is_dir() else []
+        stale = [p for p in records if p.stem not in keep]  # (a dot-name is a temporary, not a record)
+        if not stale:
+            return []  # the common case: nothing to read
         kept_files: set[str] = set()
-        stale: list[Path] = []
-        for p in self.dir.glob("*.json") if self.dir.is_dir() else []:
-            if p.name.startswith("."):  # a temporary, not a record
-                continue
-            try:
-                files = json.loads(p.read_text()).get("files", {})
-            except (OSError, ValueError):
-                files = {}
+        for p in records:
             if p.stem in keep:
-                kept_files.update(files)
-            else:
-                stale.append(p)
+                kept_files.update(_recorded_files(p))
         removed = []
         for p in stale:
-            try:
-                files = json.loads(p.read_text()).get("files", {})
-            except (OSError, ValueError):
-                files = {}
-            for rel in files:
+            for rel in _recorded_files(p):
                 if rel not in kept_files and (self.root / rel).is_file():
                     (self.root / rel).unlink()
                     removed.append(rel)
@@ -154,6 +151,14 @@ class TaskStore:
         out["key"] = key
         write_text_atomic(self.record_path(key), json.dumps(out, indent=1, sort_keys=True) + "\n")
         return out
+
+
+def _recorded_files(record: Path) -> dict[str, str]:
+    """The files a record names (none when it cannot be read)."""
+    try:
+        return json.loads(record.read_text()).get("files", {})
+    except (OSError, ValueError):
+        return {}
 
 
 @contextlib.contextmanager
