@@ -11,7 +11,6 @@ overhead per task ((t_dask1 - t_serial) / tasks). Cluster start-up is timed sepa
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shutil
 import statistics
@@ -81,20 +80,22 @@ def main() -> None:
               f"{os.cpu_count()} CPUs; {a.repeats} repeats, medians")
         timed_build(spec, tmp / "warm", scheduler="serial")  # imports, caches
         runs: dict[str, list[float]] = {}
-        with contextlib.ExitStack() as stack:
-            clients = {}
-            for n in a.workers:  # the LocalCluster build_library itself starts, kept for every repeat
+        starts: dict[int, list[float]] = {}
+        # Interleaved repeats: a change in the machine's load hits every configuration alike. Each
+        # round starts each cluster afresh (the LocalCluster build_library itself starts) and closes it
+        # before the next, so no other cluster's processes share the cores with the one measured.
+        for r in range(a.repeats):
+            runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
+            for n in a.workers:
                 t = time.perf_counter()
-                clients[n] = stack.enter_context(dask_client(None, n))
-                print(f"  (LocalCluster of {n} worker(s) started in {time.perf_counter() - t:.2f} s)")
-                timed_build(spec, tmp / f"warm{n}", client=clients[n])  # workers import the stages once
-            # Interleaved repeats: a change in the machine's load hits every configuration alike.
-            for r in range(a.repeats):
-                runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
-                for n, client in clients.items():
+                with dask_client(None, n) as client:
+                    starts.setdefault(n, []).append(time.perf_counter() - t)
+                    timed_build(spec, tmp / f"warm{n}", client=client)  # workers import the stages once
                     for chunk, tag in ((None, ""), (1, " chunk=1")):
                         runs.setdefault(f"dask{n}{tag}", []).append(
                             timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
+        for n, v in starts.items():
+            print(f"  (LocalCluster of {n} worker(s) starts in {statistics.median(v):.2f} s, median)")
         results = {k: statistics.median(w for w, _ in v) for k, v in runs.items()}
         cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
         print(f"{'run':<18} {'median s':>9} {'variants/s':>11} {'CPU s':>7} {'CPU ms/variant':>15}")
