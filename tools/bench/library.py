@@ -2,8 +2,10 @@
 standard; sad, happy, angry, tired at 25 weights each), without renders, built serially in this
 process (the baseline: the same task functions, no Dask) and on Dask LocalClusters of 1 and 2 worker
 processes, side by side in one run (one BLAS thread everywhere: the baseline is one core, like one
-single-threaded worker). Reports medians, the 2-worker/1-worker ratio, and the Dask
-overhead per task ((t_dask1 - t_serial) / tasks). Cluster start-up is timed separately.
+single-threaded worker). Each round builds serially, then starts each LocalCluster, builds on it and
+closes it before the next, so that only the cluster measured has processes on the cores. Reports
+medians, the 2-worker/1-worker ratio, and the Dask overhead per task ((t_dask1 - t_serial) / tasks).
+Cluster start-up is timed separately.
 
     .venv/bin/python tools/bench/library.py [--repeats 3] [--workers 1 2]
 """
