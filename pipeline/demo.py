@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import shutil
 import time
 from pathlib import Path
 
@@ -31,10 +32,15 @@ def step_ingest(out: Path) -> list[Path]:
 
 
 def step_capture(out: Path, calibration_seconds: float = 20.0, take_seconds: float = 3.0) -> tuple[Path, Path]:
-    """Record a calibration take and a performance through the emulated devices into OUT/stage."""
+    """Record a calibration take and a performance through the emulated devices into OUT/stage. The
+    takes of an earlier demo run there are recorded anew (the recorder refuses a folder that holds one)."""
     from pipeline.capture.session import emulated_demo_takes
     from pipeline.formats.bvh import read_bvh
 
+    for name in ("calib", "take"):
+        folder = out / "stage" / name
+        if (folder / "take.json").is_file() or (folder / "journal" / "session.json").is_file():
+            shutil.rmtree(folder)  # a recorder's take folder, and only that
     calib, take = emulated_demo_takes(out / "stage", read_bvh(WALK), calibration_seconds=calibration_seconds,
                                       take_seconds=take_seconds, clock_scale=10.0)
     print(f"  calibration take: {calib}\n  performance take: {take}")

@@ -55,3 +55,18 @@ def test_emulated_performance_with_gloves(tmp_path, body):
     assert set(again.gloves) == {"left", "right"} and len(again.gloves["left"].time) >= 90
     assert again.info["devices"]["body"]["protocol"] == "birdnet"
     assert take.num_frames == again.num_frames
+
+
+def test_the_demo_records_its_takes_anew_on_a_second_run(tmp_path):
+    """`make demo` twice into the same folder: the second run's capture step replaces the first run's
+    takes (the recorder alone refuses a folder that holds one) and leaves the rest of the stage alone."""
+    from pipeline.demo import step_capture
+
+    first = step_capture(tmp_path, calibration_seconds=3.0, take_seconds=0.5)
+    mine = tmp_path / "stage" / "notes.txt"
+    mine.write_text("kept")
+    stamps = [(p / "take.json").stat().st_mtime_ns for p in first]
+    second = step_capture(tmp_path, calibration_seconds=3.0, take_seconds=0.5)
+    assert second == first
+    assert all((p / "take.json").stat().st_mtime_ns > s for p, s in zip(second, stamps, strict=True))
+    assert mine.read_text() == "kept"
