@@ -7,7 +7,7 @@ closes it before the next, so that only the cluster measured has processes on th
 medians, the 2-worker/1-worker ratio, and the Dask overhead per task ((t_dask1 - t_serial) / tasks).
 Cluster start-up is timed separately.
 
-    .venv/bin/python tools/bench/library.py [--repeats 3] [--workers 1 2]
+    .venv/bin/python tools/bench/library.py [--repeats 3] [--builds 3] [--workers 1 2]
 """
 
 from __future__ import annotations
@@ -66,7 +66,8 @@ def timed_build(spec: Path, out: Path, **kw) -> tuple[float, float]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=3, help="rounds (a fresh cluster of each size per round)")
+    ap.add_argument("--builds", type=int, default=3, help="timed builds of each kind per cluster and round")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     a = ap.parse_args()
     # This process runs the serial baseline as one worker would: the allocator as the impress command
@@ -79,23 +80,27 @@ def main() -> None:
         variants = 1 + len(IMPRESSIONS) * len(WEIGHTS)
         tasks = variants + 2 * (1 + len(IMPRESSIONS))  # + load and analyze per input
         print(f"library: {variants} variants (100 blends + the standard), {tasks} tasks, no renders; "
-              f"{os.cpu_count()} CPUs; {a.repeats} repeats, medians")
+              f"{os.cpu_count()} CPUs; {a.repeats} rounds of {a.builds} builds, medians")
         timed_build(spec, tmp / "warm", scheduler="serial")  # imports, caches
         runs: dict[str, list[float]] = {}
         starts: dict[int, list[float]] = {}
+        rounds: dict[tuple[str, int], list[float]] = {}  # wall times of each kind in each round
         # Interleaved repeats: a change in the machine's load hits every configuration alike. Each
         # round starts each cluster afresh (the LocalCluster build_library itself starts) and closes it
         # before the next, so no other cluster's processes share the cores with the one measured.
         for r in range(a.repeats):
-            runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
+            for _ in range(a.builds):
+                runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
             for n in a.workers:
                 t = time.perf_counter()
                 with dask_client(None, n) as client:
                     starts.setdefault(n, []).append(time.perf_counter() - t)
                     timed_build(spec, tmp / f"warm{n}", client=client)  # workers import the stages once
-                    for chunk, tag in ((None, ""), (1, " chunk=1")):
-                        runs.setdefault(f"dask{n}{tag}", []).append(
-                            timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
+                    for _ in range(a.builds):
+                        for chunk, tag in ((None, ""), (1, " chunk=1")):
+                            runs.setdefault(f"dask{n}{tag}", []).append(
+                                timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
+                            rounds.setdefault((f"dask{n}{tag}", r), []).append(runs[f"dask{n}{tag}"][-1][0])
         for n, v in starts.items():
             print(f"  (LocalCluster of {n} worker(s) starts in {statistics.median(v):.2f} s, median)")
         results = {k: statistics.median(w for w, _ in v) for k, v in runs.items()}
@@ -114,6 +119,9 @@ def main() -> None:
         if "dask1" in results and "dask2" in results:
             print(f"2 workers / 1 worker speed-up: {results['dask1'] / results['dask2']:.2f}x default chunks, "
                   f"{results['dask1 chunk=1'] / results['dask2 chunk=1']:.2f}x a task per blend (target >= 1.7x)")
+            per_round = [statistics.median(rounds[("dask1", r)]) / statistics.median(rounds[("dask2", r)])
+                         for r in range(a.repeats)]
+            print("  the same, round by round (default chunks): " + " ".join(f"{x:.2f}" for x in per_round))
         print(f"load average during the run: {os.getloadavg()[0]:.2f} (this machine has {os.cpu_count()} CPUs)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
