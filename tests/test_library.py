@@ -342,8 +342,8 @@ def test_the_scheduler_queues_the_chunks_the_runner_leaves_unhinted(client, tmp_
         assert _queued_tasks({**facts, "saturation": float("inf")}, plan.tasks, keys_of) == set()
         seen: dict = {}
         for _task, _result, exc in run_dask(client, plan.tasks):  # ask the scheduler while tasks are alive
-            assert exc is None
-            seen = seen or client.run_on_scheduler(_rootish, "variant-")
+            assert exc is None  # (the client holds them all to the end; later graph updates arrive later)
+            seen.update(client.run_on_scheduler(_rootish, "variant-"))
         assert len(seen) == sum(1 for t in plan.tasks if t.stage == "variant")
         assert {k for k, rootish in seen.items() if rootish} == {k for k in seen if k.split("-")[-2] in
                                                                  {p[:12] for p in predicted}}, path.name
