@@ -2,9 +2,19 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
+from hypothesis import settings
 
 from pipeline import sample_data
+
+# CI replays the same pseudo-random examples on every run, so that a submission's CI result depends on
+# the submission alone; a developer's run explores new examples (and keeps those that failed in
+# .hypothesis/ to replay first). What a run finds goes into the test as an @example.
+settings.register_profile("ci", derandomize=True, database=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 
 @pytest.fixture(scope="session")

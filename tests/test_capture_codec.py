@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
@@ -206,6 +206,9 @@ def test_fuzz_flock_decoder_never_crashes(data, name, n, group):
 
 @_fuzz
 @given(st.binary(max_size=400), st.integers(0, 2000), st.integers(1, 16))
+# Found by this test: the record's head and the junk's 0x01 passed for bird 1's record, its address
+# byte behind the junk's 0x80 was dropped, and every later slot was a cycle off (FlockDecoder._forged).
+@example(junk=b"\x01\x80", at=324, n=5)
 def test_fuzz_flock_garbage_inside_a_clean_stream(junk, at, n):
     fmt = FORMATS["POSITION/MATRIX"]
     recs, pos, _ = _group_stream(fmt, n, 8)

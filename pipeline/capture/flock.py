@@ -155,6 +155,34 @@ class FlockDecoder:
     def finish(self) -> RecordBatch:
         return self._scan(final=True)
 
+    def _steps(self, start: np.ndarray, addr: np.ndarray, prev_start: np.ndarray, prev_addr: np.ndarray
+               ) -> np.ndarray:
+        """Group mode: slots from one kept record to the next, from their address bytes (the step modulo
+        the flock size) and their byte distance (how many whole cycles lie between)."""
+        n, L = self.sensors, self.length
+        da = (addr - prev_addr) % n
+        k = np.rint((np.maximum(start - prev_start, L) / L - da) / n).astype(np.int64)
+        return da + n * np.maximum(k, np.where(da == 0, 1, 0))
+
+    def _forged(self, start: np.ndarray, addr: np.ndarray) -> np.ndarray:
+        """Group mode: records forged by a garbage byte with bit 7 set just before a record's address
+        byte (the record's head and the garbage byte before it pass for a record of another bird). The
+        byte distances into and out of such a record both disagree with its address by whole records,
+        while the step from the record before it to the one after it agrees: dropped, or every slot
+        after it would be off by a cycle. (A record still to come decides the last one: it is kept.)"""
+        L = self.length
+        start, addr = start.astype(np.int64), addr.astype(np.int64)
+        prev_start = np.concatenate([[self._last_start], start[:-1]])
+        prev_addr = np.concatenate([[self._last_addr], addr[:-1]])
+        off = np.abs((start - prev_start) / L - self._steps(start, addr, prev_start, prev_addr))
+        around = np.abs((start[1:] - prev_start[:-1]) / L
+                        - self._steps(start[1:], addr[1:], prev_start[:-1], prev_addr[:-1]))
+        out = np.zeros(start.size, bool)
+        out[:-1] = (off[:-1] >= 0.5) & (off[1:] >= 0.5) & (around < 0.5)
+        if self._last_start < 0 and out.size:
+            out[0] = False  # no record before the first one to judge it by
+        return out
+
     def _scan(self, final: bool) -> RecordBatch:
         buf = np.frombuffer(bytes(self._pending), dtype=np.uint8)
         n, L = self.sensors, self.length
@@ -197,6 +225,8 @@ class FlockDecoder:
         if lengths.size:
             self._last_len = (self._last_len + tuple(int(x) for x in lengths[-2:]))[-2:]
             self._last_byte = int(buf[starts[-1]])
+        if self.group and good.any():  # ... nor one forged from a record's head and a garbage address
+            good[good] = ~self._forged(starts[good] + self._pending_at, buf[starts[good] + L - 1])
         # discarded pieces, and the bytes of recovered merged pieces beyond their first record
         self.garbage += int(lengths[~good].sum()) + int((lengths[good] - L).sum())
         s = starts[good]
@@ -207,10 +237,7 @@ class FlockDecoder:
             addr = buf[s + L - 1].astype(np.int64)
             prev_addr = np.concatenate([[self._last_addr], addr[:-1]])
             prev_start = np.concatenate([[self._last_start], abs_start[:-1]])
-            da = (addr - prev_addr) % n
-            k = np.rint((np.maximum(abs_start - prev_start, L) / L - da) / n).astype(np.int64)
-            k = np.maximum(k, np.where(da == 0, 1, 0))
-            dslot = da + n * k
+            dslot = self._steps(abs_start, addr, prev_start, prev_addr)
             if self._last_start < 0 and dslot.size:
                 dslot[0] = addr[0] - 1 - self._last_slot  # first record: slot = address - 1
         else:
