@@ -19,7 +19,6 @@ in-process (the benchmark's baseline).
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import math
 import os
@@ -53,7 +52,6 @@ class Task:
     args: tuple = ()
     deps: tuple[str, ...] = field(default=())
     members: tuple[str, ...] = ()  # the variants a chunk task makes
-    priority: int | None = None  # Dask priority (higher first); default by stage
     # Its result read back from what the task stored (a function and its arguments, run by the
     # client), None from it when it cannot say: then the result is fetched from the worker.
     read_back: tuple[Callable[..., Any], tuple] | None = None
@@ -135,10 +133,10 @@ def stored_outcomes(library: str, members: tuple[tuple[str, str], ...]) -> list[
     store = TaskStore(Path(library))
     out: list[Outcome] = []
     for name, key in members:
-        try:
-            out.append((name, json.loads(store.record_path(key).read_text()), None))
-        except (OSError, ValueError):
+        record = store.record(key)
+        if record is None:
             return None
+        out.append((name, record, None))
     return out
 
 
@@ -432,7 +430,8 @@ _KEPT_ON_WORKERS = ("load", "analyze")  # results only other tasks use
 
 
 def _priority(task: Task) -> int:
-    return task.priority if task.priority is not None else _PRIORITY.get(task.stage, 0)
+    """Its Dask priority (higher first), by stage."""
+    return _PRIORITY.get(task.stage, 0)
 
 
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address

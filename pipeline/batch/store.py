@@ -88,12 +88,17 @@ class TaskStore:
     def record_path(self, key: str) -> Path:
         return self.dir / f"{key}.json"
 
+    def record(self, key: str) -> dict[str, Any] | None:
+        """The record as committed (its files not checked), None when there is none or it cannot be read."""
+        try:
+            return json.loads(self.record_path(key).read_text())
+        except (OSError, ValueError):
+            return None
+
     def lookup(self, key: str) -> dict[str, Any] | None:
         """The record of a finished task whose files are all intact, else None."""
-        p = self.record_path(key)
-        try:
-            record = json.loads(p.read_text())
-        except (OSError, ValueError):
+        record = self.record(key)
+        if record is None:
             return None
         for rel, digest in record.get("files", {}).items():
             f = self.root / rel
@@ -119,10 +124,10 @@ class TaskStore:
         kept_files: set[str] = set()
         for p in records:
             if p.stem in keep:
-                kept_files.update(_recorded_files(p))
+                kept_files.update((self.record(p.stem) or {}).get("files", {}))
         removed = []
         for p in stale:
-            for rel in _recorded_files(p):
+            for rel in (self.record(p.stem) or {}).get("files", {}):
                 if rel not in kept_files and (self.root / rel).is_file():
                     (self.root / rel).unlink()
                     removed.append(rel)
@@ -151,14 +156,6 @@ class TaskStore:
         out["key"] = key
         write_text_atomic(self.record_path(key), json.dumps(out, indent=1, sort_keys=True) + "\n")
         return out
-
-
-def _recorded_files(record: Path) -> dict[str, str]:
-    """The files a record names (none when it cannot be read)."""
-    try:
-        return json.loads(record.read_text()).get("files", {})
-    except (OSError, ValueError):
-        return {}
 
 
 @contextlib.contextmanager
