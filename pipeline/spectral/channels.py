@@ -158,6 +158,12 @@ def rotations_from_vectors(r: np.ndarray, mean: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(q.transpose(2, 0, 1))
 
 
+def yaw_quaternion(theta: float) -> np.ndarray:
+    """Rotation by `theta` radians about +Y (the up axis) as a quaternion (x, y, z, w): heading 0 walks
+    along +Z."""
+    return np.array([0.0, np.sin(theta / 2), 0.0, np.cos(theta / 2)])
+
+
 def heading_of(stride_xz: np.ndarray, min_stride: float = 0.02) -> float:
     """Heading (radians about +Y, 0 = +Z) of a per-cycle horizontal stride (x, z) in metres; 0 for a
     motion that travels less than `min_stride` per cycle (in place: no heading to speak of)."""

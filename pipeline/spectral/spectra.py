@@ -38,6 +38,7 @@ from pipeline.spectral.channels import (
     moving_root,
     qmul,
     rotation_vectors,
+    yaw_quaternion,
 )
 from pipeline.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
@@ -226,7 +227,7 @@ def analyze(
     series = sampled[:, :g]
     series -= np.outer(trend[rows], np.arange(g) / m)
     stride = trend[[cx, cz]].copy()
-    mean[r] = qmul(np.array([0.0, np.sin(-heading / 2), 0.0, np.cos(-heading / 2)]), mean[r])
+    mean[r] = qmul(yaw_quaternion(-heading), mean[r])
 
     # One-sided Fourier coefficients: rfft / g, the bins between 0 and Nyquist (their own conjugates'
     # halves) doubled.

@@ -48,6 +48,7 @@ from pipeline.spectral.channels import (
     rotations_from_channels,
     rotations_from_vectors,
     wrap_angle,
+    yaw_quaternion,
 )
 from pipeline.spectral.limits import clamp_to_limits
 from pipeline.spectral.spectra import Spectrum, analyze, source_label
@@ -347,7 +348,7 @@ def _to_motion(
 
     # The root's heading turns its mean rotation: yaw * (mean * exp(r)) = (yaw * mean) * exp(r).
     mean = mean.copy()
-    mean[r] = qmul(np.array([0.0, np.sin(heading / 2), 0.0, np.cos(heading / 2)]), mean[r])
+    mean[r] = qmul(yaw_quaternion(heading), mean[r])
     quats = rotations_from_vectors(x[: 3 * j].reshape(j, 3, n), mean)
 
     trans = np.ascontiguousarray(x[3 * j :].reshape(j, 3, n).transpose(2, 0, 1))
