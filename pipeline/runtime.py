@@ -52,3 +52,27 @@ def tune_allocator() -> bool:
 # 0.42 s CPU with its default pool here, 0.33 s and 0.33 s with one thread. (The second variable
 # silences USD's note that the first is set.)
 ONE_USD_THREAD_ENV = {"PXR_WORK_THREAD_LIMIT": "1", "TF_ENV_SETTING_ALERTS_ENABLED": "0"}
+
+
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on (its affinity mask: a container's or taskset's limit), in
+    order; every CPU of the machine where the system has no affinity calls."""
+    import os
+
+    getaffinity = getattr(os, "sched_getaffinity", None)
+    return sorted(getaffinity(0)) if getaffinity else list(range(os.cpu_count() or 1))
+
+
+def pin_to_cpu(cpu: int) -> bool:
+    """Bind every thread of this process to one CPU (threads started later inherit it from the thread
+    that starts them); False where the system has no affinity calls."""
+    import os
+
+    if not hasattr(os, "sched_setaffinity") or not os.path.isdir("/proc/self/task"):
+        return False
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), {cpu})
+        except ProcessLookupError:  # a thread that has just ended
+            pass
+    return True

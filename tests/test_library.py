@@ -7,6 +7,7 @@ value-clipped variants read back exactly the monolithic ones."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -296,6 +297,35 @@ def test_workers_run_blends_on_one_thread_without_refaulting(client, tmp_path):
         assert got["usd_threads"] == 1, worker
         assert got["faults"] < 50, worker
         assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task
+
+
+def _thread_cpus() -> list[list[int]]:
+    """Inside a worker: the CPUs each of its threads may run on."""
+    import os
+
+    return sorted(sorted(os.sched_getaffinity(int(t))) for t in os.listdir("/proc/self/task"))
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity calls on this system")
+def test_a_local_cluster_of_one_worker_per_cpu_binds_each_to_a_cpu_of_its_own(monkeypatch):
+    """One single-threaded worker per usable CPU: every thread of worker i on cpus[i] (also the task
+    thread, started after the binding). Fewer workers than CPUs: unbound, free to use any."""
+    from pipeline.batch import graph
+    from pipeline.runtime import usable_cpus
+
+    cpus = usable_cpus()
+    if len(cpus) < 2:
+        pytest.skip("one CPU: nothing to bind")
+    monkeypatch.setattr(graph, "usable_cpus", lambda: cpus[:2])  # the machine as if it had its first 2 CPUs
+    with dask_client(None, 2) as c:
+        c.submit(len, "started", pure=False).result()  # the task threads exist
+        names = c.run(lambda dask_worker: dask_worker.name)
+        got = {names[w]: threads for w, threads in c.run(_thread_cpus).items()}
+    assert got == {i: [[cpus[i]]] * len(got[i]) for i in (0, 1)}
+    assert all(len(t) >= 2 for t in got.values())  # event loop and task thread at least
+    with dask_client(None, 1) as c:
+        (threads,) = c.run(_thread_cpus).values()
+    assert threads == [cpus] * len(threads)  # as this process may
 
 
 def test_blend_chunks_not_queued_are_dealt_over_the_workers_by_thread(client):

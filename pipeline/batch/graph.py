@@ -31,7 +31,7 @@ from typing import Any
 from pipeline.batch.spec import VariantSpec
 from pipeline.batch.store import TaskStore
 from pipeline.errors import InputError
-from pipeline.runtime import ONE_USD_THREAD_ENV
+from pipeline.runtime import ONE_USD_THREAD_ENV, usable_cpus
 
 Outcome = tuple[str, "dict[str, Any] | None", "str | None"]  # variant name, record, error
 
@@ -468,7 +468,9 @@ _PRIORITY = {"load": 1000, "analyze": 1000, "variant": 10, "render": 0}
 def dask_client(scheduler: str | None = None, workers: int | None = None, library: str | None = None
                 ) -> Iterator[Any]:
     """A distributed Client: to the cluster at `scheduler` (waiting for `workers` workers when given),
-    or to a LocalCluster of `workers` single-threaded worker processes (default: one per CPU)."""
+    or to a LocalCluster of `workers` single-threaded worker processes (default: one per CPU this
+    process may use), each bound to a CPU of its own when there is one per CPU (PinnedWorker). A
+    smaller cluster is left unbound: two runs of it at once would otherwise share the same CPUs."""
     from distributed import Client, LocalCluster
 
     if scheduler:
@@ -490,7 +492,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
         return
     import dask
 
-    n = workers or os.cpu_count() or 1
+    n = workers or len(usable_cpus())
     # The LocalCluster's settings (LOCAL_CLUSTER_CONFIG); USD on one thread per worker
     # (pipeline/runtime.py); the workers' allocator is set by the ImpressWorker plugin, on any cluster.
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
@@ -499,6 +501,11 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
     try:
         with Client(cluster) as client:
             _set_up_workers(client)
+            cpus = usable_cpus()
+            if n == len(cpus) > 1:  # one worker per core: each worker on a core of its own (PinnedWorker)
+                from pipeline.batch.worker_setup import PinnedWorker
+
+                client.register_plugin(PinnedWorker(cpus))
             yield client
     finally:
         cluster.close()

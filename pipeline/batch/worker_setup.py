@@ -22,3 +22,23 @@ class ImpressWorker(WorkerPlugin):
         from pipeline.runtime import tune_allocator
 
         tune_allocator()
+
+
+class PinnedWorker(WorkerPlugin):
+    """Binds a LocalCluster worker to a CPU of its own: the worker named i (LocalCluster names them
+    0..n-1) to cpus[i]. For a cluster of one single-threaded worker per CPU only (dask_client), where
+    each worker owns a core anyway: unbound, the kernel moves a worker's task and event-loop threads
+    between the cores and wakes the client's scheduler on a worker's core while another sits idle
+    (tools/bench/library.py: 2 workers on 2 cores 7% faster bound). Re-applied to a worker its nanny
+    restarts."""
+
+    name = "impress-pinned-worker"
+
+    def __init__(self, cpus: list[int]) -> None:
+        self.cpus = list(cpus)
+
+    def setup(self, worker: Any) -> None:
+        from pipeline.runtime import pin_to_cpu
+
+        if isinstance(worker.name, int) and 0 <= worker.name < len(self.cpus):
+            pin_to_cpu(self.cpus[worker.name])

@@ -5,9 +5,11 @@ processes, side by side in one run (one BLAS thread everywhere: the baseline is 
 single-threaded worker). Each round builds serially, then starts each LocalCluster, builds on it and
 closes it before the next, so that only the cluster measured has processes on the cores. Reports
 medians, the 2-worker/1-worker ratio, and the Dask overhead per task ((t_dask1 - t_serial) / tasks).
-Cluster start-up is timed separately.
+Cluster start-up is timed separately. dask_client binds each worker to a CPU of its own when the
+cluster has one worker per CPU (PinnedWorker: the 2 workers on a 2-CPU machine), not a smaller one;
+so the ratio is also given against a 1-worker cluster bound to one CPU ("dask1 bound").
 
-    .venv/bin/python tools/bench/library.py [--repeats 3] [--builds 3] [--workers 1 2]
+    .venv/bin/python tools/bench/library.py [--repeats 3] [--builds 3] [--workers 1 2] [--no-bound-one]
 """
 
 from __future__ import annotations
@@ -31,7 +33,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from pipeline.batch.graph import dask_client  # noqa: E402
 from pipeline.batch.library import _auto_chunk, build_library  # noqa: E402
-from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator  # noqa: E402
+from pipeline.batch.worker_setup import PinnedWorker  # noqa: E402
+from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator, usable_cpus  # noqa: E402
 from pipeline.sample_data import bvh_file  # noqa: E402
 
 IMPRESSIONS = ("sad", "happy", "angry", "tired")
@@ -45,6 +48,12 @@ def write_spec(folder: Path) -> Path:
     spec = folder / "bench.toml"
     spec.write_text("\n".join(lines) + "\n")
     return spec
+
+
+def bound_note() -> str:
+    """Whether dask_client binds the 2-worker cluster on this machine (a worker per usable CPU)."""
+    n = len(usable_cpus())
+    return "the 2 workers are bound too, a CPU each" if n == 2 else f"the 2 workers are not bound: {n} CPUs here"
 
 
 def _cpu(client) -> float:
@@ -69,6 +78,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3, help="rounds (a fresh cluster of each size per round)")
     ap.add_argument("--builds", type=int, default=3, help="timed builds of each kind per cluster and round")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--no-bound-one", dest="bound_one", action="store_false",
+                    help="skip the 1-worker cluster bound to one CPU (the baseline dask_client would bind on a "
+                    "1-CPU machine; it binds a cluster only when it has a worker per CPU)")
     a = ap.parse_args()
     # This process runs the serial baseline as one worker would: the allocator as the impress command
     # runs it (pipeline/runtime.py).
@@ -91,13 +103,16 @@ def main() -> None:
         for r in range(a.repeats):
             for _ in range(a.builds):
                 runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
-            for n in a.workers:
+            for n, bound in [(n, False) for n in a.workers] + ([(1, True)] if a.bound_one else []):
                 t = time.perf_counter()
                 with dask_client(None, n) as client:
-                    starts.setdefault(n, []).append(time.perf_counter() - t)
+                    if bound:  # the 1-worker cluster bound to a CPU, as dask_client binds a full machine's
+                        client.register_plugin(PinnedWorker(usable_cpus()[:1]))
+                    else:
+                        starts.setdefault(n, []).append(time.perf_counter() - t)
                     timed_build(spec, tmp / f"warm{n}", client=client)  # workers import the stages once
                     for _ in range(a.builds):
-                        for chunk, tag in ((None, ""), (1, " chunk=1")):
+                        for chunk, tag in ((None, " bound"),) if bound else ((None, ""), (1, " chunk=1")):
                             runs.setdefault(f"dask{n}{tag}", []).append(
                                 timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
                             rounds.setdefault((f"dask{n}{tag}", r), []).append(runs[f"dask{n}{tag}"][-1][0])
@@ -122,6 +137,9 @@ def main() -> None:
             per_round = [statistics.median(rounds[("dask1", r)]) / statistics.median(rounds[("dask2", r)])
                          for r in range(a.repeats)]
             print("  the same, round by round (default chunks): " + " ".join(f"{x:.2f}" for x in per_round))
+            if "dask1 bound" in results:
+                print(f"  the same against a 1-worker cluster bound to one CPU ({bound_note()}): "
+                      f"{results['dask1 bound'] / results['dask2']:.2f}x")
         print(f"load average during the run: {os.getloadavg()[0]:.2f} (this machine has {os.cpu_count()} CPUs)")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
