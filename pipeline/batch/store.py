@@ -117,10 +117,14 @@ class TaskStore:
         changed) unless a kept record names the same file, and those records. Only files this store
         recorded are ever deleted. Returns the deleted paths, relative to the library."""
         keep = set(keep)
-        records = [p for p in self.dir.glob("*.json") if not p.name.startswith(".")] if self.dir.is_dir() else []
-        stale = [p for p in records if p.stem not in keep]  # (a dot-name is a temporary, not a record)
+        try:  # names only, no Path per record: the common case (nothing stale) reads nothing else
+            names = [e.name[:-5] for e in os.scandir(self.dir) if e.name.endswith(".json") and e.name[0] != "."]
+        except FileNotFoundError:
+            names = []
+        stale = [self.record_path(k) for k in names if k not in keep]  # (a dot-name is a temporary)
         if not stale:
-            return []  # the common case: nothing to read
+            return []
+        records = [self.record_path(k) for k in names]
         kept_files: set[str] = set()
         for p in records:
             if p.stem in keep:
