@@ -286,11 +286,13 @@ def run_serial(tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
         yield t, results[t.key], None
 
 
-def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
+def run_dask(client: Any, tasks: Sequence[Task], held: list | None = None) -> Iterator[TaskOutcome]:
     """Submit the plan to a distributed Client and yield each task's outcome as it completes. Inputs
     are submitted once and passed to their dependents as futures, so each worker fetches a parsed input
     at most once; the results of loads and analyses stay on the workers (their outcome's result is
-    None)."""
+    None). The futures are released at the end, or handed to `held` for the caller to release once
+    its own work is done: releasing keeps the scheduler and workers busy for a few milliseconds, which
+    then does not slow what the caller does next in this process (the library's root and library.json)."""
     from distributed import as_completed
 
     token = secrets.token_hex(4)
@@ -352,8 +354,11 @@ def run_dask(client: Any, tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
             for key, result in zip(results, client.gather(list(results.values())) if results else [], strict=True):
                 yield by_dask_key[key], result, None
     finally:
-        for fut in futures.values():
-            fut.release()
+        if held is not None:
+            held.extend(futures.values())
+        else:
+            for fut in futures.values():
+                fut.release()
 
 
 def cluster_facts(client: Any) -> dict[str, Any]:

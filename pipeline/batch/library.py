@@ -283,6 +283,7 @@ class Runner:
     def __init__(self, scheduler: str | None, workers: int | None, client: Any, out: Path) -> None:
         self.scheduler, self.workers, self.client, self.out = scheduler, workers, client, out
         self._ctx: Any = None
+        self._held: list = []  # the futures of every run, released when the build is done
 
     def __enter__(self) -> Runner:
         if self.scheduler not in (None, SERIAL) and self.client is None:
@@ -301,6 +302,9 @@ class Runner:
                 raise
 
     def __exit__(self, *exc: Any) -> None:
+        for fut in self._held:
+            fut.release()
+        self._held.clear()
         if self._ctx is not None:
             self._ctx.__exit__(*exc)
             self._ctx = None
@@ -312,7 +316,7 @@ class Runner:
             return graph.run_serial(tasks)
         if self.client is None:
             self._connect()
-        return graph.run_dask(self.client, tasks)
+        return graph.run_dask(self.client, tasks, held=self._held)
 
 
 # ---- finishing: root, library.json, sheet, review ------------------------------------------------------
