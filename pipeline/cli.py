@@ -132,7 +132,7 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786); "
                    "default: a LocalCluster on this machine ('serial': no Dask, in this process)")
     p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: one "
-                   "per CPU); with --scheduler, wait for N workers")
+                   "per CPU, each bound to its CPU); with --scheduler, wait for N workers")
     p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
     p.add_argument("--no-features", action="store_true", help="skip the kinematic features table (features.csv)")
     p.add_argument("--clip-frames", type=int, metavar="N",
