@@ -318,7 +318,8 @@ def test_a_local_cluster_of_one_worker_per_cpu_binds_each_to_a_cpu_of_its_own(mo
         pytest.skip("one CPU: nothing to bind")
     monkeypatch.setattr(graph, "usable_cpus", lambda: cpus[:2])  # the machine as if it had its first 2 CPUs
     with dask_client(None, 2) as c:
-        c.submit(len, "started", pure=False).result()  # the task threads exist
+        for w in c.scheduler_info()["workers"]:  # a task on each: its task thread exists
+            c.submit(len, "started", workers=[w], allow_other_workers=False, pure=False).result()
         names = c.run(lambda dask_worker: dask_worker.name)
         got = {names[w]: threads for w, threads in c.run(_thread_cpus).items()}
     assert got == {i: [[cpus[i]]] * len(got[i]) for i in (0, 1)}
