@@ -121,21 +121,20 @@ class TaskStore:
             names = [e.name[:-5] for e in os.scandir(self.dir) if e.name.endswith(".json") and e.name[0] != "."]
         except FileNotFoundError:
             names = []
-        stale = [self.record_path(k) for k in names if k not in keep]  # (a dot-name is a temporary)
+        stale = [k for k in names if k not in keep]  # (a dot-name is a temporary)
         if not stale:
             return []
-        records = [self.record_path(k) for k in names]
         kept_files: set[str] = set()
-        for p in records:
-            if p.stem in keep:
-                kept_files.update((self.record(p.stem) or {}).get("files", {}))
+        for k in names:
+            if k in keep:
+                kept_files.update((self.record(k) or {}).get("files", {}))
         removed = []
-        for p in stale:
-            for rel in (self.record(p.stem) or {}).get("files", {}):
+        for k in stale:
+            for rel in (self.record(k) or {}).get("files", {}):
                 if rel not in kept_files and (self.root / rel).is_file():
                     (self.root / rel).unlink()
                     removed.append(rel)
-            p.unlink()
+            self.forget(k)
         for rel in removed:  # folders left empty (a clip bundle, a turntable's frames)
             d = (self.root / rel).parent
             while d != self.root and d.is_dir() and not any(d.iterdir()):
