@@ -498,6 +498,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
     import dask
 
     n = workers or len(usable_cpus())
+    bind = bound_cpus(n)
     # The LocalCluster's settings (LOCAL_CLUSTER_CONFIG); USD on one thread per worker
     # (pipeline/runtime.py); the workers' allocator is set by the ImpressWorker plugin, on any cluster.
     with dask.config.set(LOCAL_CLUSTER_CONFIG):
@@ -506,14 +507,21 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
     try:
         with Client(cluster) as client:
             _set_up_workers(client)
-            cpus = usable_cpus()
-            if n == len(cpus) > 1:  # one worker per core: each worker on a core of its own (PinnedWorker)
+            if bind:
                 from pipeline.batch.worker_setup import PinnedWorker
 
-                client.register_plugin(PinnedWorker(cpus))
+                client.register_plugin(PinnedWorker(bind))
             yield client
     finally:
         cluster.close()
+
+
+def bound_cpus(workers: int) -> list[int] | None:
+    """The CPUs dask_client binds a LocalCluster of this many workers to (worker i to the i-th), or
+    None when it leaves them unbound: only a cluster of one worker per usable CPU is bound (each
+    worker owns a core anyway; a smaller cluster bound would share its CPUs with a second run)."""
+    cpus = usable_cpus()
+    return cpus if workers == len(cpus) > 1 else None
 
 
 def _set_up_workers(client: Any) -> None:

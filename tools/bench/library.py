@@ -31,7 +31,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 os.environ.update({"PXR_WORK_THREAD_LIMIT": "1", "TF_ENV_SETTING_ALERTS_ENABLED": "0"})
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from pipeline.batch.graph import dask_client  # noqa: E402
+from pipeline.batch.graph import bound_cpus, dask_client  # noqa: E402
 from pipeline.batch.library import _auto_chunk, build_library  # noqa: E402
 from pipeline.batch.worker_setup import PinnedWorker  # noqa: E402
 from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator, usable_cpus  # noqa: E402
@@ -51,9 +51,9 @@ def write_spec(folder: Path) -> Path:
 
 
 def bound_note() -> str:
-    """Whether dask_client binds the 2-worker cluster on this machine (a worker per usable CPU)."""
-    n = len(usable_cpus())
-    return "the 2 workers are bound too, a CPU each" if n == 2 else f"the 2 workers are not bound: {n} CPUs here"
+    """Whether dask_client binds the 2-worker cluster on this machine (graph.bound_cpus)."""
+    return "the 2 workers are bound too, a CPU each" if bound_cpus(2) else \
+        f"the 2 workers are not bound: {len(usable_cpus())} CPUs here"
 
 
 def _cpu(client) -> float:
