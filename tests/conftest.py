@@ -6,8 +6,7 @@ import os
 
 import pytest
 from hypothesis import settings
-
-from pipeline import sample_data
+from impress import sample_data
 
 # CI replays the same pseudo-random examples on every run, so that a submission's CI result depends on
 # the submission alone; a developer's run explores new examples (and keeps those that failed in
@@ -26,7 +25,7 @@ def bvh_path():
 @pytest.fixture
 def run_cli(capsys):
     """Run `impress ARGS...` in-process; return (exit status, stdout, stderr)."""
-    from pipeline.cli import main
+    from impress.cli import main
 
     def run(*args: str):
         try:

@@ -6,12 +6,11 @@ import math
 
 import numpy as np
 import pytest
+from impress.analysis import features_of
+from impress.analysis.joints import body_map, side_and_base
+from impress.analysis.kinematics import angular_velocity, derivative, peak, time_mean
+from impress.motion import Motion, Skeleton
 from scipy.spatial.transform import Rotation
-
-from pipeline.analysis import features_of
-from pipeline.analysis.joints import body_map, side_and_base
-from pipeline.analysis.kinematics import angular_velocity, derivative, peak, time_mean
-from pipeline.motion import Motion, Skeleton
 
 FPS = 30.0
 F_HZ = 1.0
@@ -191,7 +190,7 @@ def test_side_and_base(name, expected):
 
 
 def test_body_map_on_cmu_and_bandai(bvh_path):
-    from pipeline.formats.bvh import read_bvh
+    from impress.formats.bvh import read_bvh
 
     for rel, want in [
         ("bandai/dataset-1_walk_normal_001.bvh", {"Hand_L": "Hand_L", "Foot_R": "Foot_R", "Head": "Head"}),

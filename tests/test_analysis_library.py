@@ -1,22 +1,21 @@
-"""Analysis of a real impression library (built by pipeline.batch from the bundled walks): one row per
+"""Analysis of a real impression library (built by impress.batch from the bundled walks): one row per
 variant read through the asset root's composed variants, the fundamental the blend recorded and its
 linearity in the weight, the library's features.csv/json and the features-against-weight plot."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 import pytest
+from impress.analysis import analyze_paths, plot_features_vs_weight, write_library_features
+from impress.sample_data import PACKAGE_DATA
 
-from pipeline.analysis import analyze_paths, plot_features_vs_weight, write_library_features
-
-SPEC = Path(__file__).parent / "data" / "library" / "small.toml"
+SPEC = PACKAGE_DATA / "library" / "small.toml"
 
 
 @pytest.fixture(scope="module")
 def library(tmp_path_factory):
-    from pipeline.batch.library import build_library
+    from impress.batch.library import build_library
 
     out = tmp_path_factory.mktemp("lib") / "walker"
     root = build_library(SPEC, out, scheduler="serial", render=False, progress=False)
@@ -31,8 +30,8 @@ def rows(library):
 
 def _frequencies(library) -> dict[str, float]:
     """Standard and comparison fundamentals as the blend recorded them (ImpressionAPI of the layers)."""
-    from pipeline.usd import skel
-    from pipeline.usd.impression import read_impression
+    from impress.usd import skel
+    from impress.usd.impression import read_impression
 
     out, _, lib = library
     freqs: dict[str, float] = {}
@@ -98,7 +97,7 @@ def test_library_features_files_and_plot(library, tmp_path, rows):
 
 
 def test_trends_rank_what_moves_with_sad(library, rows, run_cli, tmp_path):
-    from pipeline.analysis.trends import feature_trends
+    from impress.analysis.trends import feature_trends
 
     sad = {t["feature"]: t for t in feature_trends(rows) if t["impression"] == "sad"}
     cad = sad["cadence_steps_per_min"]
@@ -113,7 +112,7 @@ def test_trends_rank_what_moves_with_sad(library, rows, run_cli, tmp_path):
 
 
 def test_trend_reach_beyond_the_original():
-    from pipeline.analysis.trends import feature_trends
+    from impress.analysis.trends import feature_trends
 
     def row(kind, imps, ws, x):
         return {"kind": kind, "impressions": imps, "weights": ws, "x_m": x}

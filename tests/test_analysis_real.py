@@ -8,8 +8,7 @@ import json
 import math
 
 import pytest
-
-from pipeline.analysis import analyze_paths, read_table, write_table
+from impress.analysis import analyze_paths, read_table, write_table
 
 WALKS = {  # gait periods from ../shared/data/README.md
     "normal": ("bandai/dataset-1_walk_normal_001.bvh", 1.07),
@@ -93,8 +92,8 @@ def test_cli_analyze_bad_input_is_one_line_and_writes_nothing(run_cli, tmp_path)
 
 
 def test_usd_capture_layer_gives_the_bvh_features(bvh_path, tmp_path, walk_rows):
-    from pipeline.ingest import load_motion
-    from pipeline.usd.skel import write_capture_layer
+    from impress.ingest import load_motion
+    from impress.usd.skel import write_capture_layer
 
     layer = write_capture_layer(load_motion(bvh_path(WALKS["normal"][0])), tmp_path / "normal.usdc")
     (row,) = analyze_paths([layer])

@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from impress import sample_data
+from impress.formats.bvh import BVHError, format_bvh, parse_bvh, read_bvh, write_bvh
 from scipy.spatial.transform import Rotation
-
-from pipeline import sample_data
-from pipeline.formats.bvh import BVHError, format_bvh, parse_bvh, read_bvh, write_bvh
 
 REAL = sample_data.all_bvh_files()
 
@@ -126,7 +125,7 @@ def test_good_fixture_parses():
 
 
 def test_parents_first_but_not_depth_first_skeleton_writes_consistently():
-    from pipeline.motion import Motion, Skeleton
+    from impress.motion import Motion, Skeleton
 
     # root, A, B, then A's child declared after B: the file is written depth first (root, A, A1, B)
     sk = Skeleton(["root", "A", "B", "A1"], [-1, 0, 0, 1], [[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0]])

@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
+from impress.capture import birdnet, cyberglove, flock
+from impress.capture.emulators.base import Faults, damage_records
+from impress.capture.records import FORMATS, INCH, fractions_to_pose, pose_to_fractions
 from scipy.spatial.transform import Rotation
-
-from pipeline.capture import birdnet, cyberglove, flock
-from pipeline.capture.emulators.base import Faults, damage_records
-from pipeline.capture.records import FORMATS, INCH, fractions_to_pose, pose_to_fractions
 
 FS = 36 * INCH
 

@@ -8,17 +8,16 @@ import time
 
 import numpy as np
 import pytest
+from impress.capture import birdnet, flock, ports
+from impress.capture.emulators.base import Faults
+from impress.capture.emulators.birdnet import BirdnetEmulator
+from impress.capture.emulators.flock import FlockEmulator
+from impress.capture.emulators.glove import GloveEmulator
+from impress.capture.recorder import BodyOptions, GloveOptions, record_take
+from impress.capture.records import FORMATS, INCH, fractions_to_pose
+from impress.capture.session import stage_poses
+from impress.formats.take import read_take
 from scipy.spatial.transform import Rotation
-
-from pipeline.capture import birdnet, flock, ports
-from pipeline.capture.emulators.base import Faults
-from pipeline.capture.emulators.birdnet import BirdnetEmulator
-from pipeline.capture.emulators.flock import FlockEmulator
-from pipeline.capture.emulators.glove import GloveEmulator
-from pipeline.capture.recorder import BodyOptions, GloveOptions, record_take
-from pipeline.capture.records import FORMATS, INCH, fractions_to_pose
-from pipeline.capture.session import stage_poses
-from pipeline.formats.take import read_take
 
 FS36 = 36 * INCH
 
@@ -27,7 +26,7 @@ FS36 = 36 * INCH
 def stage(bvh_path):
     """The default rig's 16 sensors on a real Bandai walk (noisy, as a tracker sees it), at 100 Hz; the
     emulators loop it."""
-    from pipeline.formats.bvh import read_bvh
+    from impress.formats.bvh import read_bvh
 
     motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))[60:130]  # within 144 in of the centre
     return stage_poses(motion, 100.0, 16, seed=1, transmitter="centre")

@@ -11,20 +11,19 @@ import time
 
 import numpy as np
 import pytest
-
-from pipeline.capture import flock
-from pipeline.capture.emulators.flock import FlockEmulator
-from pipeline.capture.journal import read_stream
-from pipeline.capture.recorder import BodyOptions, record_take
-from pipeline.capture.records import FORMATS, INCH
-from pipeline.capture.session import stage_poses
-from pipeline.formats.take import read_take
+from impress.capture import flock
+from impress.capture.emulators.flock import FlockEmulator
+from impress.capture.journal import read_stream
+from impress.capture.recorder import BodyOptions, record_take
+from impress.capture.records import FORMATS, INCH
+from impress.capture.session import stage_poses
+from impress.formats.take import read_take
 
 
 @pytest.fixture(scope="module")
 def stage16(bvh_path):
     """The default rig on a real Bandai take, the body kept within the Flock's range."""
-    from pipeline.formats.bvh import read_bvh
+    from impress.formats.bvh import read_bvh
 
     motion = read_bvh(bvh_path("bandai/dataset-1_walk_happy_001.bvh"))
     names, pos, rot, _ = stage_poses(motion, 100.0, 16, seed=2, gloves=(), transmitter="centre")
@@ -56,7 +55,7 @@ def test_16_sensors_100hz_60s_group_mode_nothing_lost(tmp_path, stage16):
 
 def _spawn(args, env_extra=None):
     env = {**os.environ, "PYTHONUNBUFFERED": "1", **(env_extra or {})}
-    return subprocess.Popen([sys.executable, "-m", "pipeline.cli", *map(str, args)], stdout=subprocess.PIPE,
+    return subprocess.Popen([sys.executable, "-m", "impress.cli", *map(str, args)], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, env=env, cwd=os.getcwd())
 
 

@@ -5,21 +5,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from pipeline.capture.session import emulated_capture
-from pipeline.capture.simulate import BODY_SENSORS, range_of_motion, rigid_model, simulate_body_take, strap_sensors
-from pipeline.formats.take import read_take
+from impress.capture.session import emulated_capture
+from impress.capture.simulate import BODY_SENSORS, range_of_motion, rigid_model, simulate_body_take, strap_sensors
+from impress.formats.take import read_take
 
 
 @pytest.fixture(scope="module")
 def body(bvh_path):
-    from pipeline.formats.bvh import read_bvh
+    from impress.formats.bvh import read_bvh
 
     return rigid_model(read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh")).resample(100.0))
 
 
 def test_emulated_calibration_take_calibrates_like_the_simulation(tmp_path, body):
-    from pipeline.solve.calibration import calibrate
+    from impress.solve.calibration import calibrate
 
     rom = range_of_motion(body.skeleton, 15.0, 100.0, seed=1, rest=body, at=(0.0, 0.95, 1.0),
                           amplitude_deg={"elbow_l": (70, 40, 3), "elbow_r": (70, 40, 3), "knee_l": (70, 3, 3),
@@ -36,8 +35,8 @@ def test_emulated_calibration_take_calibrates_like_the_simulation(tmp_path, body
 
 
 def test_emulated_demo_takes_calibrate_and_ingest(tmp_path, bvh_path, run_cli):
-    from pipeline.capture.session import emulated_demo_takes
-    from pipeline.formats.bvh import read_bvh
+    from impress.capture.session import emulated_demo_takes
+    from impress.formats.bvh import read_bvh
 
     motion = read_bvh(bvh_path("bandai/dataset-1_walk_normal_001.bvh"))
     calib, take = emulated_demo_takes(tmp_path, motion, calibration_seconds=12.0, take_seconds=0.8, clock_scale=12.0)
@@ -60,7 +59,7 @@ def test_emulated_performance_with_gloves(tmp_path, body):
 def test_the_demo_records_its_takes_anew_on_a_second_run(tmp_path):
     """`make demo` twice into the same folder: the second run's capture step replaces the first run's
     takes (the recorder alone refuses a folder that holds one) and leaves the rest of the stage alone."""
-    from pipeline.demo import step_capture
+    from impress.demo import step_capture
 
     first = step_capture(tmp_path, calibration_seconds=3.0, take_seconds=0.5)
     mine = tmp_path / "stage" / "notes.txt"

@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 import pytest
-
-from pipeline import sample_data
-from pipeline.formats.bvh import read_bvh
-from pipeline.usd.skel import read_capture_layer
+from impress import sample_data
+from impress.formats.bvh import read_bvh
+from impress.usd.skel import read_capture_layer
 
 
 def test_ingest_and_inspect_real_take(tmp_path, run_cli):

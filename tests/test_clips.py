@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from impress.formats.bvh import read_bvh
+from impress.usd import clips, skel, variants
 from pxr import Sdf, Usd
-
-from pipeline.formats.bvh import read_bvh
-from pipeline.usd import clips, skel, variants
 
 ANIM = "/walker/Skeleton/Animation"
 CLIP = 50

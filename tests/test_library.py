@@ -13,16 +13,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from impress.batch.graph import dask_client
+from impress.batch.library import LibraryIncomplete, build_library
+from impress.batch.spec import load_spec
+from impress.batch.store import sha256_file
+from impress.sample_data import PACKAGE_DATA
+from impress.usd import skel, variants
+from impress.usd.impression import read_impression
 from pxr import Sdf, Usd
 
-from pipeline.batch.graph import dask_client
-from pipeline.batch.library import LibraryIncomplete, build_library
-from pipeline.batch.spec import load_spec
-from pipeline.batch.store import sha256_file
-from pipeline.usd import skel, variants
-from pipeline.usd.impression import read_impression
-
-DATA = Path(__file__).parent / "data"
+DATA = PACKAGE_DATA  # the bundled copies (impress/data)
 SMALL = DATA / "library" / "small.toml"
 ANIM = "/walker/Skeleton/Animation"
 
@@ -111,7 +111,7 @@ def test_library_json_says_what_was_made_from_what(library):
 
 def test_library_writes_the_features_of_every_variant_and_original(library):
     out, _ = library
-    from pipeline.analysis import read_table
+    from impress.analysis import read_table
 
     rows = {r["variant"]: r for r in read_table(out / "features.json")}
     spec = load_spec(SMALL)
@@ -252,8 +252,8 @@ def test_outputs_are_readable_by_others(library):
 
 
 def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
-    from pipeline.batch.store import library_lock
-    from pipeline.errors import InputError
+    from impress.batch.store import library_lock
+    from impress.errors import InputError
 
     out = tmp_path / "lib"
     with library_lock(out), pytest.raises(InputError, match=r"another impress library run \(pid \d+\)"):
@@ -262,10 +262,10 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
 
 
 def test_demo_library(client, tmp_path):
-    """The demo's library (pipeline.batch.build_demo_library): the bundled Bandai walks, normal as the
+    """The demo's library (impress.batch.build_demo_library): the bundled Bandai walks, normal as the
     standard, four impressions at four weights and two mixes, with the data's license (renders are
     exercised by the crash test; here the layers only)."""
-    from pipeline.batch import build_demo_library
+    from impress.batch import build_demo_library
 
     out = tmp_path / "demo"
     root = build_demo_library(out, client=client, render=False, progress=False)
@@ -310,8 +310,8 @@ def _thread_cpus() -> list[list[int]]:
 def test_a_local_cluster_of_one_worker_per_cpu_binds_each_to_a_cpu_of_its_own(monkeypatch):
     """One single-threaded worker per usable CPU: every thread of worker i on cpus[i] (also the task
     thread, started after the binding). Fewer workers than CPUs: unbound, free to use any."""
-    from pipeline.batch import graph
-    from pipeline.runtime import usable_cpus
+    from impress.batch import graph
+    from impress.runtime import usable_cpus
 
     cpus = usable_cpus()
     if len(cpus) < 2:
@@ -330,7 +330,7 @@ def test_a_local_cluster_of_one_worker_per_cpu_binds_each_to_a_cpu_of_its_own(mo
 
 
 def test_blend_chunks_not_queued_are_dealt_over_the_workers_by_thread(client):
-    from pipeline.batch.graph import Task, _dealer, cluster_facts
+    from impress.batch.graph import Task, _dealer, cluster_facts
 
     threads = cluster_facts(client)["threads"]
     workers = sorted(threads)
@@ -357,8 +357,8 @@ def test_the_scheduler_queues_the_chunks_the_runner_leaves_unhinted(client, tmp_
     threads of them, whatever the number of inputs, but not the standard (one task, placed where its
     inputs are) nor a mix of one variant (a group of its own); in the small library (4 chunks on 2
     threads), none. Without queuing (worker-saturation inf), nothing is predicted queued."""
-    from pipeline.batch.graph import _queued_tasks, cluster_facts, run_dask
-    from pipeline.batch.library import plan_library
+    from impress.batch.graph import _queued_tasks, cluster_facts, run_dask
+    from impress.batch.library import plan_library
 
     facts = cluster_facts(client)
     assert facts["saturation"] < float("inf")

@@ -12,13 +12,13 @@ import sys
 import time
 from pathlib import Path
 
+from impress.batch.library import build_library
+from impress.batch.store import TaskStore
+from impress.sample_data import PACKAGE_DATA
+from impress.usd import skel, variants
 from pxr import Sdf
 
-from pipeline.batch.library import build_library
-from pipeline.batch.store import TaskStore
-from pipeline.usd import skel, variants
-
-DATA = Path(__file__).parent / "data"
+DATA = PACKAGE_DATA  # the bundled copies (impress/data)
 SMALL = DATA / "library" / "small.toml"
 
 
@@ -38,7 +38,7 @@ def records(out: Path) -> dict[str, dict]:
 def test_sigkill_midway_then_rerun_finishes_without_redoing(tmp_path):
     out = tmp_path / "lib"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "pipeline.cli", "library", str(SMALL), "-o", str(out), "--workers", "1",
+        [sys.executable, "-m", "impress.cli", "library", str(SMALL), "-o", str(out), "--workers", "1",
          "--clip-frames", "100"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True,
         cwd=Path(__file__).resolve().parents[1])

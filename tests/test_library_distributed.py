@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import pytest
+from impress.batch.library import build_library
+from impress.sample_data import PACKAGE_DATA
 
-from pipeline.batch.library import build_library
-
-DATA = Path(__file__).parent / "data"
+DATA = PACKAGE_DATA  # the bundled copies (impress/data)
 SMALL = DATA / "library" / "small.toml"
 DASK = Path(sys.executable).with_name("dask")
 
@@ -46,7 +46,7 @@ def cluster(tmp_path_factory):
     log = tmp_path_factory.mktemp("dask-logs")
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1] / "pipeline")}
     procs = []
     try:
         sched = subprocess.Popen(
@@ -99,7 +99,7 @@ def test_separate_scheduler_and_workers_make_the_same_files(cluster, tmp_path, r
 
 
 def test_unreachable_scheduler_is_a_one_line_error(tmp_path, run_cli, monkeypatch):
-    monkeypatch.setattr("pipeline.batch.graph.CONNECT_TIMEOUT", "1s")
+    monkeypatch.setattr("impress.batch.graph.CONNECT_TIMEOUT", "1s")
     rc, out, err = run_cli("library", SMALL, "-o", tmp_path / "lib", "--scheduler",
                            f"tcp://127.0.0.1:{free_port()}", "--no-render")
     assert rc == 2

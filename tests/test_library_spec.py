@@ -6,11 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from impress.batch.spec import load_spec, variant_name
+from impress.errors import InputError
+from impress.sample_data import PACKAGE_DATA
 
-from pipeline.batch.spec import load_spec, variant_name
-from pipeline.errors import InputError
-
-DATA = Path(__file__).parent / "data"
+DATA = PACKAGE_DATA  # the bundled copies (impress/data)
 BANDAI = (DATA / "bvh" / "bandai").resolve()
 
 
@@ -61,13 +61,13 @@ def test_bundled_specs_parse():
     assert len(walker.variants) == 1 + 4 * 4 + 2 and walker.render.turntable == 12
     assert all(p.is_file() for p in walker.impressions.values())
     assert [p.name for p in walker.licenses] == ["LICENSE-dataset-1-CC-BY-NC-4.0.txt"]
-    from pipeline.batch import demo_spec
+    from impress.batch import demo_spec
 
     assert demo_spec() == DATA.resolve() / "library" / "walker.toml"
 
 
 def test_demo_spec_copy_works_from_anywhere(tmp_path):
-    from pipeline.batch import demo_spec
+    from impress.batch import demo_spec
 
     copy = demo_spec(tmp_path / "demo")
     assert copy == tmp_path / "demo" / "walker.toml"
@@ -159,7 +159,7 @@ def test_cli_refuses_bad_spec_before_any_work(tmp_path, run_cli):
 
 @pytest.mark.parametrize(("n", "k"), [(25, 5), (3, 3), (1, 1), (7, 2), (100, 16)])
 def test_guided_chunks_cover_every_blend_once_largest_first(n, k):
-    from pipeline.batch.library import _guided_bounds
+    from impress.batch.library import _guided_bounds
 
     bounds = _guided_bounds(n, k)
     sizes = [b - a for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]

@@ -4,9 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from impress.motion import Motion, Skeleton, euler_to_quat, quat_to_euler
 from scipy.spatial.transform import Rotation
-
-from pipeline.motion import Motion, Skeleton, euler_to_quat, quat_to_euler
 
 
 def chain(n: int = 3) -> Skeleton:

@@ -10,13 +10,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from pipeline.formats.bvh import read_bvh
-from pipeline.render import gl
-from pipeline.render.images import gif_frame_count, read_image, read_meta, to_linear, write_exr, write_png
-from pipeline.render.source import load_render_input
-from pipeline.render.turntable import Turntable, parse_size, render_turntable
-from pipeline.usd.skel import write_capture_layer
+from impress.formats.bvh import read_bvh
+from impress.render import gl
+from impress.render.images import gif_frame_count, read_image, read_meta, to_linear, write_exr, write_png
+from impress.render.source import load_render_input
+from impress.render.turntable import Turntable, parse_size, render_turntable
+from impress.usd.skel import write_capture_layer
 
 ROOT = Path(__file__).resolve().parent.parent
 WALK = "bandai/dataset-1_walk_normal_001.bvh"
@@ -142,7 +141,7 @@ def layers(tmp_path_factory, bvh_path):
     d = tmp_path_factory.mktemp("layers")
     normal = read_bvh(bvh_path(WALK))[:60:3]
     sad = read_bvh(bvh_path("bandai/dataset-1_walk_sad_001.bvh"))[:60:3]
-    from pipeline.usd.impression import write_blend_layer
+    from impress.usd.impression import write_blend_layer
 
     return {
         "standard": (write_capture_layer(normal, d / "standard.usdc", name="walker"), normal),
@@ -233,7 +232,7 @@ def test_unknown_variant_names_the_known_ones(tmp_path, layers):
 def test_no_gl_context_is_a_clear_error(tmp_path, layers, monkeypatch):
     # A machine whose EGL has no vendor library (no Mesa): one line, the fix, exit status 2, no frames.
     env = dict(os.environ, __EGL_VENDOR_LIBRARY_FILENAMES=str(tmp_path / "none.json"), PYOPENGL_PLATFORM="egl")
-    proc = subprocess.run([sys.executable, "-m", "pipeline.cli", "render", str(layers["standard"][0]), "-o",
+    proc = subprocess.run([sys.executable, "-m", "impress.cli", "render", str(layers["standard"][0]), "-o",
                            str(tmp_path / "out"), "--size", "32", "--turntable", "1"],
                           cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
@@ -325,10 +324,9 @@ def _skinned_layer(path: Path, motion) -> Path:
 def test_skinning_matches_usdskel_bake(tmp_path, walk):
     import shutil
 
+    from impress.render.skin import read_skins, skinned_points
+    from impress.usd.skel import read_capture_layer
     from pxr import Usd, UsdGeom, UsdSkel
-
-    from pipeline.render.skin import read_skins, skinned_points
-    from pipeline.usd.skel import read_capture_layer
 
     motion = walk[:40:4]
     layer = _skinned_layer(tmp_path / "skinned.usda", motion)
@@ -357,9 +355,8 @@ def test_skinning_matches_usdskel_bake(tmp_path, walk):
 
 
 def test_render_draws_the_skinned_meshes_instead_of_capsules(tmp_path, walk, run_cli):
+    from impress.render.skin import read_skins
     from pxr import Usd
-
-    from pipeline.render.skin import read_skins
 
     layer = _skinned_layer(tmp_path / "skinned.usda", walk[:40:4])
     rc, _, err = run_cli("render", layer, "-o", tmp_path / "out", "--turntable", "2", "--size", "64", "--no-gif")

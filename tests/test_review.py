@@ -18,13 +18,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from impress.formats.bvh import read_bvh
+from impress.render.images import gif_frame_count, read_image, read_meta, write_gif
+from impress.render.review import read_library, sheet_grid, write_review
+from impress.usd.impression import write_blend_layer
+from impress.usd.skel import read_capture_layer, write_capture_layer
 from scipy.spatial.transform import Rotation
-
-from pipeline.formats.bvh import read_bvh
-from pipeline.render.images import gif_frame_count, read_image, read_meta, write_gif
-from pipeline.render.review import read_library, sheet_grid, write_review
-from pipeline.usd.impression import write_blend_layer
-from pipeline.usd.skel import read_capture_layer, write_capture_layer
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 BANDAI = "bandai/dataset-1_walk_{}_001.bvh"
@@ -71,8 +70,8 @@ def make_library(d: Path, bvh_path) -> Path:
     doc = {"format": "impress-library/1", "name": "walker", "root": "walker.usda", "spec": "walker.toml",
            "units": "cm", "inputs": {"standard": {"path": "normal.bvh", "sha256": "0"}}, "variants": entries}
     (d / "library.json").write_text(json.dumps(doc, indent=1))
-    # the features table a real library writes (pipeline.batch runs pipeline.analysis): the page plots it
-    from pipeline.analysis import make_row, write_table
+    # the features table a real library writes (impress.batch runs impress.analysis): the page plots it
+    from impress.analysis import make_row, write_table
 
     rows = [make_row(read_capture_layer(d / v["layer"]), input=v["layer"], variant=v["name"], kind=v["kind"],
                      impressions=v["impressions"], weights=v["weights"]) for v in entries]
@@ -189,7 +188,7 @@ def test_review_reuses_the_library_renders(tmp_path, bvh_path, run_cli):
     (lib / "renders" / "standard").mkdir(parents=True)
     frames = [np.full((40, 40, 3), v, np.uint8) for v in (30, 200)]
     write_gif(lib / "renders" / "standard.gif", frames, 5)
-    from pipeline.render.images import write_png
+    from impress.render.images import write_png
 
     write_png(lib / "renders" / "standard" / "frame_0000.png", frames[0], {"variant": "standard"})
     # fewer variants keep it quick
@@ -352,7 +351,7 @@ def load_in_chromium(url: str) -> tuple[list[dict], list[tuple]]:
 
 
 def test_joint_angle_plot_over_one_cycle(tmp_path, bvh_path):
-    from pipeline.render.plots import busiest_joints, joint_angles, plot_joint_angles
+    from impress.render.plots import busiest_joints, joint_angles, plot_joint_angles
 
     std = read_bvh(bvh_path(BANDAI.format("normal")))[:90]
     sad = read_bvh(bvh_path(BANDAI.format("sad")))[:90]
@@ -375,7 +374,7 @@ def test_review_without_gl_is_one_line_and_writes_nothing(tmp_path, bvh_path):
 
     lib = make_library(tmp_path / "walker", bvh_path)
     env = dict(os.environ, __EGL_VENDOR_LIBRARY_FILENAMES=str(tmp_path / "none.json"), PYOPENGL_PLATFORM="egl")
-    proc = subprocess.run([sys.executable, "-m", "pipeline.cli", "review", str(lib), "--size", "32"],
+    proc = subprocess.run([sys.executable, "-m", "impress.cli", "review", str(lib), "--size", "32"],
                           cwd=Path(__file__).resolve().parent.parent, env=env, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 2 and "no GL context" in proc.stderr and proc.stderr.count("\n") == 1, proc.stderr

@@ -1,4 +1,4 @@
-"""The process settings of impress's own processes (pipeline/runtime.py): with the allocator tuned, a
+"""The process settings of impress's own processes (pipeline/impress/runtime.py): with the allocator tuned, a
 loop of blends from scratch page-faults nothing back in (glibc's defaults re-fault ~1.7 MB per blend in
 some processes), and USD limited by the environment runs on the caller's thread alone."""
 
@@ -12,8 +12,7 @@ import textwrap
 from pathlib import Path
 
 import pytest
-
-from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator
+from impress.runtime import ONE_USD_THREAD_ENV, tune_allocator
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -23,10 +22,10 @@ def blend_figures(layer_dir: str, warm: int = 20, timed: int = 40) -> dict:
     import resource
     import time
 
-    from pipeline.formats.bvh import read_bvh
-    from pipeline.sample_data import bvh_file
-    from pipeline.spectral import analyze, synthesize
-    from pipeline.usd.skel import write_capture_layer
+    from impress.formats.bvh import read_bvh
+    from impress.sample_data import bvh_file
+    from impress.spectral import analyze, synthesize
+    from impress.usd.skel import write_capture_layer
 
     normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
@@ -50,7 +49,7 @@ BLENDS = textwrap.dedent(
     """
     import json, sys
     sys.path[:0] = [{root!r}, {tests!r}]
-    from pipeline.runtime import tune_allocator
+    from impress.runtime import tune_allocator
     tuned = tune_allocator()
     from test_runtime import blend_figures
     print(json.dumps({{"tuned": tuned, **blend_figures({out!r})}}))

@@ -1,5 +1,5 @@
-"""The codeless USD schemas in schemas/: generated from schema.usda, registered on `import pipeline`,
-applied and read back through pipeline.usd.impression."""
+"""The codeless USD schemas in schemas/: generated from schema.usda, registered on `import impress`,
+applied and read back through impress.usd.impression."""
 
 from __future__ import annotations
 
@@ -10,20 +10,18 @@ import sys
 from pathlib import Path
 
 import pytest
-from pxr import Sdf, Usd
-
-import pipeline
-from pipeline._schemas import schema_dir
-from pipeline.errors import InputError
-from pipeline.usd.impression import (
+from impress._schemas import schema_dir
+from impress.errors import InputError
+from impress.usd.impression import (
     IMPRESSION_FIELDS,
     apply_capture,
     apply_impression,
     read_capture,
     read_impression,
 )
+from pxr import Sdf, Usd
 
-SCHEMAS = Path(pipeline.__file__).resolve().parent.parent / "schemas"
+SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"  # the source; a wheel ships it as impress.schemas
 
 
 def test_registry_knows_both_apis():
@@ -104,13 +102,13 @@ def test_capture_round_trip_and_errors():
         apply_impression(prim, weight=0.5)
 
 
-def test_importing_pipeline_is_what_registers_them():
-    """In a fresh interpreter USD alone does not know the plugin; `import pipeline` registers it, and
+def test_importing_impress_is_what_registers_them():
+    """In a fresh interpreter USD alone does not know the plugin; `import impress` registers it, and
     the schema registry (built on first use, so after the import) then knows both APIs."""
     code = (
         "from pxr import Plug\n"
         "before = Plug.Registry().GetPluginWithName('impress') is not None\n"
-        "import pipeline\n"
+        "import impress\n"
         "from pxr import Usd\n"
         "after = Usd.SchemaRegistry().FindAppliedAPIPrimDefinition('ImpressionAPI') is not None\n"
         "stage = Usd.Stage.CreateInMemory()\n"
@@ -122,17 +120,36 @@ def test_importing_pipeline_is_what_registers_them():
 
 
 def test_a_registry_built_before_the_import_is_named_in_the_error():
-    """USD builds its schema registry once; a stage opened before `import pipeline` cannot learn the
+    """USD builds its schema registry once; a stage opened before `import impress` cannot learn the
     schemas later, and the helpers say so instead of failing obscurely."""
     code = (
         "from pxr import Usd\n"
         "stage = Usd.Stage.CreateInMemory()\n"
         "prim = stage.DefinePrim('/A', 'SkelAnimation')\n"
-        "from pipeline.usd.impression import apply_impression\n"
+        "from impress.usd.impression import apply_impression\n"
         "try:\n"
         "    apply_impression(prim, weights=[0.5])\n"
-        "except RuntimeError as exc:\n"
+        "except InputError as exc:\n"
         "    print(exc)\n"
     )
+    code = code.replace("try:", "from impress.errors import InputError\ntry:")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
-    assert "import pipeline before" in out
+    assert "import impress before" in out
+
+
+def test_missing_schemas_are_one_line_and_exit_2(tmp_path, bvh_path):
+    """An installation whose schemas cannot be found (here: IMPRESS_SCHEMA_DIR at an empty folder) is
+    told in one line, naming the plugInfo.json looked for, with exit status 2 and no output written."""
+    import os
+
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    out = tmp_path / "x.usda"
+    walk = bvh_path("bandai/dataset-1_walk_normal_001.bvh")
+    sad = bvh_path("bandai/dataset-1_walk_sad_001.bvh")
+    proc = subprocess.run([sys.executable, "-m", "impress.cli", "blend", str(walk), str(sad), "-w", "0.5", "-o",
+                           str(out)], capture_output=True, text=True, env={**os.environ, "IMPRESS_SCHEMA_DIR": str(empty)})
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "ImpressionAPI" in lines[0] and str(empty / "plugInfo.json") in lines[0], lines
+    assert "Traceback" not in proc.stderr and not out.exists() and list(tmp_path.iterdir()) == [empty]

@@ -5,9 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
-from pipeline.capture.simulate import (
+from impress.capture.simulate import (
     BODY_SENSORS,
     Attachment,
     add_tracker_noise,
@@ -18,9 +16,10 @@ from pipeline.capture.simulate import (
     simulate_take,
     strap_sensors,
 )
-from pipeline.formats.bvh import read_bvh
-from pipeline.formats.take import read_take, write_take
-from pipeline.motion import Motion, Skeleton
+from impress.formats.bvh import read_bvh
+from impress.formats.take import read_take, write_take
+from impress.motion import Motion, Skeleton
+from scipy.spatial.transform import Rotation
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import numpy as np
+from impress.solve.angles import fill_gaps, gap_ranges, quat_from_matrix, restrict_dof
 from scipy.spatial.transform import Rotation
-
-from pipeline.solve.angles import fill_gaps, gap_ranges, quat_from_matrix, restrict_dof
 
 
 def test_quat_from_matrix_matches_scipy_including_half_turns():

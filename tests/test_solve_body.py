@@ -8,9 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
-
-from pipeline.capture.simulate import (
+from impress.capture.simulate import (
     BODY_SENSORS,
     neutral_pose,
     range_of_motion,
@@ -18,11 +16,12 @@ from pipeline.capture.simulate import (
     simulate_body_take,
     strap_sensors,
 )
-from pipeline.errors import InputError
-from pipeline.formats.bvh import read_bvh
-from pipeline.formats.take import write_take
-from pipeline.solve import calibrate, default_rig, take_to_motion
-from pipeline.solve.rig import parse_rig
+from impress.errors import InputError
+from impress.formats.bvh import read_bvh
+from impress.formats.take import write_take
+from impress.solve import calibrate, default_rig, take_to_motion
+from impress.solve.rig import parse_rig
+from scipy.spatial.transform import Rotation
 
 # Elbow and knee swing like hinges (little motion off their flexion axis): the prior must resolve them.
 ROM_AMPLITUDE = {"elbow_l": (70, 40, 3), "elbow_r": (70, 0, 0), "knee_l": (70, 3, 3), "knee_r": (70, 0, 0)}
@@ -132,7 +131,7 @@ def test_ingest_walk_angles_within_2deg(body, run_cli, tmp_path):
     usd = tmp_path / "walk.usdc"
     rc, out, err = run_cli("ingest", body["walk_dir"], "--calibration", cal_path, "-o", usd)
     assert rc == 0, err
-    from pipeline.usd import impression, skel
+    from impress.usd import impression, skel
 
     stage = skel.open_stage(usd)
     anim = next(p for p in stage.Traverse() if p.GetTypeName() == "SkelAnimation")
@@ -177,7 +176,7 @@ def test_rig_errors_name_the_key(tmp_path, run_cli):
 
 
 def test_gloves_drive_finger_joints_under_each_wrist(body):
-    from pipeline.capture.simulate import synthetic_glove_angles
+    from impress.capture.simulate import synthetic_glove_angles
 
     walk, att, cal = body["walk"], body["att"], body["cal"]
     angles = synthetic_glove_angles(walk.num_frames, walk.fps, seed=9)
@@ -204,7 +203,7 @@ def test_gloves_drive_finger_joints_under_each_wrist(body):
 def test_solved_motion_round_trips_through_bvh(body, tmp_path):
     """Joints come in BVH declaration order (depth first, fingers after their wrist), so the solved
     motion, gloves and all, survives write_bvh / read_bvh."""
-    from pipeline.formats.bvh import write_bvh
+    from impress.formats.bvh import write_bvh
 
     take = simulate_body_take(body["walk"][:100], body["att"], seed=13, gloves={"left": True, "right": True})
     motion = take_to_motion(take, body["cal"])
@@ -253,7 +252,7 @@ def test_output_does_not_depend_on_how_the_transmitter_is_mounted(body):
 def test_emulated_devices_to_calibrate_to_ingest(body, tmp_path, run_cli):
     """The whole chain with the real drivers: BIRDNET and CyberGlove emulators driven by the simulated
     body, the journaled recorder, `impress calibrate` and `impress ingest` on the recorded folders."""
-    from pipeline.capture.session import emulated_capture
+    from impress.capture.session import emulated_capture
 
     walk, rom, att = body["walk"], body["rom"], body["att"]
     emulated_capture(rom[:2000], tmp_path / "calib", duration=20.0, protocol="birdnet", gloves=(),

@@ -6,11 +6,10 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from impress.capture.simulate import multilink, simulate_take
+from impress.errors import InputError
+from impress.solve.centres import SidePrior, solve_centre
 from scipy.spatial.transform import Rotation
-
-from pipeline.capture.simulate import multilink, simulate_take
-from pipeline.errors import InputError
-from pipeline.solve.centres import SidePrior, solve_centre
 
 TRUE_RANGE_CM = 21.1
 

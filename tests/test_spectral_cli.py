@@ -6,12 +6,11 @@ import json
 
 import numpy as np
 import pytest
+from impress.formats.bvh import read_bvh
+from impress.spectral import analyze, synthesize
+from impress.usd.impression import read_impression
+from impress.usd.skel import read_capture_layer, write_capture_layer
 from pxr import Usd, UsdSkel, UsdValidation
-
-from pipeline.formats.bvh import read_bvh
-from pipeline.spectral import analyze, synthesize
-from pipeline.usd.impression import read_impression
-from pipeline.usd.skel import read_capture_layer, write_capture_layer
 
 
 def _walk(bvh_path, style: str):

@@ -7,12 +7,11 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from impress.errors import InputError
+from impress.formats.bvh import read_bvh
+from impress.spectral import analyze, blend, synthesize
+from impress.spectral.channels import qconj, qlog, qmul
 from scipy.spatial.transform import Rotation
-
-from pipeline.errors import InputError
-from pipeline.formats.bvh import read_bvh
-from pipeline.spectral import analyze, blend, synthesize
-from pipeline.spectral.channels import qconj, qlog, qmul
 
 STYLES = ("sad", "happy", "angry", "tired")
 FEET = ("Foot_L", "Foot_R", "Toes_L", "Toes_R")
@@ -178,7 +177,7 @@ def test_clip_defaults_to_the_selected_frames_and_any_frame_rate(walks, spectra)
 def test_spectrum_evaluates_to_its_selected_frames(walks, spectra):
     """The spectrum plus its drift is the selected range itself: each rotation channel at the phases
     of the range's own frames equals the rotation vector of the frame relative to the joint's mean."""
-    from pipeline.spectral.channels import rotation_channels
+    from impress.spectral.channels import rotation_channels
 
     sp = spectra["sad"]
     a, b = sp.frame_range

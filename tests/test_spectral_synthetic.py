@@ -13,11 +13,10 @@ import pickle
 
 import numpy as np
 import pytest
+from impress.errors import InputError
+from impress.motion import Motion, Skeleton
+from impress.spectral import analyze, blend, synthesize
 from scipy.optimize import minimize_scalar
-
-from pipeline.errors import InputError
-from pipeline.motion import Motion, Skeleton
-from pipeline.spectral import analyze, blend, synthesize
 
 FPS = 30.0
 AXES = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 1, 0], [0, 1, 1], [1, 0, 1]], dtype=float)
@@ -257,7 +256,7 @@ def test_a_spinning_joint_is_refused():
 def test_blend_remembers_analyses_by_content(spectra):
     """blend() analyses a motion once however many weights it is blended at, and never serves the
     analysis of one motion for another with different content."""
-    from pipeline.spectral import synthesis
+    from impress.spectral import synthesis
 
     synthesis._CACHE.clear()
     blend(STD, [(CMP, 0.1)])

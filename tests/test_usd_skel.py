@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from impress import sample_data
+from impress.formats.bvh import parse_bvh, read_bvh
+from impress.usd.skel import read_capture_layer, usd_world_positions, write_capture_layer
 from pxr import Usd, UsdGeom, UsdSkel, UsdValidation
-
-from pipeline import sample_data
-from pipeline.formats.bvh import parse_bvh, read_bvh
-from pipeline.usd.skel import read_capture_layer, usd_world_positions, write_capture_layer
 
 REAL = sample_data.all_bvh_files()
 

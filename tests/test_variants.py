@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from impress.formats.bvh import read_bvh
+from impress.usd import skel, variants
+from impress.usd.impression import apply_impression, read_impression
 from pxr import Sdf, Usd, UsdSkel
-
-from pipeline.formats.bvh import read_bvh
-from pipeline.usd import skel, variants
-from pipeline.usd.impression import apply_impression, read_impression
 
 STYLES = {"standard": "normal", "sad_p100": "sad", "happy_p100": "happy", "angry_p100": "angry"}
 
@@ -85,7 +84,7 @@ def test_variants_differ_and_skel_binds(library):
 
 
 def test_unknown_variant_is_refused(library):
-    from pipeline.errors import InputError
+    from impress.errors import InputError
 
     with pytest.raises(InputError, match="no variant 'joyful'.*have: "):
         variants.open_root(library[1], "joyful")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline.capture.emulators.run import main  # noqa: E402
+from impress.capture.emulators.run import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main("glove"))

@@ -16,8 +16,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from pipeline import sample_data  # noqa: E402
-from pipeline.capture.simulate import write_demo_takes  # noqa: E402
+from impress import sample_data  # noqa: E402
+from impress.capture.simulate import write_demo_takes  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -33,19 +33,19 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
-from pipeline.analysis import analyze_asset_root, features_of  # noqa: E402
-from pipeline.analysis.joints import body_map  # noqa: E402
-from pipeline.ingest import load_motion  # noqa: E402
-from pipeline.motion import Motion  # noqa: E402
-from pipeline.sample_data import bvh_file  # noqa: E402
+from impress.analysis import analyze_asset_root, features_of  # noqa: E402
+from impress.analysis.joints import body_map  # noqa: E402
+from impress.ingest import load_motion  # noqa: E402
+from impress.motion import Motion  # noqa: E402
+from impress.sample_data import bvh_file  # noqa: E402
 
 
 def build(n: int, folder: Path) -> tuple[list[Motion], Path]:
-    from pipeline.spectral.synthesis import blend
-    from pipeline.usd.impression import impression_fields, write_blend_layer
-    from pipeline.usd.variants import write_asset_root
+    from impress.spectral.synthesis import blend
+    from impress.usd.impression import impression_fields, write_blend_layer
+    from impress.usd.variants import write_asset_root
 
     std = load_motion(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     sad = load_motion(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
@@ -61,8 +61,8 @@ def build(n: int, folder: Path) -> tuple[list[Motion], Path]:
 
 
 def read_only(root: Path) -> int:
-    from pipeline.usd import skel
-    from pipeline.usd.variants import list_variants, select_variant
+    from impress.usd import skel
+    from impress.usd.variants import list_variants, select_variant
 
     stage = skel.open_stage(root)
     frames = 0

@@ -3,14 +3,14 @@
     .venv/bin/python tools/bench/blend.py [--repeat N] [--glibc-defaults]
 
 Runs on one core (affinity pinned, BLAS threads 1), with the allocator as the impress command runs it
-(pipeline/runtime.py; --glibc-defaults to leave glibc's own thresholds), and reports medians of:
-* synthesize        pipeline.spectral.synthesize on analysed inputs: the per-blend cost of a library
+(pipeline/impress/runtime.py; --glibc-defaults to leave glibc's own thresholds), and reports medians of:
+* synthesize        impress.spectral.synthesize on analysed inputs: the per-blend cost of a library
                     (each input is analysed once and blended many times);
 * baseline          the same algorithm written channel by channel (one amplitude/phase blend and one
                     series evaluation per channel, scipy Rotation per joint), in this process;
-* analyze           pipeline.spectral.analyze of one walk (cycles, channels, spectra);
+* analyze           impress.spectral.analyze of one walk (cycles, channels, spectra);
 * blend             analyze both + synthesize: a blend from scratch;
-* blend()           pipeline.spectral.blend on the same two motions again (analyses remembered);
+* blend()           impress.spectral.blend on the same two motions again (analyses remembered);
 and where the time of analyze and of synthesize goes (their steps timed one by one on the same inputs).
 """
 
@@ -31,13 +31,13 @@ import numpy as np  # noqa: E402
 from scipy.fft import rfft  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
-from pipeline.formats.bvh import read_bvh  # noqa: E402
-from pipeline.motion import Motion  # noqa: E402
-from pipeline.runtime import tune_allocator  # noqa: E402
-from pipeline.sample_data import bvh_file  # noqa: E402
-from pipeline.spectral import Spectrum, analyze, blend, synthesize, time_shift  # noqa: E402
+from impress.formats.bvh import read_bvh  # noqa: E402
+from impress.motion import Motion  # noqa: E402
+from impress.runtime import tune_allocator  # noqa: E402
+from impress.sample_data import bvh_file  # noqa: E402
+from impress.spectral import Spectrum, analyze, blend, synthesize, time_shift  # noqa: E402
 
 
 def baseline_synthesize(std: Spectrum, cmp: Spectrum, w: float) -> Motion:
@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
     ap.add_argument("--glibc-defaults", action="store_true",
-                    help="leave glibc's malloc thresholds as they are (impress sets them: pipeline/runtime.py)")
+                    help="leave glibc's malloc thresholds as they are (impress sets them: pipeline/impress/runtime.py)")
     args = ap.parse_args(argv)
     tuned = False if args.glibc_defaults else tune_allocator()
     print(f"allocator: {'tuned as the impress command runs it' if tuned else 'glibc defaults'}")
@@ -142,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
           "content digest)")
 
     # Where synthesize's time goes: its steps, timed one by one on the same inputs.
-    from pipeline.spectral import synthesis as sy
+    from impress.spectral import synthesis as sy
 
     w = np.array([0.5])
     rows = int((s_std.active | s_cmp.active).sum())
@@ -169,9 +169,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
     """Where analyze's time goes, on one input: its steps, timed one by one on the same data."""
-    from pipeline.spectral import cycles as cy
-    from pipeline.spectral.channels import mean_rotations, rotation_vectors
-    from pipeline.spectral.spectra import _grid_size
+    from impress.spectral import cycles as cy
+    from impress.spectral.channels import mean_rotations, rotation_vectors
+    from impress.spectral.spectra import _grid_size
 
     q, f, j = motion.rotations, motion.num_frames, motion.skeleton.num_joints
     ref = mean_rotations(q, exact=False)

@@ -4,7 +4,7 @@ The largest stream: 16 sensors in group mode at 144 Hz, POSITION/MATRIX (25 byte
 address byte: 57.6 kB/s). Target: decode at least 100x faster than the stream arrives.
 
 1. Flock bytes -> take arrays (journal stream -> 14-bit words -> metres and rotations, orthonormalised
-   -> [F,S] arrays with frame times): pipeline.capture (vectorised numpy) vs a baseline written the
+   -> [F,S] arrays with frame times): impress.capture (vectorised numpy) vs a baseline written the
    way the cited C drivers read records (a per-byte sync state machine, then per-word decoding), in
    Python.
 2. BIRDNET (16-bit big-endian, 16 x 144 Hz POSITION/MATRIX) and CyberGlove (18 sensors, 144 Hz) streams.
@@ -27,15 +27,14 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
 from common import timed  # noqa: E402  (tools/bench/common.py)
-
-from pipeline.capture import birdnet, cyberglove, flock  # noqa: E402
-from pipeline.capture.frames import frames_from_slots  # noqa: E402
-from pipeline.capture.journal import Stream  # noqa: E402
-from pipeline.capture.recorder import decode_flock  # noqa: E402
-from pipeline.capture.records import FORMATS, INCH, pose_to_fractions  # noqa: E402
+from impress.capture import birdnet, cyberglove, flock  # noqa: E402
+from impress.capture.frames import frames_from_slots  # noqa: E402
+from impress.capture.journal import Stream  # noqa: E402
+from impress.capture.recorder import decode_flock  # noqa: E402
+from impress.capture.records import FORMATS, INCH, pose_to_fractions  # noqa: E402
 
 SENSORS, RATE = 16, 144.0
 FMT = FORMATS["POSITION/MATRIX"]

@@ -1,6 +1,6 @@
 """Benchmarks of the foundation (issue 2), each side by side with its baseline in one process run.
 
-1. BVH parse: pipeline.formats.bvh vs the PyPI `bvh` package (both parse every frame to floats) on
+1. BVH parse: impress.formats.bvh vs the PyPI `bvh` package (both parse every frame to floats) on
    dataset-1_dance-short_normal_001.bvh and 131_02.bvh. Target: at least 8x.
 2. Ingest of a 30,000-frame, 31-joint take (131_02.bvh tiled) to .usdc: under 3 s wall on one core,
    split into parsing, conversion (Euler -> quaternions) and USD authoring.
@@ -20,13 +20,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
 from common import timed  # noqa: E402  (tools/bench/common.py)
-
-from pipeline import sample_data  # noqa: E402
-from pipeline.formats import bvh as our_bvh  # noqa: E402
-from pipeline.usd.skel import write_capture_layer  # noqa: E402
+from impress import sample_data  # noqa: E402
+from impress.formats import bvh as our_bvh  # noqa: E402
+from impress.usd.skel import write_capture_layer  # noqa: E402
 
 
 def baseline_parse(path: Path) -> np.ndarray:
@@ -96,7 +95,7 @@ def main() -> None:
             values, skeleton = _parse_only(raw)
             t2 = time.perf_counter()
             tr, rot = our_bvh._channels_to_arrays(skeleton, values, 0.01)
-            from pipeline.motion import Motion
+            from impress.motion import Motion
 
             motion = Motion(skeleton, 120.0, tr, rot)
             t3 = time.perf_counter()
@@ -122,7 +121,7 @@ def _parse_only(raw: bytes):
     rest = raw[m.end():].split(b"\n", 3)
     nframes = int(rest[1].split(b":")[1])
     values = our_bvh._parse_frames(rest[3], nframes, sum(len(c) for c in channels), "bench", 0)
-    from pipeline.motion import Skeleton
+    from impress.motion import Skeleton
 
     sk = Skeleton(names, np.array(parents), np.array(offsets) * 0.01, channels,
                   end_sites={j: np.asarray(o) * 0.01 for j, o in end_sites.items()})

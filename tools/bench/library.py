@@ -27,15 +27,15 @@ from pathlib import Path
 # one core, like one single-threaded worker (set before numpy is imported).
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
-# And USD on one thread, as in every worker: pipeline.runtime.ONE_USD_THREAD_ENV, set before pxr loads.
+# And USD on one thread, as in every worker: impress.runtime.ONE_USD_THREAD_ENV, set before pxr loads.
 os.environ.update({"PXR_WORK_THREAD_LIMIT": "1", "TF_ENV_SETTING_ALERTS_ENABLED": "0"})
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
-from pipeline.batch.graph import bound_cpus, dask_client  # noqa: E402
-from pipeline.batch.library import _auto_chunk, build_library  # noqa: E402
-from pipeline.batch.worker_setup import PinnedWorker  # noqa: E402
-from pipeline.runtime import ONE_USD_THREAD_ENV, tune_allocator, usable_cpus  # noqa: E402
-from pipeline.sample_data import bvh_file  # noqa: E402
+from impress.batch.graph import bound_cpus, dask_client  # noqa: E402
+from impress.batch.library import _auto_chunk, build_library  # noqa: E402
+from impress.batch.worker_setup import PinnedWorker  # noqa: E402
+from impress.runtime import ONE_USD_THREAD_ENV, tune_allocator, usable_cpus  # noqa: E402
+from impress.sample_data import bvh_file  # noqa: E402
 
 IMPRESSIONS = ("sad", "happy", "angry", "tired")
 WEIGHTS = [round(-1.0 + 0.1 * i, 2) for i in range(25)]  # -1.0 .. 1.4
@@ -83,8 +83,8 @@ def main() -> None:
                     "1-CPU machine; it binds a cluster only when it has a worker per CPU)")
     a = ap.parse_args()
     # This process runs the serial baseline as one worker would: the allocator as the impress command
-    # runs it (pipeline/runtime.py).
-    print(f"allocator tuned as the impress command runs (pipeline/runtime.py): {tune_allocator()}")
+    # runs it (pipeline/impress/runtime.py).
+    print(f"allocator tuned as the impress command runs (pipeline/impress/runtime.py): {tune_allocator()}")
     assert all(os.environ.get(k) == v for k, v in ONE_USD_THREAD_ENV.items()), "USD thread settings drifted"
     tmp = Path(tempfile.mkdtemp(prefix="impress-bench-library-"))
     try:

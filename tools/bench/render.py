@@ -31,9 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
-from pipeline.render import gl  # noqa: E402  (before pyrender: EGL platform, np.infty)
+from impress.render import gl  # noqa: E402  (before pyrender: EGL platform, np.infty)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -47,11 +47,10 @@ def main(argv: list[str] | None = None) -> int:
 
     import numpy as np
     import pyrender
-
-    from pipeline import sample_data
-    from pipeline.formats.bvh import read_bvh
-    from pipeline.render.images import write_png
-    from pipeline.render.turntable import Turntable, render_turntable
+    from impress import sample_data
+    from impress.formats.bvh import read_bvh
+    from impress.render.images import write_png
+    from impress.render.turntable import Turntable, render_turntable
 
     motion = read_bvh(a.bvh or sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     size, n = a.size, a.frames

@@ -2,7 +2,7 @@
 
 1. Joint centres: a 20-minute calibration take at 100 Hz with 16 sensors (the default rig on a rigid
    15-joint model of a real Bandai walk, swung through its range of motion, MotionStar-like noise).
-   Ours: `pipeline.solve.calibrate` (all 14 centres, robust IRLS on 6x6 normal equations, plus the
+   Ours: `impress.solve.calibrate` (all 14 centres, robust IRLS on 6x6 normal equations, plus the
    skeleton fit). Baseline: scipy.optimize.least_squares with a robust loss (soft_l1) on the stacked
    3F x 6 linear system of each joint, the textbook form of O'Brien et al. 2000. Target: under 2 s.
 2. Joint angles: the same 20-minute take through `take_to_motion` (sensor frames -> DOF-restricted
@@ -30,10 +30,10 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 from scipy.optimize import least_squares  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
-from pipeline import sample_data  # noqa: E402
-from pipeline.capture.simulate import (  # noqa: E402
+from impress import sample_data  # noqa: E402
+from impress.capture.simulate import (  # noqa: E402
     multilink,
     neutral_pose,
     range_of_motion,
@@ -42,9 +42,9 @@ from pipeline.capture.simulate import (  # noqa: E402
     simulate_take,
     strap_sensors,
 )
-from pipeline.formats.bvh import read_bvh  # noqa: E402
-from pipeline.solve import calibrate, default_rig, take_to_motion  # noqa: E402
-from pipeline.solve.centres import solve_centre  # noqa: E402
+from impress.formats.bvh import read_bvh  # noqa: E402
+from impress.solve import calibrate, default_rig, take_to_motion  # noqa: E402
+from impress.solve.centres import solve_centre  # noqa: E402
 
 
 def timed(fn, repeat: int) -> tuple[float, object]:

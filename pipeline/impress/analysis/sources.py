@@ -1,0 +1,235 @@
+"""Rows of features from what a user points at: a BVH file, a USD capture or impression layer, an asset
+root (one row per variant of its "impression" variant set, read from the composed stage), or a library
+folder (its asset root's variants, plus the original captures it was made from).
+
+A row is a dict: identity columns (ROW_META: input, variant, kind, impressions, weights, frames, fps,
+duration_s, fundamental_hz_recorded), one `weight:<impression>` column per impression it carries, then
+the features of impress.analysis.features in their order.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from impress.analysis.features import features_of
+from impress.errors import InputError, read_json
+from impress.motion import Motion
+
+ROW_META = ("input", "variant", "kind", "impressions", "weights", "frames", "fps", "duration_s",
+            "fundamental_hz_recorded")
+LIBRARY_JSON = "library.json"
+STANDARD = "standard"
+
+
+def make_row(
+    motion: Motion,
+    *,
+    input: str,
+    variant: str = "",
+    kind: str | None = None,
+    impressions: Iterable[str] = (),
+    weights: Iterable[float] = (),
+    recorded_hz: float | None = None,
+) -> dict[str, Any]:
+    """One table row: identity columns, weight:<impression> columns, then features_of(motion)."""
+    names = [str(n) for n in impressions]
+    ws = [float(w) for w in weights]
+    if len(names) != len(ws):
+        raise InputError(f"{len(names)} impression names but {len(ws)} weights", input, variant or None)
+    if kind is None:
+        kind = _kind(variant, names, ws)
+    rec = float(recorded_hz) if recorded_hz is not None else math.nan
+    row: dict[str, Any] = {
+        "input": input,
+        "variant": variant,
+        "kind": kind,
+        "impressions": names,
+        "weights": ws,
+        "frames": motion.num_frames,
+        "fps": motion.fps,
+        "duration_s": motion.duration,
+        "fundamental_hz_recorded": rec,
+    }
+    for n, w in zip(names, ws, strict=True):
+        row[f"weight:{n}"] = w
+    row.update(features_of(motion, fundamental_hz=rec if math.isfinite(rec) else None))
+    return row
+
+
+def _kind(variant: str, names: list[str], weights: list[float]) -> str:
+    if variant == STANDARD:
+        return "standard"
+    if not names:
+        return "motion"
+    if all(w == 0 for w in weights):
+        return "standard"
+    return "impression" if len(names) == 1 else "mix"
+
+
+def analyze_paths(paths: Iterable[str | os.PathLike], units: str = "cm") -> list[dict[str, Any]]:
+    """Feature rows for every input: one per BVH or capture/impression layer, one per variant of an
+    asset root, and for a library folder (holding library.json) one per variant plus one per original
+    capture (kind "original"). `units` is the length unit of BVH files."""
+    rows: list[dict[str, Any]] = []
+    for p in paths:
+        rows.extend(analyze_path(p, units=units))
+    return rows
+
+
+def analyze_path(path: str | os.PathLike, units: str = "cm") -> list[dict[str, Any]]:
+    """Feature rows of one input (see analyze_paths)."""
+    path = Path(path)
+    if path.is_dir():
+        if (path / LIBRARY_JSON).is_file():
+            return analyze_library(path)
+        raise InputError(f"is a folder without {LIBRARY_JSON} (give a .bvh, a USD layer or a library folder)", path)
+    if not path.exists():
+        raise InputError("no such file", path)
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        from impress.ingest import load_motion
+
+        return [make_row(load_motion(path, units=units), input=str(path))]
+    from impress.usd.skel import is_usd_path
+
+    if not is_usd_path(path):
+        raise InputError(f"unknown input type {suffix or '(no suffix)'} (expected .bvh, .usd, .usda, .usdc)", path)
+    from impress.usd import skel
+
+    stage = skel.open_stage(path)
+    if _variant_prim(stage) is not None:
+        return analyze_asset_root(path, stage=stage)
+    motion = skel.read_capture_layer(stage)
+    info = _impression_info(stage)
+    return [_row_from_info(motion, str(path), "", info)]
+
+
+# ---- asset roots and libraries --------------------------------------------------------------------------
+def analyze_asset_root(
+    root: str | os.PathLike, stage: Any = None, library: Mapping[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """One row per variant of the root's "impression" variant set: each variant is selected in the
+    session layer and its composed SkelAnimation read. Impression names and weights come from the
+    library's variant records when given (else from library.json beside the root, else from the
+    variant's ImpressionAPI)."""
+    from impress.usd import skel
+    from impress.usd.variants import list_variants, select_variant
+
+    root = Path(root)
+    stage = stage if stage is not None else skel.open_stage(root)
+    if library is None and (root.parent / LIBRARY_JSON).is_file():
+        library = _read_library_json(root.parent / LIBRARY_JSON)
+    records = {v.get("name"): v for v in (library or {}).get("variants", []) if isinstance(v, Mapping)}
+    rows = []
+    for name in list_variants(stage):
+        select_variant(stage, name)
+        motion = skel.read_capture_layer(stage)
+        info = _impression_info(stage)
+        rec = records.get(name)
+        if rec is not None:
+            info = {
+                **info,
+                "names": rec.get("impressions", info.get("names", [])),
+                "weights": rec.get("weights", info.get("weights", [])),
+                "kind": rec.get("kind"),
+                "frequency": info.get("frequency", rec.get("fundamental_hz")),
+            }
+        rows.append(_row_from_info(motion, str(root), name, info))
+    return rows
+
+
+def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> list[dict[str, Any]]:
+    """Rows for a library folder (LIBRARY_DIR/library.json, see notes/library_json.md): every variant of
+    its asset root and, when `originals`, each input capture it was made from (kind "original", weight 1
+    for an impression's capture, none for the standard's) so plots can mark where the originals lie."""
+    from impress.ingest import load_motion
+
+    library_dir = Path(library_dir)
+    lib = _read_library_json(library_dir / LIBRARY_JSON)
+    root = library_dir / str(lib.get("root") or f"{lib.get('name', 'library')}.usda")
+    rows = analyze_asset_root(root, library=lib)
+    if originals:
+        units = str(lib.get("units") or "cm")
+        for imp, entry in (lib.get("inputs") or {}).items():
+            src = _resolve_input(library_dir, lib, entry.get("path") if isinstance(entry, Mapping) else entry)
+            if src is None:
+                continue
+            names, ws = ([], []) if imp == STANDARD else ([imp], [1.0])
+            rows.append(make_row(load_motion(src, units=units), input=str(src), variant=f"original:{imp}",
+                                 kind="original", impressions=names, weights=ws))
+    # The library's own files are named relative to it, so a library's table does not depend on where it
+    # was built (a LocalCluster run and a farm run give the same bytes) and survives a move.
+    here = library_dir.resolve()
+    for row in rows:
+        path = Path(str(row.get("input", ""))).resolve()
+        if here == path or here in path.parents:
+            row["input"] = path.relative_to(here).as_posix()
+    return rows
+
+
+def _read_library_json(path: Path) -> dict[str, Any]:
+    lib = read_json(path)
+    if not isinstance(lib, dict):
+        raise InputError("not a library description (expected a JSON object)", path)
+    return lib
+
+
+def _resolve_input(library_dir: Path, lib: Mapping[str, Any], rel: Any) -> Path | None:
+    """An input capture's path as library.json records it: absolute, or relative to the library folder,
+    the spec's folder or the working directory; None when none of those holds it."""
+    if not rel:
+        return None
+    p = Path(str(rel))
+    cands = [p] if p.is_absolute() else [library_dir / p]
+    if lib.get("spec") and not p.is_absolute():
+        spec = Path(str(lib["spec"]))
+        cands.append((spec if spec.is_absolute() else library_dir / spec).parent / p)
+        cands.append(spec.parent / p)
+    cands.append(p)
+    return next((c for c in cands if c.is_file()), None)
+
+
+def _variant_prim(stage: Any) -> Any:
+    from impress.usd.variants import VARIANT_SET
+
+    prim = stage.GetDefaultPrim()
+    cands = [prim] if prim else []
+    cands += list(stage.GetPseudoRoot().GetChildren())
+    for p in cands:
+        if p and p.GetVariantSets().HasVariantSet(VARIANT_SET):
+            return p
+    return None
+
+
+def _impression_info(stage: Any) -> dict[str, Any]:
+    """ImpressionAPI fields of the composed SkelAnimation bound to the stage's Skeleton ({} if none)."""
+    from pxr import UsdSkel
+
+    from impress.usd import skel
+    from impress.usd.impression import IMPRESSION_API, read_impression
+
+    sk = skel.find_skeleton(stage)
+    anim = UsdSkel.BindingAPI(sk.GetPrim()).GetInheritedAnimationSource()
+    if not anim or not anim.HasAPI(IMPRESSION_API):
+        return {}
+    return read_impression(anim)
+
+
+def _row_from_info(motion: Motion, input: str, variant: str, info: Mapping[str, Any]) -> dict[str, Any]:
+    freq = info.get("frequency")
+    kind = info.get("kind")
+    if kind is None and info and not info.get("names"):
+        kind = "standard"  # a blend's output that carries no impression: the standard's resynthesis
+    return make_row(
+        motion,
+        input=input,
+        variant=variant,
+        kind=kind,
+        impressions=info.get("names") or [],
+        weights=info.get("weights") or [],
+        recorded_hz=float(freq) if freq is not None else None,
+    )

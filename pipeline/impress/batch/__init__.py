@@ -1,0 +1,50 @@
+"""batch: impression-variant libraries, built as a task graph on Dask.
+
+    from impress.batch import build_library
+    build_library("walker.toml", "lib/")        # -> lib/walker.usda (+ variants/, renders/, review/, library.json)
+
+Modules: spec (the TOML library spec, checked before any work), graph (the tasks and how they run on
+Dask or serially), store (content-addressed records of finished work, the folder lock), progress (the
+progress line), library (build_library: plan, run, asset root, library.json).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+DEMO_SPEC = Path(__file__).resolve().parents[1] / "data" / "library" / "walker.toml"  # package data
+
+
+def demo_spec(out_dir: str | Path | None = None) -> Path:
+    """The demo library's spec: the bundled Bandai walks (impress/data/bvh/bandai), normal as the standard,
+    sad / happy / angry / tired as impressions at -0.5, 0.5, 1.0, 1.5, two mixes, renders for review,
+    and the data's license copied into the library. With out_dir, a copy is written there as
+    walker.toml (its paths made absolute, so it works from anywhere) and that copy is returned."""
+    if out_dir is None:
+        return DEMO_SPEC
+    from impress.atomic import write_text_atomic
+
+    base = DEMO_SPEC.parent
+    text = DEMO_SPEC.read_text().replace('"../', f'"{base.parent.as_posix()}/')
+    dest = Path(out_dir) / DEMO_SPEC.name
+    write_text_atomic(dest, text)
+    return dest
+
+
+def build_demo_library(out_dir: str | Path, **kw: Any) -> Path:
+    """Build the demo library into out_dir (keywords as build_library: workers, render, ...); returns the
+    asset root's path."""
+    from impress.batch.library import build_library
+
+    return build_library(demo_spec(), out_dir, **kw)
+
+
+def build_library(*args: Any, **kw: Any) -> Path:
+    """impress.batch.library.build_library (imported lazily: `import impress.batch` stays light)."""
+    from impress.batch.library import build_library as build
+
+    return build(*args, **kw)
+
+
+__all__ = ["build_demo_library", "build_library", "demo_spec"]

@@ -1,0 +1,399 @@
+"""Build an impression-variant library: spec -> task graph on Dask -> variant layers, asset root, renders,
+library.json (the layout in the module docstring of impress.batch and notes/library_json.md).
+
+    build_library("walker.toml", "lib/")                       # LocalCluster, one worker per CPU
+    build_library("walker.toml", "lib/", scheduler="tcp://farm:8786", render=False)
+
+The spec is checked in full first (InputError naming the key), then the folder is locked, temporaries
+of an interrupted run are swept, and only the tasks without a valid record run. A failing task is
+reported with its variant's name and the others go on; the root and library.json then list what was
+made, and LibraryIncomplete says what was not.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any, TextIO
+
+from impress.atomic import write_bytes_atomic, write_text_atomic
+from impress.batch import graph
+from impress.batch.graph import Ref, RenderJob, Task, VariantJob
+from impress.batch.progress import Progress
+from impress.batch.spec import STANDARD, LibrarySpec, load_spec
+from impress.batch.store import (
+    FEATURES_CODE,
+    RENDER_CODE,
+    REVIEW_CODE,
+    TaskStore,
+    library_lock,
+    publish,
+    sha256_file,
+    sweep_temporaries,
+    task_key,
+)
+from impress.errors import InputError
+
+FORMAT = "impress-library/1"
+SERIAL = "serial"  # scheduler name for an in-process run without Dask (debugging, benchmark baseline)
+
+
+class LibraryIncomplete(Exception):
+    """Some tasks failed; the library holds the others. `failures` maps variant name -> message."""
+
+    def __init__(self, root: Path, failures: dict[str, str]) -> None:
+        self.root, self.failures = root, failures
+        super().__init__(f"{len(failures)} variant(s) failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()))
+
+
+def build_library(
+    spec_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    scheduler: str | None = None,
+    workers: int | None = None,
+    render: bool = True,
+    features: bool = True,
+    clip_frames: int | None = None,
+    progress: bool | TextIO = True,
+    client: Any = None,
+    chunk: int | None = None,
+) -> Path:
+    """Build the library of `spec_path` into `out_dir`; returns the asset root's path.
+
+    scheduler: None for a LocalCluster of `workers` processes (default one per CPU), "tcp://host:port"
+    for a running cluster (waiting for `workers` workers when given), or "serial" for no Dask at all;
+    `client`: an existing distributed Client to use instead. chunk: blends per Dask task (default:
+    about 16 tasks for the library's blends, of falling sizes; 1: a task per blend).
+    render: turntables, contact sheet and review page when the spec has a [render] table.
+    features: the kinematic features table (features.csv / .json, impress.analysis) of every variant.
+    clip_frames: variants longer than this are value clips of this many frames (default: the spec's
+    clip_frames, else never)."""
+    spec = load_spec(spec_path)
+    if clip_frames is not None and clip_frames < 2:
+        raise InputError(f"--clip-frames {clip_frames}: must be at least 2")
+    clip_frames = clip_frames if clip_frames is not None else spec.clip_frames
+    out = Path(out_dir).resolve()
+    if out.exists() and not out.is_dir():
+        raise InputError("LIBRARY_DIR exists and is not a folder", out)
+    if workers is not None and workers < 1:
+        raise InputError(f"--workers {workers}: must be at least 1")
+    stream = progress if not isinstance(progress, bool) else sys.stderr
+    show = progress is not False
+    t0 = time.perf_counter()
+    with Runner(scheduler, workers, client, out) as runner, library_lock(out):
+        swept = sweep_temporaries(out)
+        plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
+                            chunk=chunk)
+        review = render and spec.render is not None and spec.render.review
+        bar = Progress(len(plan.work) + int(features) + int(review), label=f"library {spec.name}", stream=stream,
+                       enabled=show)
+        if swept:
+            bar.message(f"removed {swept} temporary file(s) left by an interrupted run")
+        bar.skip(len(plan.cached))
+        bar.draw()
+        records = dict(plan.cached)
+        failures: dict[str, str] = {}
+
+        def failed(name: str, msg: str) -> None:
+            failures.setdefault(name, msg)
+            bar.message(f"FAILED {name}: {msg}")
+            bar.update(False)
+
+        for task, result, exc in runner.run(plan.tasks):
+            if task.stage == "render":
+                if exc is None:
+                    records[task.key] = result
+                    bar.update(True)
+                else:
+                    failed(task.label, "render: " + _describe(task, exc, plan))
+            elif task.stage == "variant":
+                if exc is not None:
+                    for name in task.members:
+                        failed(name, _describe(task, exc, plan))
+                    continue
+                for name, record, error in result:
+                    if error is None:
+                        records[plan.variant_keys[name]] = record
+                        bar.update(True)
+                    else:
+                        failed(name, error)
+        root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
+        features_key = _library_task(out, runner, bar, failures, "features", FEATURES_CODE, graph.library_features) \
+            if features else None
+        review_key = _library_task(out, runner, bar, failures, "review", REVIEW_CODE, graph.review_library) \
+            if review else None
+        removed = TaskStore(out).prune([k for _, _, k in plan.work] + [features_key, review_key])
+        if removed:
+            bar.message(f"removed {len(removed)} file(s) of variants or options no longer in the spec")
+        bar.draw(final=True)
+    if failures:
+        raise LibraryIncomplete(root, failures)
+    return root
+
+
+# ---- planning -----------------------------------------------------------------------------------------
+class Plan:
+    """The tasks to run (parents first), and the records of finished ones found in the store."""
+
+    def __init__(self) -> None:
+        self.tasks: list[Task] = []
+        self.work: list[tuple[str, str, str]] = []  # (stage, variant, key) of every output, cached or not
+        self.chunk_of: dict[str, str] = {}  # variant name -> key of the chunk task that makes it
+        self.cached: dict[str, dict] = {}
+        self.variant_keys: dict[str, str] = {}  # variant name -> key
+        self.render_keys: dict[str, str] = {}
+        self.input_hashes: dict[str, str] = {}
+        self.labels: dict[str, str] = {}  # task key -> input name (for failure reports)
+
+
+def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool,
+                 chunk: int | None = None) -> Plan:
+    """The tasks that make what the store does not hold yet: loads and analyses of the inputs those
+    need, the standard, blends in chunks of `chunk` variants of the same impressions (default: about
+    16 chunks of falling sizes, the first at most 8 blends, largest first), and renders."""
+    plan = Plan()
+    store = TaskStore(out)
+    hashes = {STANDARD: sha256_file(spec.standard)}
+    hashes.update({k: sha256_file(p) for k, p in spec.impressions.items()})
+    plan.input_hashes = hashes
+    cycles = spec.blend.get("cycles")
+    # [blend] keys -> synthesize() keywords (cycles is the analysis window, output_cycles the loop's)
+    rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics"}
+    synth = tuple(sorted((rename[k], v) for k, v in spec.blend.items() if k in rename))
+
+    load_keys: dict[str, str] = {}
+    analyze_keys: dict[str, str] = {}
+    needed: list[Task] = []
+
+    def input_tasks(name: str) -> tuple[str, str]:
+        if name not in load_keys:
+            path = str(spec.input_path(name))
+            lk = task_key(stage="load", sha=hashes[name], units=spec.units)
+            ak = task_key(stage="analyze", load=lk, cycles=cycles)
+            # The standard first; loads, then analyses (each a batch: one graph update on Dask).
+            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units)))
+            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles)))
+            load_keys[name], analyze_keys[name] = lk, ak
+            plan.labels[lk] = plan.labels[ak] = name
+        return load_keys[name], analyze_keys[name]
+
+    variant_tasks: list[Task] = []
+    pending: dict[tuple[str, ...], list[VariantJob]] = {}  # impressions -> blends still to make
+    for v in spec.variants:
+        facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
+                     standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
+                     weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames)
+        key = task_key(**facts)
+        plan.variant_keys[v.name] = key
+        plan.work.append(("variant", v.name, key))
+        record = store.lookup(key)
+        if record is not None:
+            plan.cached[key] = record
+            continue
+        store.forget(key)
+        job = VariantJob(
+            library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
+            comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
+            clip_frames=clip_frames,
+        )
+        if v.kind == "standard":
+            lk, ak = input_tasks(STANDARD)
+            variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
+                                      (job, Ref(lk), Ref(ak)), members=(v.name,), read_back=_records_of(out, [job])))
+        else:
+            pending.setdefault(v.impressions, []).append(job)
+    size = chunk or _auto_chunk(sum(len(j) for j in pending.values()))
+    parts = []
+    for imps, jobs in pending.items():
+        n_chunks = -(-len(jobs) // size)
+        bounds = _guided_bounds(len(jobs), n_chunks) if chunk is None else \
+            [c * len(jobs) // n_chunks for c in range(n_chunks + 1)]
+        parts += [(imps, tuple(jobs[a:b])) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
+    # Largest chunks first, of every impression (the Dask scheduler queues them, or the runner deals
+    # them out, in this order): the workers finish on small ones, together.
+    parts.sort(key=lambda p: -len(p[1]))
+    for imps, part in parts:
+        key = task_key(stage="chunk", members=[j.key for j in part])
+        names = tuple(j.variant.name for j in part)
+        label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
+        _, ak = input_tasks(STANDARD)
+        args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
+        variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names,
+                                  read_back=_records_of(out, part)))
+        for j in part:
+            plan.chunk_of[j.variant.name] = key
+
+    render_tasks: list[Task] = []
+    if render and spec.render is not None:
+        r = spec.render
+        for v in spec.variants:
+            vkey = plan.variant_keys[v.name]
+            key = task_key(RENDER_CODE, stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
+            plan.render_keys[v.name] = key
+            job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size))
+            plan.work.append(("render", v.name, key))
+            record = store.lookup(key)
+            if record is not None:
+                plan.cached[key] = record
+                continue
+            dep = plan.cached[vkey] if vkey in plan.cached else Ref(plan.chunk_of.get(v.name, vkey))
+            render_tasks.append(Task(key, "render", v.name, graph.render_variant, (job, dep),
+                                     members=(v.name,)))
+    needed.sort(key=lambda t: t.stage != "load")  # stable: inputs in order, loads before analyses
+    plan.tasks = needed + variant_tasks + render_tasks
+    return plan
+
+
+def _records_of(out: Path, jobs: Iterable[VariantJob]) -> tuple:
+    """Task.read_back of a task making these variants: their records, from the store."""
+    return graph.stored_outcomes, (str(out), tuple((j.variant.name, j.key) for j in jobs))
+
+
+def _guided_bounds(n: int, k: int) -> list[int]:
+    """Bounds of k chunks of n jobs whose sizes fall linearly (k, k-1, ..., 1 parts of the whole, the
+    remainder to the first): the same number of tasks as equal chunks, the last ones small."""
+    total = k * (k + 1) // 2
+    sizes = [n * (k - c) // total for c in range(k)]
+    for c in range(n - sum(sizes)):
+        sizes[c] += 1
+    bounds = [0]
+    for size in sizes:
+        bounds.append(bounds[-1] + size)
+    return bounds
+
+
+def _auto_chunk(blends: int) -> int:
+    return max(1, min(8, blends // 16))
+
+
+def _describe(task: Task, exc: BaseException, plan: Plan) -> str:
+    return graph.describe_error(exc)
+
+
+class Runner:
+    """Runs task lists on one executor for the whole build: the in-process serial runner, a given
+    Client, or a Dask cluster connected (or a LocalCluster started) on first use only, so a rerun with
+    nothing left to do starts no cluster."""
+
+    def __init__(self, scheduler: str | None, workers: int | None, client: Any, out: Path) -> None:
+        self.scheduler, self.workers, self.client, self.out = scheduler, workers, client, out
+        self._ctx: Any = None
+        self._held: list = []  # the futures of every run, released when the build is done
+
+    def __enter__(self) -> Runner:
+        if self.scheduler not in (None, SERIAL) and self.client is None:
+            self._connect()  # a cluster given by address: refuse an unreachable one before any work
+        return self
+
+    def _connect(self) -> None:
+        self._ctx = graph.dask_client(self.scheduler, self.workers)
+        self.client = self._ctx.__enter__()
+        if self.scheduler:  # workers elsewhere: they must see and write LIBRARY_DIR
+            try:
+                self.out.mkdir(parents=True, exist_ok=True)
+                graph.probe_workers(self.client, str(self.out))
+            except BaseException:
+                self.__exit__(None, None, None)
+                raise
+
+    def __exit__(self, *exc: Any) -> None:
+        for fut in self._held:
+            fut.release()
+        self._held.clear()
+        if self._ctx is not None:
+            self._ctx.__exit__(*exc)
+            self._ctx = None
+
+    def run(self, tasks: list[Task]) -> Iterable[tuple[Task, Any, BaseException | None]]:
+        if not tasks:
+            return []
+        if self.scheduler == SERIAL:
+            return graph.run_serial(tasks)
+        if self.client is None:
+            self._connect()
+        return graph.run_dask(self.client, tasks, held=self._held)
+
+
+# ---- finishing: root, library.json, sheet, review ------------------------------------------------------
+def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], failures: dict[str, str],
+            scheduler: str | None, workers: int | None, elapsed: float) -> Path:
+    from impress.usd.variants import write_asset_root
+
+    made = [(v, records[plan.variant_keys[v.name]]) for v in spec.variants if plan.variant_keys[v.name] in records]
+    root = out / f"{spec.name}.usda"
+    if not any(v.name == STANDARD for v, _ in made):
+        raise LibraryIncomplete(root, failures or {STANDARD: "the standard could not be made"})
+    std = next(r for v, r in made if v.name == STANDARD)
+    write_asset_root(root, spec.name, out / std["layer"], [(v.name, r["layer"]) for v, r in made],
+                     fps=std["fps"], doc=f"impress library {spec.name!r} from {spec.path.name}")
+    variants = []
+    for v, r in made:
+        entry = {k: r.get(k) for k in ("name", "kind", "impressions", "weights", "layer", "sha256",
+                                       "fundamental_hz", "fundamental_hz_standard", "frames", "fps",
+                                       "clamped", "clipped", "clip_files")}
+        entry["sha256"] = r["files"][r["layer"]]
+        rk = plan.render_keys.get(v.name)
+        if rk and rk in records:
+            entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
+        variants.append(entry)
+    licenses = []
+    for lic in spec.licenses:  # the inputs' terms travel with what was made from them
+        dest = out / "licenses" / lic.name
+        data = lic.read_bytes()
+        if not dest.is_file() or dest.read_bytes() != data:
+            write_bytes_atomic(dest, data)
+        licenses.append({"path": dest.relative_to(out).as_posix(), "source": str(lic)})
+    doc = {
+        "format": FORMAT,
+        "name": spec.name,
+        "root": root.name,
+        "spec": str(spec.path),
+        "units": spec.units,
+        "inputs": {k: {"path": str(spec.input_path(k)), "sha256": h} for k, h in plan.input_hashes.items()},
+        "blend": spec.blend,
+        "render": None if spec.render is None else {"turntable": spec.render.turntable,
+                                                    "size": list(spec.render.size)},
+        "variants": variants,
+        "licenses": licenses,
+        "failed": [{"name": k, "error": m} for k, m in failures.items()],
+        "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
+                "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
+    }
+    write_text_atomic(out / "library.json", _library_json(doc))
+    for p in (root, out / "library.json", *(out / x["path"] for x in licenses)):
+        publish(p)
+    return root
+
+
+def _library_json(doc: dict[str, Any]) -> str:
+    """library.json's text: indented, one line per variant (diffs name the variant that changed, and
+    json's C encoder writes the rows: 1.8 -> 0.7 ms for 101 variants; `indent` takes the Python one)."""
+    head = json.dumps({**doc, "variants": []}, indent=2)
+    rows = ",\n    ".join(json.dumps(v) for v in doc["variants"])
+    return (head.replace('"variants": []', '"variants": [\n    ' + rows + "\n  ]", 1) if rows else head) + "\n"
+
+
+def _library_task(out: Path, runner: Runner, bar: Progress, failures: dict[str, str], stage: str,
+                  code: tuple[str, ...], fn: Any) -> str:
+    """One more task over the whole library (the features table, the review page), redone only when
+    library.json's content (inputs, variants, renders) or the code it runs changed."""
+    doc = json.loads((out / "library.json").read_text())
+    key = task_key(code, stage=stage, library={k: v for k, v in doc.items() if k != "run"})
+    store = TaskStore(out)
+    if store.lookup(key) is not None:
+        bar.skip()
+        return key
+    task = Task(key, stage, stage, fn, (str(out), key))
+    for _, _, exc in runner.run([task]):
+        if exc is None:
+            bar.update(True)
+        else:
+            failures[stage] = _describe(task, exc, Plan())
+            bar.message(f"FAILED {stage}: {failures[stage]}")
+            bar.update(False)
+    return key

@@ -1,0 +1,311 @@
+"""Library specs: a TOML file that names a standard performance, impression performances, the weights
+to apply and the mixes to make. Parsed and checked in full before any work starts, so a typo costs a
+one-line message naming the key, not a half-built library.
+
+    name = "walker"                        # asset name: the SkelRoot prim and the root layer's stem
+    units = "cm"                           # length unit of BVH inputs
+    standard = "walk_normal.bvh"           # BVH or USD capture layer, relative to the spec
+    weights = [-0.5, 0.0, 0.5, 1.0, 1.5]   # applied to each impression
+    clip_frames = 600                      # optional: longer variants are authored as value clips
+    licenses = ["LICENSE-data.txt"]        # optional: the inputs' license texts, copied into the library
+    [impressions]
+    sad = "walk_sad.bvh"                   # or { path = "walk_sad.bvh", weights = [0.5, 1.0] }
+    [[mix]]
+    name = "bittersweet"
+    weights = { sad = 0.5, happy = 0.3 }
+    [blend]                                # optional
+    cycles = 3                             # cycles analysed in each input (default 3)
+    output_cycles = 3                      # cycles in each synthesised loop (or frames = N)
+    harmonics = 8                          # keep harmonics 1..8 (default all)
+    [render]                               # optional: turntables and the review page
+    turntable = 12
+    size = [256, 256]
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from impress.errors import InputError
+
+UNITS = ("cm", "m", "in", "mm")
+INPUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
+STANDARD = "standard"
+
+_TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blend", "render", "clip_frames",
+             "licenses")
+_MIX_KEYS = ("name", "weights")
+_BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics")
+_RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
+# A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only.
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+@dataclass(frozen=True)
+class VariantSpec:
+    """One variant of the library: the standard, one impression at one weight, or a mix."""
+
+    name: str
+    kind: str  # "standard" | "impression" | "mix"
+    impressions: tuple[str, ...] = ()
+    weights: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
+class RenderSpec:
+    """What to render per variant: a turntable of `turntable` steps at `size` (width, height)."""
+
+    turntable: int = 12
+    size: tuple[int, int] = (256, 256)
+    contact_sheet: bool = True
+    review: bool = True
+
+
+@dataclass(frozen=True)
+class LibrarySpec:
+    """A checked library spec. Paths are absolute; `variants` lists the standard first."""
+
+    path: Path
+    name: str
+    units: str
+    standard: Path
+    impressions: dict[str, Path]
+    variants: tuple[VariantSpec, ...]
+    blend: dict[str, Any] = field(default_factory=dict)
+    render: RenderSpec | None = None
+    clip_frames: int | None = None
+    licenses: tuple[Path, ...] = ()
+
+    def variant(self, name: str) -> VariantSpec:
+        for v in self.variants:
+            if v.name == name:
+                return v
+        raise KeyError(name)
+
+    def input_path(self, impression: str) -> Path:
+        """Path of an input by its key: 'standard' or an impression name."""
+        return self.standard if impression == STANDARD else self.impressions[impression]
+
+
+def variant_name(impression: str, weight: float) -> str:
+    """`sad_p050` for +0.5, `sad_m050` for -0.5, `sad_p150` for 1.5, `sad_p000` for 0 (weight x 100,
+    at least 3 digits, p/m sign)."""
+    hundredths = round(weight * 100)
+    sign = "m" if hundredths < 0 else "p"
+    return f"{impression}_{sign}{abs(hundredths):03d}"
+
+
+def load_spec(path: str | os.PathLike) -> LibrarySpec:
+    """Read and check a library spec; InputError naming the file and the key on any fault."""
+    path = Path(path)
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not UTF-8 text (byte {exc.start})", path) from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"not valid TOML: {exc}", path) from None
+    return parse_spec(data, path)
+
+
+def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
+    """Check a spec's parsed TOML (`path` locates relative inputs and names the file in messages)."""
+    path = Path(path).resolve()
+    base = path.parent
+
+    def fail(key: str, message: str) -> InputError:
+        return InputError(message, path, key)
+
+    _known_keys(data, _TOP_KEYS, "", fail)
+
+    name = _identifier(data, "name", fail, required=True)
+    units = data.get("units", "cm")
+    if units not in UNITS:
+        raise fail("units", f"unknown unit {units!r}; choose one of {', '.join(UNITS)}")
+
+    if "standard" not in data:
+        raise fail("standard", "missing: the standard performance (a BVH file or USD capture layer)")
+    standard = _input_file(data["standard"], "standard", base, fail)
+
+    weights = _weights(data.get("weights", []), "weights", fail)
+
+    imps = data.get("impressions")
+    if not isinstance(imps, dict) or not imps:
+        raise fail("impressions", "missing: a table of impression = file, e.g. [impressions] sad = \"walk_sad.bvh\"")
+    impressions: dict[str, Path] = {}
+    variants: list[VariantSpec] = [VariantSpec(STANDARD, "standard")]
+    for imp, value in imps.items():
+        key = f"impressions.{imp}"
+        _check_identifier(imp, key, fail)
+        own_weights = weights
+        if isinstance(value, dict):
+            _known_keys(value, ("path", "weights"), key + ".", fail)
+            if "path" not in value:
+                raise fail(key + ".path", "missing: the impression's file")
+            file_value = value["path"]
+            key_path = key + ".path"
+            if "weights" in value:
+                own_weights = _weights(value["weights"], key + ".weights", fail)
+        else:
+            file_value, key_path = value, key
+        impressions[imp] = _input_file(file_value, key_path, base, fail)
+        for w in own_weights:
+            variants.append(VariantSpec(variant_name(imp, w), "impression", (imp,), (w,)))
+
+    mixes = data.get("mix", [])
+    if not isinstance(mixes, list):
+        raise fail("mix", "must be an array of tables: [[mix]] name = ..., weights = { sad = 0.5 }")
+    for i, mix in enumerate(mixes):
+        key = f"mix[{i}]"
+        if not isinstance(mix, dict):
+            raise fail(key, "must be a table with name and weights")
+        _known_keys(mix, _MIX_KEYS, key + ".", fail)
+        mix_name = _identifier(mix, "name", fail, required=True, prefix=key + ".")
+        mw = mix.get("weights")
+        if not isinstance(mw, dict) or not mw:
+            raise fail(key + ".weights", "missing: a table of impression = weight, e.g. { sad = 0.5, happy = 0.3 }")
+        names, values = [], []
+        for imp, w in mw.items():
+            wkey = f"{key}.weights.{imp}"
+            if imp not in impressions:
+                raise fail(wkey, f"no impression named {imp!r} (have: {', '.join(impressions)})")
+            names.append(imp)
+            values.append(_number(w, wkey, fail))
+        variants.append(VariantSpec(mix_name, "mix", tuple(names), tuple(values)))
+
+    seen: dict[str, int] = {}
+    for i, v in enumerate(variants):
+        if v.name in seen:
+            where = "mix" if v.kind == "mix" else "weights"
+            raise fail(where, f"two variants would both be named {v.name!r}")
+        seen[v.name] = i
+    if len(variants) == 1:
+        raise fail("weights", "the library has no variant besides the standard: give weights or a [[mix]]")
+
+    blend = data.get("blend", {})
+    if not isinstance(blend, dict):
+        raise fail("blend", "must be a table")
+    _known_keys(blend, _BLEND_KEYS, "blend.", fail)
+    for k in _BLEND_KEYS:
+        if k in blend:
+            _positive_int(blend[k], f"blend.{k}", fail)
+    if "frames" in blend and "output_cycles" in blend:
+        raise fail("blend.frames", "give frames or output_cycles, not both")
+
+    render = None
+    if "render" in data:
+        r = data["render"]
+        if not isinstance(r, dict):
+            raise fail("render", "must be a table: [render] turntable = 12, size = [256, 256]")
+        _known_keys(r, _RENDER_KEYS, "render.", fail)
+        turntable = _positive_int(r.get("turntable", 12), "render.turntable", fail)
+        size = r.get("size", [256, 256])
+        if not isinstance(size, list) or len(size) != 2:
+            raise fail("render.size", "must be [width, height]")
+        w, h = (_positive_int(s, f"render.size[{j}]", fail) for j, s in enumerate(size))
+        flags = {}
+        for k in ("contact_sheet", "review"):
+            flags[k] = r.get(k, True)
+            if not isinstance(flags[k], bool):
+                raise fail(f"render.{k}", "must be true or false")
+        render = RenderSpec(turntable, (w, h), **flags)
+
+    clip_frames = None
+    if "clip_frames" in data:
+        clip_frames = _positive_int(data["clip_frames"], "clip_frames", fail)
+        if clip_frames < 2:
+            raise fail("clip_frames", "must be at least 2")
+
+    licenses = data.get("licenses", [])
+    if not isinstance(licenses, list):
+        raise fail("licenses", "must be an array of file paths")
+    license_paths = []
+    for i, lic in enumerate(licenses):
+        key = f"licenses[{i}]"
+        if not isinstance(lic, str) or not lic:
+            raise fail(key, "must be a file path (a string, relative to the spec)")
+        p = (base / lic).resolve()
+        if not p.is_file():
+            raise fail(key, f"no such file {lic} (looked in {base})")
+        license_paths.append(p)
+    if len({p.name for p in license_paths}) != len(license_paths):
+        raise fail("licenses", "two license files have the same name")
+
+    return LibrarySpec(
+        path=path, name=name, units=units, standard=standard, impressions=impressions,
+        variants=tuple(variants), blend=dict(blend), render=render, clip_frames=clip_frames,
+        licenses=tuple(license_paths),
+    )
+
+
+# ---- checks -------------------------------------------------------------------------------------------
+def _known_keys(table: dict, known: tuple[str, ...], prefix: str, fail) -> None:
+    for k in table:
+        if k not in known:
+            raise fail(prefix + k, f"unknown key (known: {', '.join(known)})")
+
+
+def _check_identifier(value: Any, key: str, fail) -> str:
+    if not isinstance(value, str) or not value:
+        raise fail(key, "must be a non-empty string")
+    if "/" in value or "\\" in value or ".." in value or os.path.isabs(value):
+        raise fail(key, f"{value!r} would escape LIBRARY_DIR: use letters, digits and _ only")
+    if not _IDENT.match(value):
+        raise fail(key, f"{value!r} is not a valid name: letters, digits and _, not starting with a digit")
+    return value
+
+
+def _identifier(table: dict, key: str, fail, required: bool = False, prefix: str = "") -> str:
+    if key not in table:
+        raise fail(prefix + key, "missing")
+    return _check_identifier(table[key], prefix + key, fail)
+
+
+def _number(value: Any, key: str, fail) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise fail(key, f"{value!r} is not a number")
+    if not math.isfinite(value):
+        raise fail(key, f"{value!r} is not a finite number")
+    return float(value)
+
+
+def _weights(value: Any, key: str, fail) -> tuple[float, ...]:
+    if not isinstance(value, list):
+        raise fail(key, "must be an array of numbers, e.g. [-0.5, 0.5, 1.0]")
+    out: list[float] = []
+    names: dict[str, int] = {}
+    for i, w in enumerate(value):
+        k = f"{key}[{i}]"
+        w = _number(w, k, fail)
+        if abs(w * 100 - round(w * 100)) > 1e-6:
+            raise fail(k, f"{w!r} is not a multiple of 0.01 (variant names carry the weight x 100)")
+        tag = variant_name("x", w)
+        if tag in names:
+            raise fail(k, f"{w!r} repeats {key}[{names[tag]}]")
+        names[tag] = i
+        out.append(w)
+    return tuple(out)
+
+
+def _positive_int(value: Any, key: str, fail) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+        raise fail(key, f"{value!r} is not a positive integer")
+    return value
+
+
+def _input_file(value: Any, key: str, base: Path, fail) -> Path:
+    if not isinstance(value, str) or not value:
+        raise fail(key, "must be a file path (a string, relative to the spec)")
+    p = (base / value).resolve()
+    if p.suffix.lower() not in INPUT_SUFFIXES:
+        raise fail(key, f"{value}: not a BVH file or USD capture layer ({', '.join(INPUT_SUFFIXES)})")
+    if not p.is_file():
+        raise fail(key, f"no such file {value} (looked in {base})")
+    return p

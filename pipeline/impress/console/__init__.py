@@ -1,0 +1,1 @@
+"""console: one small module per `impress` subcommand."""

@@ -1,0 +1,140 @@
+"""The take folder: what `impress capture` writes and `impress calibrate` / `impress ingest` read.
+
+    TAKE_DIR/take.json         {"format": "impress-take/1", "fps", "sensors": [names], "devices": {...},
+                                "dropped": {port: count}, ...}
+    TAKE_DIR/sensors.npz       time [F] s, position [F,S,3] m (transmitter frame), rotation [F,S,3,3]
+                               (p_tx = position + R @ p_sensor), valid [F,S] bool
+    TAKE_DIR/glove_left.npz    time [G], raw uint8 [G,18], angles [G,18] rad   (and glove_right.npz)
+    TAKE_DIR/journal/          the raw byte journal of every port (written by the recorder)
+
+Arrays are written atomically (temporary file, then rename), take.json last, so a folder with a
+take.json is complete.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from impress.atomic import atomic_path, write_text_atomic
+from impress.errors import InputError, read_format_json
+
+FORMAT = "impress-take/1"
+GLOVE_SENSORS = 18
+
+
+@dataclass
+class Glove:
+    """One data glove's stream: times [G] s, raw bytes uint8 [G,18], angles [G,18] radians."""
+
+    time: np.ndarray
+    raw: np.ndarray
+    angles: np.ndarray
+
+
+@dataclass
+class Take:
+    """A decoded take: body sensors at one rate, optional gloves on the same clock."""
+
+    fps: float
+    sensors: list[str]
+    time: np.ndarray  # [F] seconds
+    position: np.ndarray  # [F,S,3] metres, transmitter frame
+    rotation: np.ndarray  # [F,S,3,3] sensor -> transmitter
+    valid: np.ndarray  # [F,S] bool
+    gloves: dict[str, Glove] = field(default_factory=dict)  # "left" / "right"
+    info: dict = field(default_factory=dict)  # everything else in take.json (devices, dropped, ...)
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.time.shape[0])
+
+    def sensor_index(self, name: str) -> int:
+        try:
+            return self.sensors.index(name)
+        except ValueError:
+            raise KeyError(f"take has no sensor named {name!r} (it has {', '.join(self.sensors)})") from None
+
+
+def write_take(take: Take, folder: str | Path) -> Path:
+    """Write the arrays and take.json into `folder` (created if needed); returns the folder."""
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    f, s = take.position.shape[:2]
+    if take.rotation.shape != (f, s, 3, 3) or take.valid.shape != (f, s) or take.time.shape != (f,):
+        raise ValueError("take arrays disagree in shape")
+    if len(take.sensors) != s:
+        raise ValueError(f"{s} sensors in the arrays, {len(take.sensors)} names")
+    _save_npz(
+        folder / "sensors.npz",
+        time=take.time.astype(np.float64),
+        position=take.position.astype(np.float64),
+        rotation=take.rotation.astype(np.float64),
+        valid=take.valid.astype(bool),
+    )
+    for side, glove in take.gloves.items():
+        _save_npz(
+            folder / f"glove_{side}.npz",
+            time=glove.time.astype(np.float64),
+            raw=glove.raw.astype(np.uint8),
+            angles=glove.angles.astype(np.float64),
+        )
+    meta = {"format": FORMAT, **take.info, "fps": float(take.fps), "sensors": list(take.sensors),
+            "frames": f, "gloves": sorted(take.gloves)}
+    write_text_atomic(folder / "take.json", json.dumps(meta, indent=2) + "\n")
+    return folder
+
+
+def read_take(folder: str | Path) -> Take:
+    """Read a take folder; InputError naming the file for anything missing or inconsistent."""
+    folder = Path(folder)
+    meta_path = folder / "take.json"
+    meta = read_format_json(meta_path, FORMAT, "not a take folder (no take.json)", folder)
+    for key in ("fps", "sensors"):
+        if key not in meta:
+            raise InputError(f"missing key {key!r}", meta_path, key)
+    arrays = _load_npz(folder / "sensors.npz", ("time", "position", "rotation", "valid"))
+    f = arrays["time"].shape[0]
+    s = len(meta["sensors"])
+    expect = {"position": (f, s, 3), "rotation": (f, s, 3, 3), "valid": (f, s)}
+    for key, shape in expect.items():
+        if arrays[key].shape != shape:
+            raise InputError(f"{key} has shape {arrays[key].shape}, expected {shape}", folder / "sensors.npz", key)
+    gloves = {}
+    for side in ("left", "right"):
+        path = folder / f"glove_{side}.npz"
+        if path.exists():
+            g = _load_npz(path, ("time", "raw", "angles"))
+            gloves[side] = Glove(g["time"], g["raw"].astype(np.uint8), g["angles"])
+    info = {k: v for k, v in meta.items() if k not in ("format", "fps", "sensors", "frames", "gloves")}
+    return Take(
+        fps=float(meta["fps"]),
+        sensors=list(meta["sensors"]),
+        time=arrays["time"].astype(np.float64),
+        position=arrays["position"].astype(np.float64),
+        rotation=arrays["rotation"].astype(np.float64),
+        valid=arrays["valid"].astype(bool),
+        gloves=gloves,
+        info=info,
+    )
+
+
+def _save_npz(path: Path, **arrays: np.ndarray) -> None:
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    if not path.is_file():
+        raise InputError("missing", path)
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in keys if k not in data.files]
+            if missing:
+                raise InputError(f"missing array {missing[0]!r}", path, missing[0])
+            return {k: data[k] for k in keys}
+    except (OSError, ValueError) as exc:
+        raise InputError(f"unreadable: {exc}", path) from None

@@ -1,0 +1,119 @@
+"""Ingest and inspect: any motion source (BVH file, USD capture layer, take folder) to a Motion, and a
+Motion to a USD capture layer. USD is a first-class input: every stage that takes a motion takes either.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from impress.errors import InputError
+from impress.formats.bvh import read_bvh, unit_scale
+from impress.motion import Motion
+from impress.usd.skel import is_usd_path, read_capture_layer, write_capture_layer
+
+
+def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | None = None) -> Motion:
+    """A BVH file (lengths in `units`) or a USD capture layer, as a Motion in metres."""
+    path = Path(path)
+    unit_scale(units)  # reject an unknown unit before touching the file
+    if path.is_dir():
+        raise InputError("is a folder; a take folder needs --calibration (impress ingest TAKE --calibration CAL)",
+                         path)
+    if not path.exists():
+        raise InputError("no such file", path)
+    suffix = path.suffix.lower()
+    if suffix == ".bvh":
+        return read_bvh(path, units=units)
+    if is_usd_path(path):
+        return read_capture_layer(path, root_path=root_path)
+    raise InputError(f"unknown motion format {suffix or '(no extension)'!r}; expected .bvh or .usd/.usda/.usdc", path)
+
+
+def ingest(
+    source: str | os.PathLike,
+    output: str | os.PathLike,
+    units: str = "cm",
+    name: str | None = None,
+    calibration: str | os.PathLike | None = None,
+) -> str:
+    """Write `source` (BVH, USD, or a take folder with its calibration) as a capture layer; returns the
+    summary line of what was written."""
+    source, output = Path(source), Path(output)
+    if output.suffix not in (".usdc", ".usda"):
+        raise InputError(f"output must end in .usdc or .usda, not {output.suffix or 'nothing'!r}", output)
+    if source.is_dir():
+        if calibration is None:
+            raise InputError("a take folder needs --calibration CAL.json (from impress calibrate)", source)
+        from impress.solve import take_to_motion  # the solve stage: take + calibration -> Motion
+
+        motion = take_to_motion(source, calibration)
+        write_capture_layer(motion, output, name=name or source.name, annotate=_capture_annotation(motion))
+    else:
+        if calibration is not None:
+            raise InputError("--calibration applies to a take folder only", source)
+        motion = load_motion(source, units=units)
+        write_capture_layer(motion, output, name=name or source.stem)
+    return f"{output}: " + summary_line(motion)
+
+
+def _capture_annotation(motion: Motion):
+    """An annotate hook for write_capture_layer that fills CaptureAPI (device, sensor count, calibration
+    residuals) on the SkelAnimation from the solved motion's metadata."""
+    from impress.usd import impression
+
+    meta = motion.metadata
+    residuals = meta.get("residuals") or {}
+
+    def annotate(stage, skel_prim, anim_prim) -> None:
+        impression.apply_capture(
+            anim_prim,
+            device=meta.get("device"),
+            sensor_count=meta.get("sensor_count"),
+            residuals=[float(v) for v in residuals.values()] if residuals else None,
+            residual_joints=list(residuals) if residuals else None,
+            take=meta.get("take"),
+        )
+
+    return annotate
+
+
+def summary(motion: Motion) -> dict:
+    """Joints, frames, fps, duration and units of a Motion, as plain data."""
+    meta = motion.metadata
+    return {
+        "source": meta.get("source"),
+        "format": meta.get("format"),
+        "joints": motion.skeleton.num_joints,
+        "joint_names": list(motion.skeleton.names),
+        "frames": motion.num_frames,
+        "fps": motion.fps,
+        "duration_s": motion.duration,
+        "units": meta.get("units"),
+    }
+
+
+def summary_line(motion: Motion) -> str:
+    s = summary(motion)
+    return (f"{s['joints']} joints, {s['frames']} frames at {s['fps']:g} fps ({s['duration_s']:.2f} s), "
+            f"source units {s['units']}")
+
+
+def inspect_file(path: str | os.PathLike, units: str = "cm", as_json: bool = False) -> str:
+    """A human summary (or JSON) of a BVH or USD motion file."""
+    motion = load_motion(path, units=units)
+    s = summary(motion)
+    if as_json:
+        return json.dumps(s, indent=2)
+    lines = [
+        f"{path}",
+        f"  format    {s['format']}",
+        f"  joints    {s['joints']}",
+        f"  frames    {s['frames']}",
+        f"  fps       {s['fps']:g}",
+        f"  duration  {s['duration_s']:.3f} s",
+        f"  units     {s['units']} (stored in metres)",
+        f"  hierarchy {', '.join(motion.skeleton.names)}",
+    ]
+    return "\n".join(lines)

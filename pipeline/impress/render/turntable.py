@@ -1,0 +1,196 @@
+"""Turntables: the camera circles the figure in N steps while the motion plays (or holds one frame).
+
+    with Turntable(motion, size=(512, 512), steps=24) as tt:
+        color, depth = tt.render(0)                # one step as arrays
+    render_turntable(motion, "out/", steps=24, size=512, exr=True, meta={"variant": "sad_p050"})
+
+Step k shows motion frame `frames[k]` from azimuth `angles[k]`: playing, the N steps sample the whole
+motion evenly (a loop: step N would be frame 0 again); holding, every step shows the same frame. The
+camera follows the figure along its path, at a distance that holds it whole in every frame.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from impress.errors import InputError
+from impress.motion import Motion
+from impress.render import gl
+from impress.render.images import to_linear, write_exr, write_gif, write_png
+from impress.render.scene import SkeletonScene
+
+Size = int | tuple[int, int]
+
+
+def parse_size(size: Size | str) -> tuple[int, int]:
+    """512, (640, 360) or '640x360' -> (width, height); InputError when not two positive integers."""
+    if isinstance(size, str):
+        parts = size.lower().replace("*", "x").split("x")
+        try:
+            dims = tuple(int(p) for p in parts)
+        except ValueError:
+            raise InputError(f"size {size!r} is not WxH (e.g. 512x512)") from None
+        size = dims[0] if len(dims) == 1 else dims
+    w, h = (size, size) if isinstance(size, (int, np.integer)) else tuple(size)
+    if not (0 < int(w) <= 8192 and 0 < int(h) <= 8192):
+        raise InputError(f"size {w}x{h} must be between 1 and 8192 pixels a side")
+    return int(w), int(h)
+
+
+class Turntable:
+    """A Motion's turntable: its scene, the N camera poses, and an offscreen renderer made on demand.
+
+    steps: camera positions around the figure; frame: hold this motion frame (overrides play);
+    play: sample the motion along the orbit (else hold frame 0); start_deg: azimuth of step 0
+    (0 = looking from +z). renderer: an OffscreenRenderer of the same size to draw with; by default
+    the thread's shared one of that size (gl.shared_renderer), made on first use and kept, so the
+    next turntable starts without a new GL context or shader compilation. skins: the layer's skinned
+    meshes (impress.render.skin.read_skins), drawn deformed instead of the capsule figure.
+    frames: the motion frame of each step, explicitly (overrides frame and play; steps = its length);
+    orbit=False: every step from start_deg (key poses side by side rather than a turntable).
+    """
+
+    def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
+                 play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
+                 renderer=None, skins: Sequence = (), frames: Sequence[int] | None = None,
+                 orbit: bool = True) -> None:
+        if motion.num_frames < 1:
+            raise InputError("the motion has no frames to render")
+        if steps < 1:
+            raise InputError(f"a turntable needs at least one step, got {steps}")
+        self.width, self.height = parse_size(size)
+        self.motion = motion
+        self.steps = int(steps)
+        f = motion.num_frames
+        if frames is not None:
+            self.steps = len(frames)
+            self.frames = np.asarray(frames, dtype=np.int64).reshape(-1)
+            if self.steps < 1 or self.frames.min() < 0 or self.frames.max() >= f:
+                raise InputError(f"frames must be within the motion's {f} frames (0..{f - 1})")
+        elif frame is not None:
+            if not -f <= int(frame) < f:
+                raise InputError(f"frame {frame} is outside the motion's {f} frames (0..{f - 1})")
+            self.frames = np.full(self.steps, int(frame) % f, dtype=np.int64)
+        elif play:
+            self.frames = (np.arange(self.steps) * f) // self.steps
+        else:
+            self.frames = np.zeros(self.steps, dtype=np.int64)
+        turn = 2.0 * np.pi * np.arange(self.steps) / self.steps if orbit else np.zeros(self.steps)
+        self.angles = np.radians(start_deg) + turn
+        self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins,
+                                   frames=self.frames)
+        self.camera_poses = self.scene.orbit(self.frames, self.angles)
+        self._renderer = renderer
+        if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
+            raise ValueError("a shared renderer must have the turntable's size")
+
+    # ---- GL lifetime -------------------------------------------------------------------------------
+    @property
+    def renderer(self):
+        if self._renderer is None:
+            self._renderer = gl.shared_renderer(self.width, self.height)
+        return self._renderer
+
+    def close(self) -> None:
+        """Let go of the renderer (the thread's shared one, or the one given, stays alive for reuse)."""
+        self._renderer = None
+
+    def __enter__(self) -> Turntable:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ---- images ------------------------------------------------------------------------------------
+    def _set(self, k: int) -> None:
+        r = self.renderer
+        r._platform.make_current()  # instance buffers are rewritten in the renderer's context
+        self.scene.pose(self.frames[k])
+        self.scene.aim(self.camera_poses[k])
+
+    def render(self, k: int, *, rgba: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """Step k as (colour [H,W,3|4] uint8 display-referred, depth [H,W] float32 metres, 0 = empty)."""
+        import pyrender
+
+        self._set(k)
+        flags = pyrender.RenderFlags.RGBA if rgba else pyrender.RenderFlags.NONE
+        return self.renderer.render(self.scene.scene, flags=flags)
+
+    def figure_mask(self, k: int) -> np.ndarray:
+        """[H,W] bool: the pixels the figure (bones and joints, nothing else) covers at step k."""
+        import pyrender
+
+        self._set(k)
+        seg = {n: (255, 255, 255) for n in self.scene.figure_nodes}
+        color, _ = self.renderer.render(self.scene.scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg)
+        return color[..., 0] > 127
+
+    def __iter__(self) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+        for k in range(self.steps):
+            color, depth = self.render(k)
+            yield k, color, depth
+
+    def project_joints(self, k: int) -> np.ndarray:
+        """[J,2] pixel positions (x right, y down) of every joint at step k."""
+        pos = self.scene.geo.positions[self.frames[k]]
+        return self.scene.project(pos, self.camera_poses[k], self.width, self.height)
+
+    def step_meta(self, k: int) -> dict[str, Any]:
+        """The facts of step k that go into its image's metadata."""
+        frame = int(self.frames[k])
+        return {"frame": frame, "time_s": round(frame / self.motion.fps, 6), "step": k, "steps": self.steps,
+                "azimuth_deg": round(float(np.degrees(self.angles[k])) % 360.0, 4), "fps": self.motion.fps}
+
+
+def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int = 24, size: Size = 512,
+                     frame: int | None = None, play: bool = True, exr: bool = False,
+                     meta: Mapping[str, Any] | None = None, gif: str | os.PathLike | None = None,
+                     gif_fps: float = 12.0, compression: int = 3, skins: Sequence = ()) -> list[Path]:
+    """Render a turntable of `motion` into out_dir as frame_0000.png ... (and frame_0000.exr ... when
+    `exr`: linear half RGBA + float Z), each with `meta` (source, variant, weight...) plus the step's
+    frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there;
+    `skins`: skinned meshes to draw instead of the capsules (impress.render.skin.read_skins).
+    Returns the PNG paths in step order. GLContextError when no GL context can be made."""
+    out_dir = Path(out_dir)
+    base = dict(meta or {})
+    pngs: list[Path] = []
+    stills: list[np.ndarray] = []
+    with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins) as tt:
+        tt.renderer  # noqa: B018  (make the GL context first: no output folder when there is none)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for k in range(tt.steps):
+            color, depth = tt.render(k, rgba=exr)
+            m = {**base, **tt.step_meta(k)}
+            rgb = color[..., :3]
+            pngs.append(write_png(out_dir / f"frame_{k:04d}.png", rgb, m, compression=compression))
+            if exr:
+                rgba = to_linear(color)
+                rgba[..., 3] = (depth > 0).astype(np.float32)  # coverage: the background is transparent
+                rgba[..., :3] *= rgba[..., 3:]  # premultiplied, as EXR expects
+                write_exr(out_dir / f"frame_{k:04d}.exr", rgba, depth, m,
+                          world_to_camera=np.linalg.inv(tt.camera_poses[k]))
+            if gif is not None:
+                stills.append(np.array(rgb))
+    if gif is not None:
+        write_gif(gif, stills, gif_fps, meta=base)
+    return pngs
+
+
+def key_pose_strip(motion: Motion, out_path: str | os.PathLike, *, poses: int = 4, size: Size = (128, 160),
+                   cycle_s: float | None = None, azimuth_deg: float = 90.0,
+                   meta: Mapping[str, Any] | None = None) -> Path:
+    """One PNG of `poses` key poses side by side, each seen from the same side (azimuth_deg; 90 = from
+    +x) with the camera following the figure: phases 0, 1/n, ... of the first cycle (cycle_s seconds,
+    1 / fundamental frequency), or of the whole motion when cycle_s is None. A contact sheet cell."""
+    span = motion.duration if not cycle_s else min(float(cycle_s), motion.duration)
+    frames = np.minimum(np.round(np.arange(poses) / poses * span * motion.fps).astype(np.int64),
+                        motion.num_frames - 1)
+    with Turntable(motion, size=size, frames=frames, start_deg=azimuth_deg, orbit=False) as tt:
+        strip = np.concatenate([tt.render(k)[0] for k in range(tt.steps)], axis=1)
+    m = {**(meta or {}), "frames": [int(f) for f in frames], "azimuth_deg": azimuth_deg}
+    return write_png(out_path, strip, m)

@@ -1,0 +1,239 @@
+"""The rig description (TOML): which sensor is on which body segment, and the joints between segments.
+
+    name = "body16"
+    root = "pelvis"                      # the root joint (its child segment is the root segment)
+    root_at = ["hip_l", "hip_r"]         # the root joint sits at the midpoint of these joint centres
+    room_sensors = ["reference"]         # sensors fixed in the room, not on the body
+    [world]                              # the output world from the body in the reference pose:
+    up = ["pelvis", "neck"]              #   +Y from the first joint to the second,
+    left = ["hip_r", "hip_l"]            #   +X likewise (made square to +Y), +Z forward
+    [segments]
+    thigh_l = { sensor = "thigh_l", strap = 0.44, inward = "-z", along = "x" }   # or radius = 0.07
+    [joints]
+    knee_l = { parent = "thigh_l", child = "shank_l", dof = "XZY", limits = [[-5, 150], [-15, 15], [-30, 30]] }
+    # optional per joint: prior = ["parent", "child"] (sides taking the bone-radius prior; default: see
+    # Rig.prior_sides)
+    [gloves.left]
+    wrist = "wrist_l"
+
+`dof` is the joint's rotation order (intrinsic axis letters); its length is the joint's degrees of
+freedom. `limits` are degrees per DOF, in `dof` order. The default rig is `rigs/body16.toml` (the paper's
+16 sensors and 15-joint model with two CyberGloves): `default_rig()`.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from impress.errors import InputError, read_toml
+
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+@dataclass(frozen=True)
+class Segment:
+    """A rigid body part carrying one sensor. radius: bone-axis depth under the sensor (m) or None;
+    inward / along: the sensor-frame unit vectors pointing into the limb and along the bone."""
+
+    name: str
+    sensor: str
+    radius: float | None
+    inward: np.ndarray
+    along: np.ndarray
+
+
+@dataclass(frozen=True)
+class Joint:
+    """A joint between a parent and a child segment (parent None for the root), with its rotation order
+    (`dof`, e.g. 'XZY'; its length is the degrees of freedom) and limits [len(dof),2] radians or None."""
+
+    name: str
+    parent: str | None
+    child: str
+    dof: str
+    limits: np.ndarray | None = None
+    prior: tuple[str, ...] | None = None  # sides taking the bone-radius prior; None: the rig decides
+
+
+@dataclass(frozen=True)
+class Rig:
+    name: str
+    segments: dict[str, Segment]
+    joints: list[Joint]  # parents first, root first
+    root_at: tuple[str, ...] = ()
+    room_sensors: tuple[str, ...] = ()
+    gloves: dict[str, dict] = field(default_factory=dict)  # side -> {"wrist": joint name, ...}
+    device: str | None = None
+    source: str | None = None
+    world: dict[str, tuple[str, str]] | None = None  # {"up": (from, to), "left": (from, to)} joint names
+
+    @property
+    def root(self) -> Joint:
+        return self.joints[0]
+
+    def joint(self, name: str) -> Joint:
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise KeyError(f"rig {self.name!r} has no joint {name!r}")
+
+    def prior_sides(self, joint: Joint) -> tuple[str, ...]:
+        """Which sides of `joint` take the bone-radius prior: the joint's own `prior` list, else the child
+        side always (a segment's proximal joint lies on its bone axis) and the parent side when the
+        parent segment is a limb (exactly one distal joint: the thigh to the knee, not the pelvis to a
+        hip, whose centre is far off any axis under the pelvis sensor)."""
+        if joint.prior is not None:
+            return joint.prior
+        distal = [j for j in self.joints if j.parent == joint.parent]
+        return ("parent", "child") if len(distal) == 1 else ("child",)
+
+    def joint_moving(self, segment: str) -> Joint:
+        """The joint whose child is `segment`."""
+        for j in self.joints:
+            if j.child == segment:
+                return j
+        raise KeyError(segment)
+
+    @property
+    def sensors(self) -> list[str]:
+        """Body sensors in segment order (room sensors excluded)."""
+        return [s.sensor for s in self.segments.values()]
+
+
+def _axis(text: str, where: str, source: str) -> np.ndarray:
+    t = str(text).strip().lower()
+    sign = -1.0 if t.startswith("-") else 1.0
+    t = t.lstrip("+-")
+    if t not in AXES:
+        raise InputError(f"axis must be one of x, y, z, -x, -y, -z, not {text!r}", source, where)
+    v = np.zeros(3)
+    v[AXES[t]] = sign
+    return v
+
+
+def parse_rig(data: dict, source: str = "<rig>") -> Rig:
+    """A Rig from the TOML's parsed tables; InputError naming the file and key for anything wrong."""
+    segs_in = data.get("segments")
+    joints_in = data.get("joints")
+    if not isinstance(segs_in, dict) or not segs_in:
+        raise InputError("needs a [segments] table", source, "segments")
+    if not isinstance(joints_in, dict) or not joints_in:
+        raise InputError("needs a [joints] table", source, "joints")
+    segments: dict[str, Segment] = {}
+    used: dict[str, str] = {}
+    for name, s in segs_in.items():
+        where = f"segments.{name}"
+        if not isinstance(s, dict) or "sensor" not in s:
+            raise InputError("needs a sensor name", source, where)
+        sensor = str(s["sensor"])
+        if sensor in used:
+            raise InputError(f"sensor {sensor!r} is already on segment {used[sensor]!r}", source, where)
+        used[sensor] = name
+        radius = s.get("radius")
+        if radius is None and "strap" in s:
+            radius = float(s["strap"]) / (2 * math.pi)
+        if radius is not None and not (0 <= float(radius) < 1):
+            raise InputError(f"radius {radius} m is not plausible", source, where)
+        inward, along = _axis(s.get("inward", "-z"), where + ".inward", source), _axis(
+            s.get("along", "x"), where + ".along", source)
+        if abs(inward @ along) > 0.5:
+            raise InputError("inward and along must be different axes", source, where)
+        segments[name] = Segment(name, sensor, None if radius is None else float(radius), inward, along)
+    joints: list[Joint] = []
+    for name, j in joints_in.items():
+        where = f"joints.{name}"
+        if not isinstance(j, dict) or "child" not in j:
+            raise InputError("needs a child segment", source, where)
+        parent, child = j.get("parent"), str(j["child"])
+        for seg in (parent, child):
+            if seg is not None and seg not in segments:
+                raise InputError(f"no segment named {seg!r}", source, where)
+        dof = str(j.get("dof", "ZXY")).upper()
+        if not dof or len(set(dof)) != len(dof) or set(dof) - set("XYZ"):
+            raise InputError(f"dof must be distinct axis letters from XYZ, not {dof!r}", source, where)
+        limits = j.get("limits")
+        if limits is not None:
+            lim = np.asarray(limits, dtype=np.float64)
+            if lim.shape != (len(dof), 2) or np.any(lim[:, 0] > lim[:, 1]):
+                raise InputError(f"limits must be {len(dof)} [low, high] pairs in degrees", source, where)
+            limits = np.deg2rad(lim)
+        prior = j.get("prior")
+        if prior is not None:
+            prior = (prior,) if isinstance(prior, str) else tuple(prior)
+            if set(prior) - {"parent", "child"}:
+                raise InputError(f"prior lists sides 'parent' and/or 'child', not {list(prior)}", source,
+                                 f"{where}.prior")
+        joints.append(Joint(str(name), None if parent is None else str(parent), child, dof, limits, prior))
+    roots = [j for j in joints if j.parent is None]
+    if len(roots) != 1:
+        raise InputError(f"needs exactly one root joint (no parent), found {len(roots)}", source, "joints")
+    want = data.get("root", roots[0].name)
+    if want != roots[0].name:
+        raise InputError(f"root {want!r} is not the joint without a parent ({roots[0].name!r})", source, "root")
+    children = {j.child: j for j in joints}
+    if len(children) != len(joints):
+        raise InputError("a segment is the child of two joints", source, "joints")
+    # Depth first from the root, children in file order: BVH declaration order (parents first).
+    kids: dict[str, list[Joint]] = {}
+    for j in joints:
+        if j.parent is not None:
+            kids.setdefault(j.parent, []).append(j)
+    ordered: list[Joint] = []
+    stack = [roots[0]]
+    while stack:
+        j = stack.pop()
+        ordered.append(j)
+        stack.extend(reversed(kids.get(j.child, [])))
+    if len(ordered) != len(joints):
+        lost = next(j for j in joints if j not in ordered)
+        raise InputError(f"joint {lost.name!r} is not connected to the root", source, f"joints.{lost.name}")
+    names = {j.name: j for j in joints}
+    root_at = tuple(str(n) for n in data.get("root_at", ()))
+    for n in root_at:
+        if n not in names or names[n].parent != roots[0].child:
+            raise InputError(f"root_at joint {n!r} must be a joint on the root segment", source, "root_at")
+    gloves = {}
+    for side, g in (data.get("gloves") or {}).items():
+        if side not in ("left", "right") or not isinstance(g, dict) or g.get("wrist") not in names:
+            raise InputError("a glove is [gloves.left] or [gloves.right] with wrist = a joint name", source,
+                             f"gloves.{side}")
+        gloves[side] = dict(g)
+    room = tuple(str(s) for s in data.get("room_sensors", ()))
+    for s in room:
+        if s in used:
+            raise InputError(f"room sensor {s!r} is also on segment {used[s]!r}", source, "room_sensors")
+    world = None
+    if data.get("world") is not None:
+        w = data["world"]
+        world = {}
+        for key in ("up", "left"):
+            pair = w.get(key) if isinstance(w, dict) else None
+            if not isinstance(pair, list | tuple) or len(pair) != 2 or any(n not in names for n in pair):
+                raise InputError("must be two joint names [from, to]", source, f"world.{key}")
+            world[key] = (str(pair[0]), str(pair[1]))
+    return Rig(str(data.get("name", Path(source).stem)), segments, ordered, root_at, room, gloves,
+               data.get("device"), source, world)
+
+
+def load_rig(path: str | os.PathLike) -> Rig:
+    """Read a rig TOML file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such rig file", path)
+    data = read_toml(path)
+    return parse_rig(data, str(path))
+
+
+def default_rig_path() -> Path:
+    """The bundled default rig (the paper's 16 sensors, 15 joints, two gloves)."""
+    return Path(str(resources.files("impress.solve") / "rigs" / "body16.toml"))
+
+
+def default_rig() -> Rig:
+    return load_rig(default_rig_path())

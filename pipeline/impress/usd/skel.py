@@ -1,0 +1,350 @@
+"""UsdSkel capture layers: write a Motion as one SkelRoot > Skeleton bound to one SkelAnimation, and read
+any such layer (or a composed stage, e.g. an asset root with a variant selected) back into a Motion.
+
+Layout of a capture layer written here:
+
+    /<name>                       SkelRoot (defaultPrim), customData impress = {source, units, ...}
+    /<name>/Skeleton              Skeleton: joints (path tokens, parents first), jointNames (the
+                                  source's original names), bindTransforms (world rest), restTransforms
+                                  (local rest), skel:animationSource -> Animation,
+                                  impress:channels / impress:endSite* / impress:limits (lossless source facts)
+    /<name>/Skeleton/Animation    SkelAnimation: translations, rotations (time samples), scales
+
+Stage metadata: metersPerUnit 1, upAxis Y, timeCodesPerSecond = framesPerSecond = fps, time codes
+0 .. F-1. Time samples are authored through the Sdf API inside one Sdf.ChangeBlock, which is several
+times faster than Usd.Attribute.Set per frame.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
+
+from impress.atomic import atomic_path
+from impress.errors import InputError
+from impress.motion import Motion, Skeleton
+
+SKELETON = "Skeleton"
+ANIMATION = "Animation"
+USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
+
+
+# ---- names ----------------------------------------------------------------------------------------
+def valid_identifiers(names: tuple[str, ...] | list[str]) -> list[str]:
+    """USD identifiers for joint names ('mixamorig:Hips' -> 'mixamorig_Hips'), unique within the list."""
+    out: list[str] = []
+    used: set[str] = set()
+    for n in names:
+        # A leading digit gets an underscore before it rather than in its place ('1st' -> '_1st').
+        ident = Tf.MakeValidIdentifier("_" + n if n[:1].isdigit() else n)
+        base, k = ident, 1
+        while ident in used:
+            ident = f"{base}_{k}"
+            k += 1
+        used.add(ident)
+        out.append(ident)
+    return out
+
+
+def joint_paths(skeleton: Skeleton) -> list[str]:
+    """UsdSkel joint path tokens ('Hips/Spine/Chest'), parents first as in the Skeleton."""
+    idents = valid_identifiers(skeleton.names)
+    paths: list[str] = []
+    for j, p in enumerate(skeleton.parents):
+        paths.append(idents[j] if p < 0 else f"{paths[p]}/{idents[j]}")
+    return paths
+
+
+def prim_name(name: str) -> str:
+    """A valid prim name for an asset name."""
+    return Tf.MakeValidIdentifier(name or "Capture")
+
+
+# ---- writing ----------------------------------------------------------------------------------------
+def set_stage_metadata(stage: Usd.Stage, fps: float, num_frames: int) -> None:
+    """Metres, Y up, time codes per second = fps, time codes 0 .. F-1."""
+    UsdGeom.SetStageMetersPerUnit(stage, 1.0)
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
+    stage.SetTimeCodesPerSecond(fps)
+    stage.SetFramesPerSecond(fps)
+    stage.SetStartTimeCode(0)
+    stage.SetEndTimeCode(max(num_frames - 1, 0))
+
+
+def _matrices(rot: np.ndarray, trans: np.ndarray) -> Vt.Matrix4dArray:
+    """Row-vector USD matrices from [J,3,3] column-convention rotations and [J,3] translations."""
+    j = rot.shape[0]
+    m = np.zeros((j, 4, 4))
+    m[:, :3, :3] = np.swapaxes(rot, 1, 2)  # USD uses row vectors: M = [R^T 0; t 1]
+    m[:, 3, :3] = trans
+    m[:, 3, 3] = 1.0
+    return Vt.Matrix4dArray.FromNumpy(m)
+
+
+def author_skeleton(stage: Usd.Stage, skeleton: Skeleton, skel_path: str) -> UsdSkel.Skeleton:
+    """Define a Skeleton prim with joints, original names, bind and rest transforms, and source facts."""
+    skel = UsdSkel.Skeleton.Define(stage, skel_path)
+    paths = joint_paths(skeleton)
+    skel.CreateJointsAttr(Vt.TokenArray(paths))
+    skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
+    rest_rot = np.broadcast_to(np.eye(3), (skeleton.num_joints, 3, 3))
+    skel.CreateRestTransformsAttr(_matrices(rest_rot, skeleton.offsets))
+    skel.CreateBindTransformsAttr(_matrices(rest_rot, skeleton.rest_world_positions()))
+    prim = skel.GetPrim()
+    prim.CreateAttribute("impress:channels", Sdf.ValueTypeNames.StringArray, custom=True).Set(
+        Vt.StringArray([" ".join(c) for c in skeleton.channels])
+    )
+    if skeleton.end_sites:
+        keys = sorted(skeleton.end_sites)
+        prim.CreateAttribute("impress:endSiteJoints", Sdf.ValueTypeNames.IntArray, custom=True).Set(Vt.IntArray(keys))
+        prim.CreateAttribute("impress:endSiteOffsets", Sdf.ValueTypeNames.Double3Array, custom=True).Set(
+            Vt.Vec3dArray.FromNumpy(np.array([skeleton.end_sites[k] for k in keys]))
+        )
+    if skeleton.limits is not None:
+        prim.CreateAttribute("impress:limits", Sdf.ValueTypeNames.DoubleArray, custom=True).Set(
+            Vt.DoubleArray.FromNumpy(skeleton.limits.reshape(-1))
+        )
+    return skel
+
+
+def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str) -> UsdSkel.Animation:
+    """Define a SkelAnimation with translations and rotations sampled at 0..F-1 and unit scales."""
+    anim = UsdSkel.Animation.Define(stage, anim_path)
+    anim.CreateJointsAttr(Vt.TokenArray(joint_paths(motion.skeleton)))
+    t_attr = anim.CreateTranslationsAttr()
+    r_attr = anim.CreateRotationsAttr()
+    anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((motion.skeleton.num_joints, 3), dtype=np.float16)))
+    trans = motion.translations.astype(np.float32)
+    # Vt.QuatfArray's memory order is (i, j, k, real): scipy's (x, y, z, w), no reordering needed.
+    quats = _canonical(motion.rotations).astype(np.float32)
+    layer = stage.GetEditTarget().GetLayer()
+    t_path, r_path = t_attr.GetPath(), r_attr.GetPath()
+    with Sdf.ChangeBlock():
+        for f in range(motion.num_frames):
+            layer.SetTimeSample(t_path, float(f), Vt.Vec3fArray.FromNumpy(trans[f]))
+            layer.SetTimeSample(r_path, float(f), Vt.QuatfArray.FromNumpy(quats[f]))
+    return anim
+
+
+def _canonical(q: np.ndarray) -> np.ndarray:
+    """Quaternions with a non-negative real part (the same rotations; stable signs for comparisons)."""
+    return np.where(q[..., 3:4] < 0, -q, q)
+
+
+def author_capture(
+    stage: Usd.Stage, motion: Motion, root_path: str
+) -> tuple[UsdSkel.Skeleton, UsdSkel.Animation]:
+    """Author SkelRoot `root_path` > Skeleton > SkelAnimation for `motion` into `stage`."""
+    root = UsdSkel.Root.Define(stage, root_path)
+    skel = author_skeleton(stage, motion.skeleton, f"{root_path}/{SKELETON}")
+    anim = author_animation(stage, motion, f"{root_path}/{SKELETON}/{ANIMATION}")
+    binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
+    binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
+    facts = {k: v for k, v in motion.metadata.items() if isinstance(v, str | int | float | bool)}
+    if facts:
+        root.GetPrim().SetCustomDataByKey("impress", facts)
+    return skel, anim
+
+
+def write_capture_layer(
+    motion: Motion,
+    path: str | os.PathLike,
+    name: str | None = None,
+    annotate: Callable[[Usd.Stage, Usd.Prim, Usd.Prim], None] | None = None,
+) -> Path:
+    """Write `motion` as a capture layer at `path` (.usdc or .usda), atomically; returns the path.
+
+    `annotate(stage, skeleton_prim, animation_prim)`, when given, runs before the one save (to apply
+    ImpressionAPI or CaptureAPI without writing the layer twice)."""
+    path = Path(path)
+    if path.suffix not in (".usdc", ".usda", ".usd"):
+        raise InputError(f"output must end in .usdc or .usda, not {path.suffix or 'nothing'!r}", path)
+    root_path = "/" + prim_name(name or path.stem)
+    with atomic_path(path) as tmp:
+        stage = Usd.Stage.CreateNew(str(tmp))
+        set_stage_metadata(stage, motion.fps, motion.num_frames)
+        skel, anim = author_capture(stage, motion, root_path)
+        if annotate is not None:
+            annotate(stage, skel.GetPrim(), anim.GetPrim())
+        stage.SetDefaultPrim(stage.GetPrimAtPath(root_path))
+        stage.GetRootLayer().Save()
+        del stage
+    return path
+
+
+# ---- reading ----------------------------------------------------------------------------------------
+def open_stage(path: str | os.PathLike, load_all: bool = True) -> Usd.Stage:
+    """Open a USD file, InputError naming it when USD cannot."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("no such file", path)
+    try:
+        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
+    except Tf.ErrorException as exc:
+        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
+        raise InputError(f"not a readable USD layer ({first.strip()})", path) from None
+    if stage is None:
+        raise InputError("not a readable USD layer", path)
+    return stage
+
+
+def find_skeleton(stage: Usd.Stage, root_path: str | None = None) -> UsdSkel.Skeleton:
+    """The first Skeleton under root_path (default: the default prim, else the whole stage)."""
+    if root_path:
+        start = stage.GetPrimAtPath(root_path)
+        if not start:
+            raise InputError(f"no prim at {root_path}", stage.GetRootLayer().identifier)
+    else:
+        start = stage.GetDefaultPrim() or stage.GetPseudoRoot()
+    for prim in Usd.PrimRange(start):
+        if prim.IsA(UsdSkel.Skeleton):
+            return UsdSkel.Skeleton(prim)
+    raise InputError("no Skeleton prim (not a capture layer)", stage.GetRootLayer().identifier)
+
+
+def _skeleton_from_usd(skel: UsdSkel.Skeleton, source: str) -> tuple[Skeleton, list[str]]:
+    joints = [str(j) for j in (skel.GetJointsAttr().Get() or [])]
+    if not joints:
+        raise InputError(f"Skeleton {skel.GetPath()} has no joints", source)
+    topo = UsdSkel.Topology(Vt.TokenArray(joints))
+    ok, why = topo.Validate()
+    if not ok:
+        raise InputError(f"Skeleton {skel.GetPath()} joints are not a valid hierarchy: {why}", source)
+    parents = np.array(topo.GetParentIndices(), dtype=np.int64)
+    names = list(skel.GetJointNamesAttr().Get() or [j.rsplit("/", 1)[-1] for j in joints])
+    rest = skel.GetRestTransformsAttr().Get()
+    if rest is None or len(rest) != len(joints):
+        bind = skel.GetBindTransformsAttr().Get()
+        if bind is None or len(bind) != len(joints):
+            raise InputError(f"Skeleton {skel.GetPath()} has neither rest nor bind transforms", source)
+        bind_np = np.array(bind)
+        world_t = bind_np[:, 3, :3]
+        offsets = np.array([world_t[j] - (world_t[p] if p >= 0 else 0) for j, p in enumerate(parents)])
+    else:
+        offsets = np.array(rest)[:, 3, :3]
+    prim = skel.GetPrim()
+    chan_attr = prim.GetAttribute("impress:channels")
+    channels: tuple = ()
+    if chan_attr and chan_attr.HasValue():
+        channels = tuple(tuple(c.split()) for c in chan_attr.Get())
+    end_sites = {}
+    ej, eo = prim.GetAttribute("impress:endSiteJoints"), prim.GetAttribute("impress:endSiteOffsets")
+    if ej and eo and ej.HasValue():
+        end_sites = {int(k): np.array(v) for k, v in zip(ej.Get(), eo.Get(), strict=True)}
+    limits = None
+    la = prim.GetAttribute("impress:limits")
+    if la and la.HasValue():
+        limits = np.array(la.Get()).reshape(-1, 3, 2)
+    sk = Skeleton(names=names, parents=parents, offsets=offsets, channels=channels or (), limits=limits,
+                  end_sites=end_sites)
+    return sk, joints
+
+
+def _frame_times(stage: Usd.Stage, attrs: list[Usd.Attribute]) -> np.ndarray:
+    """Whole time codes of the stage's authored range, else the attributes' own time samples."""
+    if stage.HasAuthoredTimeCodeRange():
+        start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        n = int(round(end - start)) + 1
+        return start + np.arange(n, dtype=np.float64)
+    samples = sorted(set().union(*[a.GetTimeSamples() for a in attrs if a]))
+    return np.array(samples or [0.0], dtype=np.float64)
+
+
+def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | None = None) -> Motion:
+    """Read the Skeleton and its bound SkelAnimation under root_path into a Motion (metres).
+
+    Works on any UsdSkel layer or composed stage: joints missing from the animation keep their rest
+    transforms; lengths are converted from the stage's metersPerUnit.
+    """
+    stage = source if isinstance(source, Usd.Stage) else open_stage(source)
+    ident = stage.GetRootLayer().identifier
+    skel = find_skeleton(stage, root_path)
+    skeleton, joints = _skeleton_from_usd(skel, ident)
+    anim_prim = UsdSkel.BindingAPI(skel.GetPrim()).GetInheritedAnimationSource()
+    if not anim_prim or not anim_prim.IsA(UsdSkel.Animation):
+        raise InputError(f"Skeleton {skel.GetPath()} has no bound SkelAnimation (no animation)", ident)
+    anim = UsdSkel.Animation(anim_prim)
+    anim_joints = [str(j) for j in (anim.GetJointsAttr().Get() or [])]
+    index = {j: i for i, j in enumerate(anim_joints)}
+    mapping = np.array([index.get(j, -1) for j in joints])
+    t_attr, r_attr = anim.GetTranslationsAttr(), anim.GetRotationsAttr()
+    if not (t_attr.HasValue() or r_attr.HasValue()):
+        raise InputError(f"SkelAnimation {anim_prim.GetPath()} has no translations or rotations", ident)
+    times = _frame_times(stage, [t_attr, r_attr])
+    f, j = len(times), skeleton.num_joints
+    translations = np.broadcast_to(skeleton.offsets, (f, j, 3)).copy()
+    rotations = np.zeros((f, j, 4))
+    rotations[..., 3] = 1.0
+    have = mapping >= 0
+    if t_attr.HasValue():
+        t = np.stack([np.asarray(t_attr.Get(float(tc)), dtype=np.float64) for tc in times])
+        _check_width(t, len(anim_joints), "translations", anim_prim, ident)
+        translations[:, have] = t[:, mapping[have]]
+    if r_attr.HasValue():
+        r = np.stack([np.asarray(r_attr.Get(float(tc)), dtype=np.float64) for tc in times])
+        _check_width(r, len(anim_joints), "rotations", anim_prim, ident)
+        rotations[:, have] = r[:, mapping[have]]
+    norms = np.linalg.norm(rotations, axis=-1, keepdims=True)
+    if np.any(norms < 1e-6):
+        raise InputError(f"SkelAnimation {anim_prim.GetPath()} has a zero rotation quaternion", ident)
+    if np.any(np.abs(norms - 1.0) > 1e-4):  # only renormalise what is really off: keeps float32 values exact
+        rotations /= norms
+    mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    if mpu != 1.0:
+        skeleton = skeleton.scaled(mpu)
+        translations *= mpu
+    root = skel.GetPrim().GetParent()
+    meta = dict(root.GetCustomDataByKey("impress") or {}) if root else {}
+    meta.update({"source": str(ident), "format": "usd", "prim": str(root.GetPath()) if root else "/"})
+    meta.setdefault("units", "m")
+    fps = stage.GetTimeCodesPerSecond()
+    return Motion(skeleton, fps, translations, rotations, metadata=meta)
+
+
+def _check_width(values: np.ndarray, n: int, what: str, prim: Usd.Prim, ident: str) -> None:
+    if values.ndim != 3 or values.shape[1] != n:
+        raise InputError(f"SkelAnimation {prim.GetPath()} {what} have {values.shape[1:]} per sample for {n} joints",
+                         ident)
+
+
+def usd_world_positions(source: str | os.PathLike | Usd.Stage, root_path: str | None = None) -> np.ndarray:
+    """[F,J,3] joint world positions as UsdSkel itself computes them (UsdSkel.Cache + SkelQuery), in
+    stage units: the reference the tests hold our forward kinematics to."""
+    stage = source if isinstance(source, Usd.Stage) else open_stage(source)
+    skel = find_skeleton(stage, root_path)
+    cache = UsdSkel.Cache()
+    root = UsdSkel.Root.Find(skel.GetPrim())
+    if root:
+        cache.Populate(root, Usd.TraverseInstanceProxies())
+    query = cache.GetSkelQuery(skel)
+    times = _frame_times(stage, [UsdSkel.Animation(query.GetAnimQuery().GetPrim()).GetTranslationsAttr()])
+    out = []
+    for tc in times:
+        xf = UsdGeom.XformCache(Usd.TimeCode(float(tc)))
+        mats = query.ComputeJointWorldTransforms(xf)
+        out.append(np.array(mats)[:, 3, :3])
+    return np.stack(out)
+
+
+def is_usd_path(path: str | os.PathLike) -> bool:
+    return Path(path).suffix.lower() in USD_SUFFIXES
+
+
+__all__ = [
+    "author_capture",
+    "author_skeleton",
+    "author_animation",
+    "find_skeleton",
+    "is_usd_path",
+    "joint_paths",
+    "open_stage",
+    "read_capture_layer",
+    "set_stage_metadata",
+    "usd_world_positions",
+    "valid_identifiers",
+    "write_capture_layer",
+]

@@ -1,0 +1,196 @@
+"""Asset roots with an "impression" variant set: one thin .usda a pipeline references, whose variants
+bring in each variant's animation layer as a payload.
+
+    /<name>                         SkelRoot (defaultPrim), variantSet "impression", selection "standard"
+    /<name>/Skeleton                Skeleton copied from the standard's capture layer (joints, bind and
+                                    rest transforms, source facts), skel:animationSource -> Animation
+    /<name>/Skeleton/Animation      SkelAnimation, empty in the root; each variant adds
+                                        over "Animation" (payload = @variants/<v>.usdc@</<name>/Skeleton/Animation>)
+
+The animation lives only behind payloads, so `Usd.Stage.Open(root, Usd.Stage.LoadNone)` opens no
+variant layer at all: a browser of the library sees names, skeleton and selection for the price of one
+small text layer. The root authors no time code range: the range is that of the selected variant's
+samples (variants can differ in length); timeCodesPerSecond is the library's frame rate.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+from pxr import Sdf, Usd
+
+from impress.atomic import atomic_path
+from impress.errors import InputError
+
+VARIANT_SET = "impression"
+DEFAULT_VARIANT = "standard"
+SKELETON = "Skeleton"
+ANIMATION = "Animation"
+
+
+def write_asset_root(
+    path: str | os.PathLike,
+    name: str,
+    skeleton_layer: str | os.PathLike,
+    variants: Sequence[tuple[str, str]],
+    *,
+    default: str = DEFAULT_VARIANT,
+    fps: float | None = None,
+    source_root: str | None = None,
+    doc: str | None = None,
+) -> Path:
+    """Write the asset root `path` (.usda): SkelRoot `/<name>` with the Skeleton of `skeleton_layer` (a
+    capture layer) and a variant set "impression" whose variants (name, layer path relative to the root)
+    payload that layer's SkelAnimation. `source_root` is the SkelRoot path inside the variant layers
+    (default `/<name>`). Written atomically."""
+    path = Path(path)
+    names = [v for v, _ in variants]
+    if default not in names:
+        raise ValueError(f"default variant {default!r} is not among the variants")
+    if len(set(names)) != len(names):
+        raise ValueError("variant names must be unique")
+    entry = Sdf.Layer.FindOrOpen(os.fspath(skeleton_layer))
+    if entry is None:
+        raise InputError("cannot open the skeleton's capture layer", skeleton_layer)
+    src_root = Sdf.Path(source_root or _default_root(entry))
+    src_skel = src_root.AppendChild(SKELETON)
+    src = _layer_defining(entry, src_skel)
+    if src is None:
+        raise InputError(f"no Skeleton at {src_skel}", skeleton_layer)
+    root_path = Sdf.Path.absoluteRootPath.AppendChild(name)
+    skel_path = root_path.AppendChild(SKELETON)
+    anim_path = skel_path.AppendChild(ANIMATION)
+
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    with Sdf.ChangeBlock():
+        layer.defaultPrim = name
+        layer.comment = doc or f"impress asset root {name!r}: variant set {VARIANT_SET!r}, one payload per variant"
+        layer.timeCodesPerSecond = fps or entry.timeCodesPerSecond
+        layer.framesPerSecond = fps or entry.framesPerSecond
+        pseudo = layer.pseudoRoot
+        pseudo.SetInfo("metersPerUnit", entry.pseudoRoot.GetInfo("metersPerUnit") if entry.pseudoRoot.HasInfo(
+            "metersPerUnit") else 1.0)
+        pseudo.SetInfo("upAxis", entry.pseudoRoot.GetInfo("upAxis") if entry.pseudoRoot.HasInfo("upAxis") else "Y")
+        root = Sdf.PrimSpec(layer, name, Sdf.SpecifierDef, "SkelRoot")
+        root.kind = "component"
+    # CopySpec needs the destination's parent to exist, and works outside a change block.
+    if not Sdf.CopySpec(src, src_skel, layer, skel_path):
+        raise RuntimeError(f"cannot copy {src_skel} from {skeleton_layer}")
+    with Sdf.ChangeBlock():
+        skel = layer.GetPrimAtPath(skel_path)
+        for child in list(skel.nameChildren.keys()):
+            del skel.nameChildren[child]
+        Sdf.PrimSpec(skel, ANIMATION, Sdf.SpecifierDef, "SkelAnimation")
+        rel = skel.relationships.get("skel:animationSource")
+        if rel is None:
+            rel = Sdf.RelationshipSpec(skel, "skel:animationSource", custom=False)
+        rel.targetPathList.ClearEditsAndMakeExplicit()
+        rel.targetPathList.explicitItems[:] = [anim_path]
+
+        vset = Sdf.VariantSetSpec(root, VARIANT_SET)
+        target = src_root.AppendChild(SKELETON).AppendChild(ANIMATION)
+        for vname, layer_path in variants:
+            v = Sdf.VariantSpec(vset, vname)
+            over_skel = Sdf.PrimSpec(v.primSpec, SKELETON, Sdf.SpecifierOver)
+            over_anim = Sdf.PrimSpec(over_skel, ANIMATION, Sdf.SpecifierOver)
+            over_anim.payloadList.Prepend(Sdf.Payload(_asset(layer_path), target))
+        root.variantSetNameList.Prepend(VARIANT_SET)
+        root.variantSelections[VARIANT_SET] = default
+    with atomic_path(path) as tmp:
+        if not layer.Export(os.fspath(tmp)):
+            raise RuntimeError(f"cannot write {path}")
+    return path
+
+
+def _layer_defining(entry: Sdf.Layer, path: Sdf.Path) -> Sdf.Layer | None:
+    """The strongest layer of `entry`'s layer stack (itself, then its sublayers: a clipped variant's
+    entry sublayers its stitched layer, which sublayers the topology) with a Skeleton spec at `path`."""
+    stack = [entry]
+    seen = set()
+    while stack:
+        layer = stack.pop(0)
+        if layer.identifier in seen:
+            continue
+        seen.add(layer.identifier)
+        spec = layer.GetPrimAtPath(path)
+        if spec and spec.typeName == "Skeleton":
+            return layer
+        for sub in layer.subLayerPaths:
+            child = Sdf.Layer.FindOrOpenRelativeToLayer(layer, sub)
+            if child is not None:
+                stack.append(child)
+    return None
+
+
+def _asset(layer_path: str) -> str:
+    p = Path(layer_path).as_posix()
+    return p if p.startswith(("./", "../", "/")) else "./" + p
+
+
+def _default_root(layer: Sdf.Layer) -> str:
+    if layer.defaultPrim:
+        return "/" + layer.defaultPrim
+    roots = list(layer.rootPrims)
+    if not roots:
+        raise InputError("layer has no root prim", layer.identifier)
+    return str(roots[0].path)
+
+
+def open_root(path: str | os.PathLike, variant: str | None = None, load: bool = True) -> Usd.Stage:
+    """Open an asset root, optionally selecting `variant` (in the session layer, the file is untouched);
+    `load=False` opens with LoadNone (no payload, no animation data)."""
+    stage = Usd.Stage.Open(os.fspath(path), Usd.Stage.LoadAll if load else Usd.Stage.LoadNone)
+    if stage is None:
+        raise InputError("not a readable USD layer", path)
+    if variant is not None:
+        select_variant(stage, variant)
+    return stage
+
+
+def asset_prim(stage: Usd.Stage) -> Usd.Prim:
+    """The prim carrying the impression variant set (the default prim)."""
+    prim = stage.GetDefaultPrim()
+    if not prim or not prim.GetVariantSets().HasVariantSet(VARIANT_SET):
+        for p in stage.GetPseudoRoot().GetChildren():
+            if p.GetVariantSets().HasVariantSet(VARIANT_SET):
+                return p
+        raise InputError(f"no prim with a {VARIANT_SET!r} variant set", stage.GetRootLayer().identifier)
+    return prim
+
+
+def list_variants(stage: Usd.Stage) -> list[str]:
+    """Names of the impression variants, in authored order."""
+    return list(asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).GetVariantNames())
+
+
+def selected_variant(stage: Usd.Stage) -> str:
+    return asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).GetVariantSelection()
+
+
+def select_variant(stage: Usd.Stage, variant: str) -> None:
+    """Select `variant` in the stage's session layer; InputError naming the known ones if absent."""
+    names = list_variants(stage)
+    if variant not in names:
+        raise InputError(f"no variant {variant!r} in set {VARIANT_SET!r} (have: {', '.join(names)})",
+                         stage.GetRootLayer().identifier)
+    with Usd.EditContext(stage, stage.GetSessionLayer()):
+        asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(variant)
+
+
+def variant_payloads(root: str | os.PathLike) -> dict[str, str]:
+    """variant name -> payload asset path as authored in the root (read with Sdf; opens nothing else)."""
+    layer = Sdf.Layer.FindOrOpen(os.fspath(root))
+    if layer is None:
+        raise InputError("not a readable USD layer", root)
+    prim = layer.GetPrimAtPath("/" + _default_root(layer).lstrip("/"))
+    out: dict[str, str] = {}
+    vset = prim.variantSets.get(VARIANT_SET) if prim else None
+    if vset is None:
+        return out
+    for v in vset.variantList:
+        anim = v.primSpec.nameChildren[SKELETON].nameChildren[ANIMATION]
+        items = anim.payloadList.prependedItems or anim.payloadList.explicitItems
+        out[v.name] = items[0].assetPath if items else ""
+    return out
