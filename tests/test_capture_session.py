@@ -44,7 +44,16 @@ def test_emulated_demo_takes_calibrate_and_ingest(tmp_path, bvh_path, run_cli):
     assert rc == 0, err
     rc, out, err = run_cli("ingest", take, "--calibration", tmp_path / "cal.json", "-o", tmp_path / "take.usdc")
     assert rc == 0, err
-    assert (tmp_path / "take.usdc").stat().st_size > 10_000
+    # The layer holds the performance as solved: every frame of the take, the calibrated 15-joint body
+    # with its fingers, finite values, and a pelvis that walks (the Bandai walk: about 1 m in 0.8 s).
+    from impress.ingest import load_motion
+
+    got = load_motion(tmp_path / "take.usdc")
+    assert got.num_frames == read_take(take).num_frames
+    assert {"pelvis", "backbone", "neck", "knee_l", "ankle_r", "wrist_l"} <= set(got.skeleton.names)
+    assert np.isfinite(got.translations).all() and np.isfinite(got.rotations).all()
+    travel = np.linalg.norm(got.root_translation[-1, [0, 2]] - got.root_translation[0, [0, 2]])
+    assert 0.5 < travel < 1.5, travel
 
 
 def test_emulated_performance_with_gloves(tmp_path, body):

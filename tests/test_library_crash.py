@@ -65,7 +65,8 @@ def test_sigkill_midway_then_rerun_finishes_without_redoing(tmp_path):
     assert 2 <= sum(r["stage"] == "render" for r in complete.values()) < 8
     assert not (out / "library.json").exists() and not (out / "walker.usda").exists()
     # nothing half-written under a final name: every layer there opens and holds its animation
-    for layer in (out / "variants").glob("*.usdc"):
+    # (pathlib's glob also matches dot-names: the temporaries the kill left, which the rerun sweeps)
+    for layer in (p for p in (out / "variants").glob("*.usdc") if not p.name.startswith(".")):
         assert Sdf.Layer.FindOrOpen(str(layer)) is not None, layer
         assert skel.read_capture_layer(layer).num_frames > 1
     stamps = {f: (out / f).stat().st_mtime_ns for r in complete.values() for f in r["files"]}

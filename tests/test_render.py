@@ -251,7 +251,13 @@ def test_renderer_is_llvmpipe_or_a_gpu():
         info = gl.renderer_info(r)
     finally:
         r.delete()
-    assert info["renderer"]  # e.g. 'llvmpipe (LLVM 15.0.6, 256 bits)' here, the GPU's name on a GPU
+    # Mesa's software rasteriser here ('llvmpipe (LLVM 15.0.6, 256 bits)'), a GPU's driver where there is
+    # one; never a context that failed to say what it is. pyrender's shaders need OpenGL 3.3 core.
+    import re
+
+    assert re.search(r"llvmpipe|softpipe|NVIDIA|AMD|Radeon|Intel|Apple", f"{info['vendor']} {info['renderer']}"), info
+    major, minor = map(int, re.match(r"(\d+)\.(\d+)", info["version"]).groups())
+    assert (major, minor) >= (3, 3), info
 
 
 def test_deleting_one_renderer_leaves_the_others_working(walk):

@@ -4,6 +4,7 @@ applied and read back through impress.usd.impression."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 import sys
@@ -22,6 +23,12 @@ from impress.usd.impression import (
 from pxr import Sdf, Usd
 
 SCHEMAS = Path(__file__).resolve().parents[1] / "schemas"  # the source; a wheel ships it as impress.schemas
+
+
+def env_without_impress() -> dict[str, str]:
+    """This process's environment without the plugin path `import impress` put there (which a child
+    inherits, and which would register the schemas in it before its own `import impress`)."""
+    return {k: v for k, v in os.environ.items() if k != "PXR_PLUGINPATH_NAME"}
 
 
 def test_registry_knows_both_apis():
@@ -115,7 +122,8 @@ def test_importing_impress_is_what_registers_them():
         "prim = stage.DefinePrim('/A', 'SkelAnimation')\n"
         "print(before, after, prim.ApplyAPI('CaptureAPI'), prim.HasAPI('CaptureAPI'))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout.split()
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env=env_without_impress()).stdout.split()
     assert out == ["False", "True", "True", "True"]
 
 
@@ -133,22 +141,22 @@ def test_a_registry_built_before_the_import_is_named_in_the_error():
         "    print(exc)\n"
     )
     code = code.replace("try:", "from impress.errors import InputError\ntry:")
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env=env_without_impress()).stdout
     assert "import impress before" in out
 
 
 def test_missing_schemas_are_one_line_and_exit_2(tmp_path, bvh_path):
     """An installation whose schemas cannot be found (here: IMPRESS_SCHEMA_DIR at an empty folder) is
     told in one line, naming the plugInfo.json looked for, with exit status 2 and no output written."""
-    import os
-
     empty = tmp_path / "empty"
     empty.mkdir()
     out = tmp_path / "x.usda"
     walk = bvh_path("bandai/dataset-1_walk_normal_001.bvh")
     sad = bvh_path("bandai/dataset-1_walk_sad_001.bvh")
+    env = {**env_without_impress(), "IMPRESS_SCHEMA_DIR": str(empty)}
     proc = subprocess.run([sys.executable, "-m", "impress.cli", "blend", str(walk), str(sad), "-w", "0.5", "-o",
-                           str(out)], capture_output=True, text=True, env={**os.environ, "IMPRESS_SCHEMA_DIR": str(empty)})
+                           str(out)], capture_output=True, text=True, env=env)
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and "ImpressionAPI" in lines[0] and str(empty / "plugInfo.json") in lines[0], lines

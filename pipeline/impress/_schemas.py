@@ -9,11 +9,13 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import sys
 from pathlib import Path
 
 from impress.errors import InputError
 
 _registered = False
+_PLUGIN_PATH = "PXR_PLUGINPATH_NAME"  # USD's own search path for plugInfo.json files
 
 
 def schema_dir() -> Path:
@@ -28,17 +30,26 @@ def schema_dir() -> Path:
 
 
 def register_schemas() -> bool:
-    """Register the schemas with USD's plugin system, once (before any stage opens: the schema
-    registry is built once per process); False when there is no plugInfo.json to register."""
+    """Register the schemas with USD's plugin system, once, before any stage opens (the schema registry
+    is built once per process); False when there is no plugInfo.json to register.
+
+    Before USD is loaded this costs nothing: the folder goes on PXR_PLUGINPATH_NAME, which USD's plugin
+    registry reads when it starts (so `impress --help` does not load USD). Once pxr is loaded, the
+    folder is registered with Plug directly."""
     global _registered
     if _registered:
         return True
     path = schema_dir() / "plugInfo.json"
     if not path.is_file():
         return False
-    from pxr import Plug
+    if "pxr.Plug" not in sys.modules:
+        paths = [p for p in os.environ.get(_PLUGIN_PATH, "").split(os.pathsep) if p]
+        if str(path.parent) not in paths:
+            os.environ[_PLUGIN_PATH] = os.pathsep.join([str(path.parent), *paths])
+    else:
+        from pxr import Plug
 
-    Plug.Registry().RegisterPlugins(str(path.parent))
+        Plug.Registry().RegisterPlugins(str(path.parent))
     _registered = True
     return True
 

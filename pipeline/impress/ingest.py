@@ -9,15 +9,16 @@ import os
 from pathlib import Path
 
 from impress.errors import InputError
-from impress.formats.bvh import read_bvh, unit_scale
+from impress.formats.bvh import read_bvh
 from impress.motion import Motion
+from impress.units import metres_per_unit
 from impress.usd.skel import is_usd_path, read_capture_layer, write_capture_layer
 
 
 def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | None = None) -> Motion:
     """A BVH file (lengths in `units`) or a USD capture layer, as a Motion in metres."""
     path = Path(path)
-    unit_scale(units)  # reject an unknown unit before touching the file
+    metres_per_unit(units)  # reject an unknown unit before touching the file
     if path.is_dir():
         raise InputError("is a folder; a take folder needs --calibration (impress ingest TAKE --calibration CAL)",
                          path)

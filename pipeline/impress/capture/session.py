@@ -4,7 +4,6 @@ ptys or a loopback socket, driven by a Motion) recorded through the real recorde
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -15,9 +14,8 @@ from impress.capture.emulators.base import Faults
 from impress.capture.emulators.birdnet import BirdnetEmulator
 from impress.capture.emulators.flock import FlockEmulator
 from impress.capture.emulators.glove import GloveEmulator
-from impress.capture.recorder import BodyOptions, GloveOptions, record_take, replay_take
+from impress.capture.recorder import BodyOptions, GloveOptions, record_take
 from impress.capture.records import INCH
-from impress.errors import InputError
 from impress.formats.take import Take
 from impress.motion import Motion
 
@@ -29,33 +27,6 @@ def summary(take: Take, folder: str | Path) -> str:
     drops = take.info.get("dropped", {})
     return (f"{folder}: {take.num_frames} frames at {take.fps:g} Hz x {len(take.sensors)} sensors "
             f"({valid:.2f}% valid), dropped {drops}" + (f"; {gl}" if gl else ""))
-
-
-def capture_from_args(a: argparse.Namespace) -> str:
-    """`impress capture` (argument checking and dispatch)."""
-    if a.replay:
-        if a.body or a.output:
-            raise InputError("--replay TAKE_DIR takes no --body or -o")
-        take = replay_take(a.replay)
-        return summary(take, a.replay)
-    if not a.body or not a.output:
-        raise InputError("needs --body PORT and -o TAKE_DIR (or --replay TAKE_DIR)")
-    if a.duration is not None and a.duration <= 0:
-        raise InputError(f"--duration {a.duration}: must be positive")
-    cal = {}
-    for item in a.glove_calibration:
-        side, _, path = item.partition("=")
-        if side not in ("left", "right") or not path:
-            raise InputError(f"--glove-calibration {item!r}: expected left=FILE or right=FILE")
-        cal[side] = path
-    names = [n.strip() for n in a.names.split(",")] if a.names else None
-    body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every,
-                       pos_scale_in=a.scale_in, rate=a.rate, poll_hz=a.poll, names=names, settle_s=a.settle,
-                       rts_reset=a.rts_reset, timeout=a.timeout)
-    gloves = [GloveOptions(side, port, a.glove_baud, cal.get(side))
-              for side, port in (("left", a.glove_left), ("right", a.glove_right)) if port]
-    take = record_take(a.output, body, gloves, a.duration, progress=not a.quiet)
-    return summary(take, a.output)
 
 
 def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, noise: bool = True,

@@ -25,8 +25,8 @@ import numpy as np
 from impress.atomic import atomic_path
 from impress.errors import InputError
 from impress.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton, euler_to_quat, quat_to_euler
+from impress.units import metres_per_unit
 
-UNIT_SCALE = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 _VALID_CHANNELS = set(POSITION_CHANNELS) | set(ROTATION_CHANNELS)
 _FRAMES_RE = re.compile(rb"^\s*Frames\s*:\s*(\S+)\s*$")
 _FRAME_TIME_RE = re.compile(rb"^\s*Frame\s+Time\s*:\s*(\S+)\s*$")
@@ -34,14 +34,6 @@ _FRAME_TIME_RE = re.compile(rb"^\s*Frame\s+Time\s*:\s*(\S+)\s*$")
 
 class BVHError(InputError):
     """A malformed BVH file; the message names the file and line."""
-
-
-def unit_scale(units: str) -> float:
-    """Metres per BVH unit for a unit name (cm, m, mm, in)."""
-    try:
-        return UNIT_SCALE[units]
-    except KeyError:
-        raise InputError(f"unknown unit {units!r}; choose one of {', '.join(UNIT_SCALE)}") from None
 
 
 # ---- reading --------------------------------------------------------------------------------------
@@ -54,7 +46,7 @@ def read_bvh(path: str | os.PathLike, units: str = "cm") -> Motion:
 
 def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
     """Parse the bytes of a BVH file (see read_bvh)."""
-    scale = unit_scale(units)
+    scale = metres_per_unit(units)
     m = re.search(rb"^[ \t]*MOTION[ \t]*\r?$", data, flags=re.MULTILINE)
     if m is None:
         last = data.count(b"\n") + 1
@@ -331,7 +323,7 @@ def nominal_fps(frame_time: float) -> float:
 # ---- writing --------------------------------------------------------------------------------------
 def format_bvh(motion: Motion, units: str = "cm", precision: int = 12) -> str:
     """The BVH text of a Motion in `units`, with the skeleton's own channels and rotation orders."""
-    scale = unit_scale(units)
+    scale = metres_per_unit(units)
     sk = motion.skeleton
     out = io.StringIO()
     out.write("HIERARCHY\n")
@@ -368,7 +360,7 @@ def format_bvh(motion: Motion, units: str = "cm", precision: int = 12) -> str:
 def channel_table(motion: Motion, units: str = "cm", joint_order: list[int] | None = None) -> np.ndarray:
     """[F, C] channel values (BVH units, degrees), joint by joint in `joint_order` (default: the
     skeleton's order), each joint's channels in its own order."""
-    scale = unit_scale(units)
+    scale = metres_per_unit(units)
     sk = motion.skeleton
     cols = []
     for k in range(sk.num_joints) if joint_order is None else joint_order:

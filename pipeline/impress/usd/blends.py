@@ -1,4 +1,4 @@
-"""`impress blend`: files in, one capture layer out.
+"""Blending files: inputs in (BVH or USD capture layers), one blend layer out (what `impress blend` runs).
 
 Reads the standard and each comparison (BVH or USD capture layer), analyses each once, synthesises the
 weighted blend and writes it as a capture layer whose SkelAnimation carries ImpressionAPI (asset paths
@@ -14,31 +14,7 @@ from pathlib import Path
 from impress.errors import InputError
 from impress.spectral.spectra import analyze
 from impress.spectral.synthesis import BlendResult, check_skeleton, synthesize
-
-
-def parse_mix(text: str) -> tuple[str, float, tuple[int, int] | None]:
-    """'PATH=W' or 'PATH=W@START:END' -> (path, weight, frame range or None)."""
-    path, sep, rest = text.rpartition("=")
-    if not sep or not path:
-        raise InputError(f"--mix {text!r}: expected PATH=WEIGHT (e.g. sad.bvh=0.5)")
-    weight, _, rng = rest.partition("@")
-    try:
-        w = float(weight)
-    except ValueError:
-        raise InputError(f"--mix {text!r}: weight {weight!r} is not a number") from None
-    return path, w, parse_range(rng, f"--mix {text!r}") if rng else None
-
-
-def parse_range(text: str, what: str = "--range") -> tuple[int, int]:
-    """'START:END' (frames, END exclusive) -> (start, end)."""
-    a, sep, b = text.partition(":")
-    try:
-        start, end = int(a), int(b)
-    except ValueError:
-        raise InputError(f"{what}: {text!r} is not START:END in frames") from None
-    if not sep or end <= start or start < 0:
-        raise InputError(f"{what}: {text!r} is not START:END with 0 <= START < END")
-    return start, end
+from impress.usd.impression import write_blend_layer
 
 
 def _relative(path: str | os.PathLike, to_dir: Path) -> str:
@@ -66,7 +42,6 @@ def blend_files(
 ) -> BlendResult:
     """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`."""
     from impress.ingest import load_motion
-    from impress.usd.impression import write_blend_layer
 
     output = Path(output)
     if output.suffix not in (".usda", ".usdc", ".usd"):
@@ -91,17 +66,3 @@ def blend_files(
     info["comparisons"] = [_relative(p, folder) for p, _, _ in comparisons]
     write_blend_layer(result.motion, info, output, name=name)
     return BlendResult(result.motion, info)
-
-
-def summary(result: BlendResult, output: str | os.PathLike) -> str:
-    """One line about a blend for the terminal."""
-    i = result.info
-    mix = ", ".join(f"{n or 'comparison'} {w:+g}" for n, w in zip(i["names"], i["weights"], strict=True))
-    ins = ", ".join(f"{f:.3f}" for f in [i["standard_frequency"], *i["comparison_frequencies"]])
-    return (
-        f"{output}: {i['standard_name'] or 'standard'} with {mix}: {i['frames']} frames at {i['fps']:g} fps, "
-        f"{i['output_cycles']:g} cycles at {i['frequency']:.3f} Hz (inputs {ins} Hz), "
-        f"{i['harmonics']} harmonics, {i['clamped_samples']} samples clamped, "
-        f"periodicity {', '.join(f'{p:.2f}' for p in i['periodicity'])} deg"
-        + ("" if i["seamless"] else ", not a seamless loop")
-    )

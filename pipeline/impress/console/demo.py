@@ -1,0 +1,22 @@
+"""`impress demo`: the whole pipeline on the bundled real data, from any folder."""
+
+from __future__ import annotations
+
+import argparse
+
+from impress.console.options import positive_int
+
+HELP = "run the pipeline on the bundled real data"
+
+
+def configure(p: argparse.ArgumentParser) -> None:
+    p.add_argument("-o", "--output", default="build/demo", help="output folder (default build/demo)")
+    p.add_argument("--workers", type=positive_int, metavar="N", help="LocalCluster workers for the library "
+                   "(default: Dask's choice for this machine)")
+
+
+def main(a: argparse.Namespace) -> int:
+    from impress.demo import run_demo
+
+    run_demo(a.output, workers=a.workers)
+    return 0

@@ -1,0 +1,56 @@
+"""Options several subcommands share, declared once."""
+
+from __future__ import annotations
+
+import argparse
+
+from impress import units
+
+
+def _units(value: str) -> str:
+    """argparse type for --units: a unit name or a plain factor, checked now (one-line error)."""
+    from impress.errors import InputError
+
+    try:
+        return units.check_units(value)
+    except InputError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_units(p: argparse.ArgumentParser, what: str = "BVH inputs") -> None:
+    p.add_argument("--units", type=_units, default=units.DEFAULT, metavar="UNIT|FACTOR",
+                   help=units.HELP.replace("BVH files", what))
+
+
+def positive_int(value: str) -> int:
+    try:
+        n = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a whole number") from None
+    if n <= 0:
+        raise argparse.ArgumentTypeError(f"{value!r}: must be a positive whole number")
+    return n
+
+
+def positive_float(value: str) -> float:
+    import math
+
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
+    if not math.isfinite(x) or x <= 0:
+        raise argparse.ArgumentTypeError(f"{value!r}: must be a positive finite number")
+    return x
+
+
+def finite_float(value: str) -> float:
+    import math
+
+    try:
+        x = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
+    if not math.isfinite(x):
+        raise argparse.ArgumentTypeError(f"{value!r} is not a finite number")
+    return x
