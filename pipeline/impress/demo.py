@@ -22,12 +22,29 @@ BUNDLED = PACKAGE_DATA / "bvh"
 WALK = BUNDLED / "bandai" / "dataset-1_walk_normal_001.bvh"
 
 
+# The length unit of each bundled dataset (see impress/data/README.md): Bandai's BVH are in centimetres;
+# CMU's keep the ASF length unit of the original database, 1/0.45 inch.
+UNITS = {"bandai": "cm", "cmu": "0.056444"}
+
+
+def print_licenses() -> None:
+    """The bundled data's licenses, before anything is made from it."""
+    from impress.sample_data import bundled_licenses
+
+    print("  the bundled motion capture and its licenses (outputs made from it carry them):")
+    for lic in bundled_licenses():
+        note = " (non-commercial use only)" if "NC" in lic.name else ""
+        print(f"    {lic.parent.name:8s} {lic}{note}")
+    print("  Bandai Namco Research Motion Dataset: CC BY-NC 4.0, Kobayashi et al., arXiv:2306.08861; "
+          "the demo library's licenses/ folder holds a copy")
+
+
 def step_ingest(out: Path) -> list[Path]:
     """Ingest every bundled BVH into OUT/capture/<name>.usdc."""
     layers = []
     for bvh in sorted(BUNDLED.glob("*/*.bvh")):
         dest = out / "capture" / f"{bvh.stem}.usdc"
-        print("  " + ingest(bvh, dest, units="cm"))
+        print("  " + ingest(bvh, dest, units=UNITS[bvh.parent.name]))
         layers.append(dest)
     return layers
 
@@ -76,6 +93,8 @@ def run_demo(output: str | Path, workers: int | None = None) -> None:
     def stage(n: int, what: str) -> None:
         print(f"\n[{n}] {what}  ({time.perf_counter() - t0:.1f} s)", flush=True)
 
+    stage(0, "the bundled data")
+    print_licenses()
     stage(1, f"ingest the bundled BVH takes -> {out / 'capture'}")
     step_ingest(out)
     stage(2, "emulated capture: BIRDNET MotionStar on loopback + two CyberGloves on ptys")

@@ -32,6 +32,41 @@ def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | Non
     raise InputError(f"unknown motion format {suffix or '(no extension)'!r}; expected .bvh or .usd/.usda/.usdc", path)
 
 
+PERSON_HEIGHT_M = (0.5, 3.0)  # outside this, a BVH's unit is almost surely wrong for a human performer
+
+
+class ImplausibleHeight(UserWarning):
+    """A BVH figure whose height, in the unit it was read with, does not fit a person."""
+
+
+def figure_height(motion: Motion, samples: int = 64) -> float:
+    """The figure's height in metres: the largest extent of its joints along any axis, median over up to
+    `samples` frames spread over the take (the rest pose may lie on its side, as Bandai's does; a
+    frame of the performance stands)."""
+    import numpy as np
+
+    frames = np.unique(np.linspace(0, motion.num_frames - 1, min(samples, motion.num_frames)).astype(int))
+    pos = motion.with_arrays(motion.translations[frames], motion.rotations[frames]).world_positions()
+    extent = pos.max(axis=1) - pos.min(axis=1)  # [K, 3]
+    return float(np.median(extent.max(axis=1)))
+
+
+def check_height(motion: Motion, units: str, source: str | os.PathLike) -> float:
+    """Warn (ImplausibleHeight, one line naming the file and the factor that would give a 1.7 m figure)
+    when a BVH figure read in `units` is under 0.5 m or over 3 m tall. Returns the height."""
+    import warnings
+
+    from impress.units import describe, suggest
+
+    height = figure_height(motion)
+    low, high = PERSON_HEIGHT_M
+    if motion.skeleton.num_joints > 1 and not low <= height <= high:
+        warnings.warn(ImplausibleHeight(
+            f"{source}: the figure is {height:.3g} m tall read in {describe(units)}, implausible for a person "
+            f"({low:g}-{high:g} m); {suggest(height, units)}"), stacklevel=2)
+    return height
+
+
 def ingest(
     source: str | os.PathLike,
     output: str | os.PathLike,
@@ -55,6 +90,8 @@ def ingest(
         if calibration is not None:
             raise InputError("--calibration applies to a take folder only", source)
         motion = load_motion(source, units=units)
+        if source.suffix.lower() == ".bvh":
+            check_height(motion, units, source)
         write_capture_layer(motion, output, name=name or source.stem)
     return f"{output}: " + summary_line(motion)
 
@@ -98,13 +135,24 @@ def summary(motion: Motion) -> dict:
 def summary_line(motion: Motion) -> str:
     s = summary(motion)
     return (f"{s['joints']} joints, {s['frames']} frames at {s['fps']:g} fps ({s['duration_s']:.2f} s), "
-            f"source units {s['units']}")
+            f"source units {_units_text(s['units'])}")
+
+
+def _units_text(units: str | None) -> str:
+    """`cm`, `0.0254 m per unit`, or what a layer recorded as it recorded it."""
+    from impress.units import describe
+
+    try:
+        return describe(units) if units is not None else "unknown"
+    except InputError:
+        return str(units)
 
 
 def inspect_file(path: str | os.PathLike, units: str = "cm", as_json: bool = False) -> str:
     """A human summary (or JSON) of a BVH or USD motion file."""
     motion = load_motion(path, units=units)
     s = summary(motion)
+    s["height_m"] = check_height(motion, units, path) if Path(path).suffix.lower() == ".bvh" else figure_height(motion)
     if as_json:
         return json.dumps(s, indent=2)
     lines = [
@@ -114,7 +162,8 @@ def inspect_file(path: str | os.PathLike, units: str = "cm", as_json: bool = Fal
         f"  frames    {s['frames']}",
         f"  fps       {s['fps']:g}",
         f"  duration  {s['duration_s']:.3f} s",
-        f"  units     {s['units']} (stored in metres)",
+        f"  units     {_units_text(s['units'])} (stored in metres)",
+        f"  height    {s['height_m']:.3f} m",
         f"  hierarchy {', '.join(motion.skeleton.names)}",
     ]
     return "\n".join(lines)
