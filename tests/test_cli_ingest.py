@@ -35,6 +35,43 @@ def test_units_scale_lengths(tmp_path, run_cli):
     np.testing.assert_allclose(mm.world_positions() * 10, cm.world_positions(), atol=1e-5)
 
 
+def test_units_take_a_plain_factor(tmp_path, run_cli):
+    """--units 0.0254 is metres per file unit: the same figure as --units in, 2.54 times the cm one."""
+    src = sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh")
+    for units, name in (("0.0254", "factor"), ("in", "inch")):
+        rc, out, err = run_cli("ingest", src, "-o", tmp_path / f"{name}.usdc", "--units", units)
+        assert rc == 0 and "3.37 m tall" in err and "--units cm gives 1.33 m" in err, err  # a person in inches is not 1.7 m: said, and written
+    factor, inch = (read_capture_layer(tmp_path / f"{n}.usdc").world_positions() for n in ("factor", "inch"))
+    np.testing.assert_allclose(factor, inch, atol=1e-6)
+    np.testing.assert_allclose(factor, read_bvh(src, units="cm").world_positions() * 2.54, atol=1e-5)
+    for bad in ("furlong", "0", "-1", "nan", "inf"):
+        rc, out, err = run_cli("inspect", src, "--units", bad)
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and "--units" in err, (bad, err)
+
+
+def test_implausible_height_is_one_warning_naming_the_factor(tmp_path, run_cli):
+    """CMU's BVH is in its ASF unit (1/0.45 inch): read as cm the figure is a quarter of a metre tall.
+    The layer is still written (the user may mean it); one warning line names the file and the factor
+    that gives a 1.7 m figure, and that factor does."""
+    import re
+
+    from impress.ingest import figure_height
+
+    src = sample_data.bvh_file("cmu/131_01.bvh")
+    rc, out, err = run_cli("ingest", src, "-o", tmp_path / "cmu.usdc")
+    assert rc == 0 and (tmp_path / "cmu.usdc").is_file()
+    (line,) = err.strip().splitlines()
+    assert line.startswith(f"impress ingest: warning: {src}: the figure is 0.") and "implausible" in line, line
+    factor = re.search(r"--units (\S+) would make it 1.7 m", line).group(1)
+    assert figure_height(read_bvh(src, units=factor)) == pytest.approx(1.7, rel=1e-3)
+    rc, out, err = run_cli("ingest", src, "-o", tmp_path / "cmu2.usdc", "--units", "0.056444")
+    assert rc == 0 and err == ""
+    assert 1.2 < figure_height(read_capture_layer(tmp_path / "cmu2.usdc")) < 1.8
+    # a person-sized figure says nothing
+    rc, out, err = run_cli("inspect", sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
+    assert rc == 0 and err == "" and re.search(r"height +1\.3\d* m", out), out
+
+
 BROKEN = {
     "truncated.bvh": lambda t: t[: len(t) // 2],
     "channels.bvh": lambda t: t.replace("\n", " 0\n", t.count("\n") - 3)[::1],

@@ -40,14 +40,21 @@ class ImplausibleHeight(UserWarning):
 
 
 def figure_height(motion: Motion, samples: int = 64) -> float:
-    """The figure's height in metres: the largest extent of its joints along any axis, median over up to
-    `samples` frames spread over the take (the rest pose may lie on its side, as Bandai's does; a
-    frame of the performance stands)."""
+    """The figure's height in metres: the largest extent of its body's joints along any axis, median
+    over up to `samples` frames spread over the take (the rest pose may lie on its side, as Bandai's
+    does; a frame of the performance stands). The body is the subtree of the first joint whose
+    translation moves, so a fixed parent above it (Bandai's `joint_Root` at the origin) is left out."""
     import numpy as np
 
     frames = np.unique(np.linspace(0, motion.num_frames - 1, min(samples, motion.num_frames)).astype(int))
     pos = motion.with_arrays(motion.translations[frames], motion.rotations[frames]).world_positions()
-    extent = pos.max(axis=1) - pos.min(axis=1)  # [K, 3]
+    moving = np.flatnonzero(np.ptp(motion.translations[frames], axis=0).max(axis=1) > 1e-9)
+    top = int(moving[0]) if moving.size else 0
+    body = np.zeros(motion.skeleton.num_joints, bool)
+    body[top] = True
+    for j, p in enumerate(motion.skeleton.parents):  # parents come first
+        body[j] |= p >= 0 and body[p]
+    extent = pos[:, body].max(axis=1) - pos[:, body].min(axis=1)  # [K, 3]
     return float(np.median(extent.max(axis=1)))
 
 
