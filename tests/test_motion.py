@@ -1,10 +1,10 @@
-"""The Motion model: forward kinematics, slicing, resampling, and the numpy Euler conversion."""
+"""The Motion model: forward kinematics, slicing, resampling (the rotation maths: test_rotations.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from impress.motion import Motion, Skeleton, euler_to_quat, quat_to_euler
+from impress.motion import Motion, Skeleton
 from scipy.spatial.transform import Rotation
 
 
@@ -22,18 +22,6 @@ def test_forward_kinematics_matches_hand_computation():
     np.testing.assert_allclose(pos[1], [0, 2, 3], atol=1e-12)  # (0,1,0) rotated 90 about z = (-1,0,0)
     # joint 2: offset (0,1,0) through Rz(90) Rx(90): Rx(90)(0,1,0) = (0,0,1); Rz keeps z -> (0,0,1)
     np.testing.assert_allclose(pos[2], [0, 2, 4], atol=1e-12)
-
-
-@pytest.mark.parametrize("order", ["ZXY", "ZYX", "XYZ", "YXZ", "XZY", "YZX", "ZX", "Y"])
-def test_euler_to_quat_equals_scipy(order):
-    rng = np.random.default_rng(1)
-    ang = rng.uniform(-400, 400, (500, len(order)))
-    ours = euler_to_quat(ang, order)
-    ref = Rotation.from_euler(order, ang, degrees=True).as_quat()
-    np.testing.assert_allclose(np.abs(np.sum(ours * ref, axis=1)), 1.0, atol=1e-12)
-    back = quat_to_euler(ours, order)
-    again = euler_to_quat(back, order)
-    np.testing.assert_allclose(np.abs(np.sum(again * ours, axis=1)), 1.0, atol=1e-12)
 
 
 def test_slice_and_resample_keep_the_motion():

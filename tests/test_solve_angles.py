@@ -1,19 +1,10 @@
-"""Joint-angle building blocks: matrix -> quaternion, DOF restriction, gap filling."""
+"""Joint-angle building blocks: DOF restriction, gap filling (matrix -> quaternion: test_rotations.py)."""
 
 from __future__ import annotations
 
 import numpy as np
-from impress.solve.angles import fill_gaps, gap_ranges, quat_from_matrix, restrict_dof
+from impress.solve.angles import fill_gaps, gap_ranges, restrict_dof
 from scipy.spatial.transform import Rotation
-
-
-def test_quat_from_matrix_matches_scipy_including_half_turns():
-    r = Rotation.random(20000, random_state=1)
-    half = Rotation.from_rotvec(np.pi * np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [0.6, 0.8, 0], [0, 0, 0]]))
-    m = np.concatenate([r.as_matrix(), half.as_matrix()])
-    q = quat_from_matrix(m)
-    assert np.max((Rotation.from_quat(q).inv() * Rotation.from_matrix(m)).magnitude()) < 1e-12
-    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0)
 
 
 def test_restrict_dof_keeps_rotations_on_the_kept_axes_and_drops_the_rest():

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from impress.errors import InputError
 from impress.formats.bvh import read_bvh
+from impress.rotations import qconj, qlog, qmul
 from impress.spectral import analyze, blend, synthesize
-from impress.spectral.channels import qconj, qlog, qmul
 from scipy.spatial.transform import Rotation
 
 STYLES = ("sad", "happy", "angry", "tired")

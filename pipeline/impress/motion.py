@@ -3,16 +3,22 @@
 A Motion of F frames and J joints is a handful of numpy arrays: local joint translations [F,J,3] in
 metres and local joint rotations as unit quaternions [F,J,4] in scipy's (x, y, z, w) order, over a
 Skeleton that holds the topology and rest pose. Joint order is parents-first (BVH declaration order).
+The rotation maths (products, slerp, Euler angles, matrices) is impress.rotations'.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation
+
+from impress.rotations import matrix_from_quat, qslerp
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 # Channel names as BVH spells them; Skeleton.channels uses the same vocabulary for every source.
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
@@ -151,7 +157,7 @@ class Motion:
         """A Motion whose only animated translation is the root's (joints at their rest offsets)."""
         root = np.asarray(root_translation, dtype=np.float64).reshape(-1, 3)
         f, j = root.shape[0], skeleton.num_joints
-        if isinstance(rotations, Rotation):
+        if hasattr(rotations, "as_quat"):  # a scipy Rotation of F*J elements, frame-major
             rotations = rotations.as_quat().reshape(f, j, 4)
         trans = np.broadcast_to(skeleton.offsets, (f, j, 3)).copy()
         trans[:, 0] = root
@@ -174,6 +180,8 @@ class Motion:
 
     def rotation(self) -> Rotation:
         """All local rotations as one flat scipy Rotation of F*J elements (frame-major)."""
+        from scipy.spatial.transform import Rotation
+
         return Rotation.from_quat(self.rotations.reshape(-1, 4))
 
     def with_arrays(self, translations: np.ndarray, rotations: np.ndarray, **kw) -> Motion:
@@ -214,7 +222,7 @@ class Motion:
     def world_transforms(self) -> tuple[np.ndarray, np.ndarray]:
         """Forward kinematics: world rotation matrices [F,J,3,3] and world positions [F,J,3], metres."""
         f, j = self.num_frames, self.skeleton.num_joints
-        local = Rotation.from_quat(self.rotations.reshape(-1, 4)).as_matrix().reshape(f, j, 3, 3)
+        local = matrix_from_quat(self.rotations)
         rot = np.empty_like(local)
         pos = np.empty((f, j, 3))
         for k, p in enumerate(self.skeleton.parents):
@@ -239,68 +247,11 @@ def _lerp(src: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:
 
 def slerp_frames(quats: np.ndarray, at: np.ndarray) -> np.ndarray:
     """[F,J,4] quaternions sampled at fractional frame indices `at` [N] by slerp -> [N,J,4]."""
-    f, j = quats.shape[:2]
+    f = quats.shape[0]
     at = np.clip(np.asarray(at, dtype=np.float64), 0, f - 1)
     i0 = np.minimum(np.floor(at).astype(np.int64), max(f - 2, 0))
     i1 = np.minimum(i0 + 1, f - 1)
-    frac = (at - i0)[:, None]
-    r0 = Rotation.from_quat(quats[i0].reshape(-1, 4))
-    r1 = Rotation.from_quat(quats[i1].reshape(-1, 4))
-    step = (r0.inv() * r1).as_rotvec().reshape(len(at), j, 3) * frac[..., None]
-    out = (r0 * Rotation.from_rotvec(step.reshape(-1, 3))).as_quat()
-    return out.reshape(len(at), j, 4)
-
-
-def euler_to_quat(angles_deg: np.ndarray, order: str) -> np.ndarray:
-    """[N,k] Euler angles in degrees applied in intrinsic `order` (BVH channel order, e.g. 'ZXY' means
-    Rz @ Rx @ Ry) -> [N,4] unit quaternions (x, y, z, w).
-
-    Written with numpy rather than Rotation.from_euler: scipy 1.17's from_euler costs about 1 us per
-    rotation here (1.0 s for a 30,000-frame, 31-joint take), this about 0.05 s; tests hold the two equal.
-    """
-    angles = np.asarray(angles_deg, dtype=np.float64)
-    n = angles.shape[0]
-    if not order:
-        return np.tile([0.0, 0.0, 0.0, 1.0], (n, 1))
-    half = np.deg2rad(angles).T * 0.5  # [k, N]: contiguous rows per axis
-    c, s = np.cos(half), np.sin(half)
-    axes = ["XYZ".index(a) for a in order.upper()]
-    comp = [np.zeros(n), np.zeros(n), np.zeros(n), c[0]]  # x, y, z, w as contiguous vectors
-    comp[axes[0]] = s[0]
-    for k, a in enumerate(axes[1:], start=1):
-        # q <- q (c + s e_a) = c q + s (q e_a), where q e_a is a signed permutation of q's components
-        x, y, z, w = comp
-        if a == 0:
-            qe = (w, z, -y, -x)
-        elif a == 1:
-            qe = (-z, w, x, -y)
-        else:
-            qe = (y, -x, w, -z)
-        comp = [c[k] * comp[i] + s[k] * qe[i] for i in range(4)]
-    return np.stack(comp, axis=1)
-
-
-def quat_to_euler(quats: np.ndarray, order: str) -> np.ndarray:
-    """[N,4] quats -> [N,k] Euler angles in degrees for intrinsic `order`, with no jumps between frames
-    beyond what the rotation itself does (angles unwrapped over time)."""
-    if not order:
-        return np.zeros((quats.shape[0], 0))
-    rot = Rotation.from_quat(quats)
-    if len(order) == 3:
-        ang = rot.as_euler(order.upper(), degrees=True)
-    else:
-        # Fewer than three channels: the rotation is about those axes only; read it through a full
-        # order that starts with them and keep the leading angles.
-        # Of the two Tait-Bryan solutions (a, b, c) and (a + 180, 180 - b, c - 180), keep the one whose
-        # unused trailing angle is zero.
-        rest = "".join(a for a in "XYZ" if a not in order.upper())
-        full = rot.as_euler((order.upper() + rest)[:3], degrees=True)
-        flip = np.abs(full[:, 2]) > 90.0
-        full[flip, 0] += 180.0
-        full[flip, 1] = 180.0 - full[flip, 1]
-        full = (full + 180.0) % 360.0 - 180.0
-        ang = full[:, : len(order)]
-    return np.rad2deg(np.unwrap(np.deg2rad(ang), axis=0))
+    return qslerp(quats[i0], quats[i1], (at - i0)[:, None])
 
 
 def skeleton_subset(skeleton: Skeleton, names: Sequence[str]) -> np.ndarray:

@@ -169,18 +169,19 @@ def main(argv: list[str] | None = None) -> int:
 
 def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
     """Where analyze's time goes, on one input: its steps, timed one by one on the same data."""
+    from impress.rotations import qmean
     from impress.spectral import cycles as cy
-    from impress.spectral.channels import mean_rotations, rotation_vectors
+    from impress.spectral.channels import rotation_vectors
     from impress.spectral.spectra import _grid_size
 
     q, f, j = motion.rotations, motion.num_frames, motion.skeleton.num_joints
-    ref = mean_rotations(q, exact=False)
+    ref = qmean(q, exact=False)
     det = rotation_vectors(q, ref).reshape(3 * j, f)
     det = det[det.std(axis=1) > 1e-4]
     sel = cy.select_cycles(det.T, motion.fps)
     a, b = sel.start, min(int(np.ceil(sel.end)) + 2, f)
     a0 = max(a - 2, 0)
-    mean = mean_rotations(q[a:b])
+    mean = qmean(q[a:b])
     rows = np.concatenate([rotation_vectors(q[a0:b], mean).reshape(3 * j, -1),
                            motion.translations[a0:b].transpose(1, 2, 0).reshape(3 * j, -1)])
     rows = rows[np.ptp(rows, axis=1) > 0]
@@ -189,9 +190,9 @@ def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
     spline = cy.FrameSpline(a0, rows, channels_first=True)
     series = spline.sample(grid)[:, :-1]
     steps = [
-        ("detection channels (mean, rotation vectors)", lambda: rotation_vectors(q, mean_rotations(q, exact=False))),
+        ("detection channels (mean, rotation vectors)", lambda: rotation_vectors(q, qmean(q, exact=False))),
         ("cycle selection (period, refinement, start)", lambda: cy.select_cycles(det.T, motion.fps)),
-        ("channels of the range (exact mean, vectors)", lambda: rotation_vectors(q[a0:b], mean_rotations(q[a:b]))),
+        ("channels of the range (exact mean, vectors)", lambda: rotation_vectors(q[a0:b], qmean(q[a:b]))),
         ("spline through the range's channels", lambda: cy.FrameSpline(a0, rows, channels_first=True)),
         ("samples on the phase grid", lambda: spline.sample(grid)),
         ("FFT of the varying channels", lambda: rfft(series, axis=1)),

@@ -41,6 +41,7 @@ from impress.analysis.joints import EFFECTORS, BodyMap, body_map
 from impress.analysis.kinematics import angular_velocity, derivative, peak, time_mean
 from impress.analysis.periodicity import measure_periodicity
 from impress.motion import Motion
+from impress.rotations import qangle
 
 HARMONICS = 6
 JERK_CUTOFF_HZ = 6.0
@@ -318,7 +319,7 @@ def _rom(q: np.ndarray, full_search: int = 4000, candidates: int = 64) -> np.nda
             kk, rest = np.divmod(best, len(off) ** 2)
             la, lb = np.divmod(rest, len(off))
             a, b = wa[rows, kk, la], wb[rows, kk, lb]
-        base = 2 * np.arccos(np.clip(np.abs((qc[rows, a] * qc[rows, b]).sum(-1)), -1, 1))
+        base = qangle(qc[rows, a], qc[rows, b])
         out[s : s + c] = base + _end_gain(qc, a, b) + _end_gain(qc, b, a)
     return out
 
@@ -329,7 +330,7 @@ def _end_gain(qc: np.ndarray, moving: np.ndarray, fixed: np.ndarray) -> np.ndarr
     rows = np.arange(len(qc))
     inner = np.clip(moving, 1, f - 2)
     ref = qc[rows, fixed]
-    ang = [2 * np.arccos(np.clip(np.abs((qc[rows, inner + d] * ref).sum(-1)), -1, 1)) for d in (-1, 0, 1)]
+    ang = [qangle(qc[rows, inner + d], ref) for d in (-1, 0, 1)]
     y0, y1, y2 = ang
     den = y0 - 2 * y1 + y2
     ok = (moving == inner) & (den < 0) & (y1 >= y0) & (y1 >= y2)

@@ -1,12 +1,12 @@
 """Vectorised kinematic primitives for the features: fourth-order time derivatives (of positions, and
-of rotations through the log chart, with the spectral stage's quaternion algebra in scipy (x, y, z, w)
+of rotations through the log chart, with impress.rotations' quaternion algebra in scipy (x, y, z, w)
 order), sub-sample peaks and time averages. Every function works on whole [F, ...] arrays at once."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from impress.spectral.channels import qconj, qlog, qmul
+from impress.rotations import qconj, qlog, qmul
 
 # Fourth-order first-derivative stencils (offsets 0..4 one-sided at the ends, -2..2 in the interior).
 _D_START = np.array([[-25.0, 48.0, -36.0, 16.0, -3.0], [-3.0, -10.0, 18.0, -6.0, 1.0]]) / 12.0

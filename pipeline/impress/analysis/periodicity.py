@@ -17,7 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from impress.errors import InputError
-from impress.spectral.channels import mean_rotations, rotation_channels
+from impress.rotations import qmean
+from impress.spectral.channels import rotation_channels
 from impress.spectral.cycles import select_cycles
 
 MOVING_RAD = 1e-4  # channels with a smaller standard deviation are left out (as the blend does)
@@ -52,7 +53,7 @@ def measure_periodicity(quats: np.ndarray, fps: float, harmonics: int = 6) -> Pe
     nan = Periodicity(math.nan, math.nan, np.full(harmonics, np.nan))
     if f < 8:
         return nan
-    ch = rotation_channels(quats, mean_rotations(quats)).reshape(f, 3 * j)
+    ch = rotation_channels(quats, qmean(quats)).reshape(f, 3 * j)
     ch = ch[:, ch.std(axis=0) > MOVING_RAD]
     if ch.shape[1] == 0:
         return nan

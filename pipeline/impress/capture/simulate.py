@@ -28,10 +28,10 @@ from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
-from scipy.spatial.transform import Rotation
 
 from impress.formats.take import GLOVE_SENSORS, Glove, Take
 from impress.motion import Motion, Skeleton
+from impress.rotations import matrix_from_euler, matrix_from_quat, qexp, quat_from_matrix, turn_matrix
 
 # MotionStar-like noise at the reference distance: a few millimetres, a few tenths of a degree.
 POSITION_SD = 0.003  # metres, at REFERENCE_DISTANCE
@@ -115,7 +115,7 @@ def add_tracker_noise(
     scale = noise_scale(position, reference_distance)[..., None]
     noisy_pos = position + rng.standard_normal(position.shape) * position_sd * scale
     rotvec = rng.standard_normal(position.shape) * np.deg2rad(rotation_sd_deg) * scale
-    delta = Rotation.from_rotvec(rotvec.reshape(-1, 3)).as_matrix().reshape(rotation.shape)
+    delta = matrix_from_quat(qexp(rotvec))
     noisy_rot = np.einsum("...ab,...bc->...ac", delta, rotation)
     return noisy_pos, noisy_rot
 
@@ -274,7 +274,7 @@ def rigid_model(motion: Motion, model: Mapping[str, tuple[str | None, str, str]]
             offsets[j] = r0[p].T @ (p0[j] - p0[p])
             local[:, j] = np.swapaxes(seg[:, p], -1, -2) @ seg[:, j]
     skeleton = Skeleton(names, parents, offsets)
-    quats = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(motion.num_frames, len(names), 4)
+    quats = quat_from_matrix(local)
     meta = {**motion.metadata, "rigid_model_of": motion.metadata.get("source", motion.metadata.get("file"))}
     return Motion.from_rotations(skeleton, motion.fps, pos[:, 0], quats, metadata=meta)
 
@@ -295,17 +295,6 @@ NEUTRAL_15: dict[str, tuple[str, tuple[float, float, float]]] = {
 }
 
 
-def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """The smallest rotation [3,3] taking unit vector a onto unit vector b."""
-    v, c = np.cross(a, b), float(a @ b)
-    if np.linalg.norm(v) < 1e-12:
-        if c > 0:
-            return np.eye(3)
-        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
-        return Rotation.from_rotvec(np.pi * axis / np.linalg.norm(axis)).as_matrix()
-    return Rotation.from_rotvec(v / np.linalg.norm(v) * np.arctan2(np.linalg.norm(v), c)).as_matrix()
-
-
 def neutral_pose(model: Motion, targets: Mapping[str, tuple[str, tuple[float, float, float]]] = NEUTRAL_15,
                  frame: int = 0) -> Motion:
     """A one-frame Motion of `model` standing in the reference pose a calibration take starts in: spine
@@ -313,7 +302,7 @@ def neutral_pose(model: Motion, targets: Mapping[str, tuple[str, tuple[float, fl
     smallest rotation that points its bone that way (so twist and heading are the performer's own)."""
     sk = model.skeleton
     rot_w = model.world_transforms()[0][frame]
-    local0 = Rotation.from_quat(model.rotations[frame]).as_matrix()
+    local0 = matrix_from_quat(model.rotations[frame])
     new_w = np.empty_like(rot_w)
     for j, p in enumerate(sk.parents):
         name = sk.names[j]
@@ -322,12 +311,12 @@ def neutral_pose(model: Motion, targets: Mapping[str, tuple[str, tuple[float, fl
             child, direction = targets[name]
             bone = current @ sk.offsets[sk.index(child)]
             target = np.asarray(direction, dtype=np.float64)
-            current = _turn(bone / np.linalg.norm(bone), target / np.linalg.norm(target)) @ current
+            current = turn_matrix(bone / np.linalg.norm(bone), target / np.linalg.norm(target)) @ current
         new_w[j] = current
     local = np.empty_like(new_w)
     for j, p in enumerate(sk.parents):
         local[j] = new_w[j] if p < 0 else new_w[p].T @ new_w[j]
-    quats = Rotation.from_matrix(local).as_quat()[None]
+    quats = quat_from_matrix(local)[None]
     return Motion.from_rotations(sk, model.fps, model.translations[frame:frame + 1, 0], quats,
                                  metadata={**model.metadata, "pose": "neutral"})
 
@@ -363,12 +352,12 @@ def range_of_motion(skeleton: Skeleton, seconds: float, fps: float = 100.0, *, s
         rest = Motion.from_rotations(skeleton, fps, skeleton.offsets[:1], np.tile([0.0, 0, 0, 1], (1, j, 1)))
     first = rest[0:1]
     w0 = first.world_transforms()[0][0]  # [J,3,3] reference segment orientations
-    d = Rotation.from_rotvec(rv.reshape(-1, 3)).as_matrix().reshape(f, j, 3, 3)
+    d = matrix_from_quat(qexp(rv))
     # A world-axis rotation D of segment k relative to its parent is W_k^T D W_k in the joint's own frame.
     local_delta = np.einsum("jba,fjbc,jcd->fjad", w0, d, w0)
-    base = Rotation.from_quat(first.rotations[0]).as_matrix()
+    base = matrix_from_quat(first.rotations[0])
     local = np.einsum("jab,fjbc->fjac", base, local_delta)
-    quats = Rotation.from_matrix(local.reshape(-1, 3, 3)).as_quat().reshape(f, j, 4)
+    quats = quat_from_matrix(local)
     root0 = np.asarray(at, dtype=np.float64) if at is not None else first.translations[0, 0]
     drift = gaussian_filter1d(rng.standard_normal((f, 3)), sigma * 4, axis=0, mode="wrap")
     drift /= np.maximum(drift.std(axis=0, keepdims=True), 1e-12)
@@ -432,7 +421,7 @@ def strap_sensors(motion: Motion, placements: Mapping[str, tuple] = BODY_SENSORS
         y = np.cross(n, x)
         sensor_w = np.stack([x, y, n], axis=1)  # columns: sensor axes in world
         if rng is not None:
-            sensor_w = sensor_w @ Rotation.from_euler("z", rng.uniform(-np.pi, np.pi)).as_matrix()
+            sensor_w = sensor_w @ matrix_from_euler([rng.uniform(-np.pi, np.pi)], "Z", degrees=False)
         out[name] = Attachment(joint, r.T @ centre_w, r.T @ sensor_w)
     return out
 
@@ -491,7 +480,7 @@ def multilink(
     u /= np.maximum(u.std(axis=0, keepdims=True), 1e-12)
     rv = np.deg2rad(amplitude_deg) * np.tanh(u)
     rv[:, 0] = 0.0  # the base is fixed
-    quats = Rotation.from_rotvec(rv.reshape(-1, 3)).as_quat().reshape(f, 3, 4)
+    quats = qexp(rv)
     trans = np.broadcast_to(sk.offsets, (f, 3, 3)).copy()
     trans[:, 2] += wander * np.tanh(2.0 * rv[:, 2])  # the centre moves with the middle joint's pose
     motion = Motion(sk, fps, trans, quats, metadata={"source": f"multilink(period={period})"})

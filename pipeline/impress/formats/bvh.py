@@ -24,7 +24,8 @@ import numpy as np
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton, euler_to_quat, quat_to_euler
+from impress.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
+from impress.rotations import euler_from_quat, quat_from_euler
 from impress.units import metres_per_unit
 
 _VALID_CHANNELS = set(POSITION_CHANNELS) | set(ROTATION_CHANNELS)
@@ -299,14 +300,13 @@ def _channels_to_arrays(skeleton: Skeleton, values: np.ndarray, scale: float) ->
         joints, cols = by_order.setdefault(order, ([], []))
         joints.append(k)
         cols.append(rot_cols)
-    # One scipy call per distinct rotation order, over all frames and joints that share it.
+    # One conversion per distinct rotation order, over all frames and joints that share it.
     for order, (joints, cols) in by_order.items():
         if not order:
             rotations[:, joints] = (0.0, 0.0, 0.0, 1.0)
             continue
         ang = values[:, np.array(cols)]  # [F, Jg, k]
-        q = euler_to_quat(ang.reshape(-1, len(order)), order)
-        rotations[:, joints] = q.reshape(f, len(joints), 4)
+        rotations[:, joints] = quat_from_euler(ang, order)
     return translations, rotations
 
 
@@ -366,7 +366,7 @@ def channel_table(motion: Motion, units: str = "cm", joint_order: list[int] | No
     for k in range(sk.num_joints) if joint_order is None else joint_order:
         chans = sk.channels[k]
         order = sk.rotation_order(k)
-        euler = quat_to_euler(motion.rotations[:, k], order) if order else None
+        euler = euler_from_quat(motion.rotations[:, k], order, unwrap=True) if order else None
         r = 0
         for c in chans:
             if c in POSITION_CHANNELS:

@@ -17,7 +17,8 @@ import numpy as np
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import Motion, quat_to_euler
+from impress.motion import Motion
+from impress.rotations import euler_from_quat, qlog
 
 STANDARD_STYLE = {"color": "#111111", "lw": 2.0, "ls": "-"}
 COMPARISON_STYLE = {"color": "#c0392b", "lw": 1.8, "ls": "--"}
@@ -31,14 +32,14 @@ def joint_angles(motion: Motion, joint: str) -> tuple[np.ndarray, tuple[str, ...
     except KeyError:
         raise InputError(f"no joint named {joint!r} (have: {', '.join(sk.names)})") from None
     order = sk.rotation_order(j) or "ZXY"
-    return quat_to_euler(motion.rotations[:, j], order), tuple(f"{a}rotation" for a in order)
+    return euler_from_quat(motion.rotations[:, j], order, unwrap=True), tuple(f"{a}rotation" for a in order)
 
 
 def busiest_joints(motion: Motion, n: int = 4) -> list[str]:
     """The n joints whose rotation sweeps the widest range (the ones a reviewer looks at), parents
     of the skeleton's roots left out."""
     sk = motion.skeleton
-    rv = motion.rotation().as_rotvec().reshape(motion.num_frames, sk.num_joints, 3)
+    rv = qlog(motion.rotations)
     swing = np.ptp(rv, axis=0).max(axis=-1)
     swing[sk.parents < 0] = -1.0  # global orientation, not a joint angle
     return [sk.names[i] for i in np.argsort(-swing, kind="stable")[:n]]

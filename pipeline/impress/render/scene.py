@@ -20,6 +20,7 @@ import numpy as np
 
 from impress.motion import Motion
 from impress.render import gl  # noqa: F401  (PYOPENGL_PLATFORM=egl and np.infty before pyrender)
+from impress.rotations import matrix_from_euler
 
 FIGURE_RGB = (0.86, 0.62, 0.42)
 JOINT_RGB = (0.93, 0.80, 0.62)
@@ -337,10 +338,8 @@ def _fit_to_points(geo: FigureGeometry, points: Sequence[np.ndarray]) -> FigureG
 
 def _light_offset(yaw_deg: float, pitch_deg: float) -> np.ndarray:
     """A directional light's pose in the camera frame: it shines along its -z, from yaw/pitch."""
-    from scipy.spatial.transform import Rotation
-
     out = np.eye(4)
-    out[:3, :3] = Rotation.from_euler("YX", [yaw_deg, -pitch_deg], degrees=True).as_matrix()
+    out[:3, :3] = matrix_from_euler([yaw_deg, -pitch_deg], "YX")
     return out
 
 

@@ -13,11 +13,11 @@ sensor -> [[first, end), ...]) so that nothing is invented silently.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from impress.errors import InputError
 from impress.formats.take import Take
-from impress.motion import Motion, Skeleton, euler_to_quat
+from impress.motion import Motion, Skeleton
+from impress.rotations import euler_from_quat, matrix_from_quat, qslerp, quat_from_euler, quat_from_matrix
 
 
 def gap_ranges(valid: np.ndarray) -> list[list[int]]:
@@ -44,51 +44,20 @@ def fill_gaps(rot: np.ndarray, pos: np.ndarray, valid: np.ndarray) -> tuple[np.n
     frac = np.clip((bad - i0) / span, 0.0, 1.0)
     frac = np.where(i1 == i0, 0.0, frac)
     pos[bad] = pos[i0] + (pos[i1] - pos[i0]) * frac[:, None]
-    r0, r1 = Rotation.from_matrix(rot[i0]), Rotation.from_matrix(rot[i1])
-    step = (r0.inv() * r1).as_rotvec() * frac[:, None]
-    rot[bad] = (r0 * Rotation.from_rotvec(step)).as_matrix()
+    rot[bad] = matrix_from_quat(qslerp(quat_from_matrix(rot[i0]), quat_from_matrix(rot[i1]), frac))
     return rot, pos
-
-
-def quat_from_matrix(m: np.ndarray) -> np.ndarray:
-    """Rotation matrices [N,3,3] -> unit quaternions [N,4] (x, y, z, w), vectorised (Shepperd's method:
-    each row from the largest of w, x, y, z). Several times faster than Rotation.from_matrix, which
-    also re-orthogonalises; the sensor matrices here are rotations already."""
-    m00, m11, m22 = m[:, 0, 0], m[:, 1, 1], m[:, 2, 2]
-    trace = m00 + m11 + m22
-    choice = np.argmax(np.stack([m00, m11, m22, trace], axis=1), axis=1)
-    q = np.empty((len(m), 4))
-    for c in range(4):
-        idx = np.flatnonzero(choice == c)
-        if not idx.size:
-            continue
-        r = m[idx]
-        if c == 3:
-            w = np.sqrt(np.maximum(1.0 + trace[idx], 0.0)) / 2
-            q[idx] = np.stack([(r[:, 2, 1] - r[:, 1, 2]), (r[:, 0, 2] - r[:, 2, 0]), (r[:, 1, 0] - r[:, 0, 1]),
-                               4 * w * w], axis=1) / (4 * w)[:, None]
-        else:
-            i, j, k = c, (c + 1) % 3, (c + 2) % 3
-            big = np.sqrt(np.maximum(1.0 + r[:, i, i] - r[:, j, j] - r[:, k, k], 0.0)) / 2
-            out = np.empty((len(idx), 4))
-            out[:, i] = 4 * big * big
-            out[:, j] = r[:, j, i] + r[:, i, j]
-            out[:, k] = r[:, k, i] + r[:, i, k]
-            out[:, 3] = r[:, k, j] - r[:, j, k]
-            q[idx] = out / (4 * big)[:, None]
-    return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
 def restrict_dof(local: np.ndarray, dof: str, with_angles: bool = False):
     """Rotations [N,3,3] restricted to the intrinsic axes `dof` (e.g. 'XY'): the Euler decomposition in
     the order dof + the remaining axes, with the remaining angles dropped. Returns quaternions [N,4]
     (and, with_angles, the kept Euler angles [N,len(dof)] in radians)."""
-    rot = Rotation.from_quat(quat_from_matrix(local))
+    q = quat_from_matrix(local)
     rest = "".join(a for a in "XYZ" if a not in dof)
     if len(dof) == 3 and not with_angles:
-        return rot.as_quat()
-    ang = rot.as_euler((dof + rest)[:3])[:, : len(dof)]
-    quats = rot.as_quat() if len(dof) == 3 else euler_to_quat(np.rad2deg(ang), dof)
+        return q
+    ang = euler_from_quat(q, (dof + rest)[:3], degrees=False)[:, : len(dof)]
+    quats = q if len(dof) == 3 else quat_from_euler(ang, dof, degrees=False)
     return (quats, ang) if with_angles else quats
 
 

@@ -26,11 +26,11 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from impress.atomic import write_text_atomic
 from impress.errors import InputError, read_json
 from impress.formats.take import Take, read_take
+from impress.rotations import matrix_angle, matrix_from_quat, qmean, quat_from_matrix
 from impress.solve.centres import SidePrior, distance_scale2, solve_centre
 from impress.solve.fit import fit_skeleton, root_point
 from impress.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
@@ -81,14 +81,13 @@ def _reference_pose(rot: np.ndarray, pos: np.ndarray, valid: np.ndarray, frames:
     idx = np.flatnonzero(valid)[:frames]
     if idx.size == 0:
         raise InputError(f"segment {name!r}: its sensor has no valid sample to define the reference pose")
-    return Rotation.from_matrix(rot[idx]).mean().as_matrix(), pos[idx].mean(axis=0)
+    return matrix_from_quat(qmean(quat_from_matrix(rot[idx]))), pos[idx].mean(axis=0)
 
 
 def _reference_motion_deg(rot: np.ndarray, valid: np.ndarray, frames: int, mean: np.ndarray) -> float:
     """The largest angle (deg) between the sensor's rotation and its mean over the reference frames."""
     idx = np.flatnonzero(valid)[:frames]
-    cos = (np.einsum("ab,nab->n", mean, rot[idx]) - 1.0) / 2.0
-    return float(np.rad2deg(np.arccos(np.clip(cos, -1.0, 1.0)).max()))
+    return float(np.rad2deg(matrix_angle(rot[idx], mean).max()))
 
 
 def _reference_positions(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,

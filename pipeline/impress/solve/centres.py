@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from impress.errors import InputError
+from impress.rotations import matrix_angle, matrix_mean
 
 REFERENCE_DISTANCE = 1.5  # metres: where the tracker noise has its nominal S.D.
 MIN_DISTANCE = 0.3
@@ -102,10 +103,7 @@ def distance_scale2(t: np.ndarray, reference_distance: float = REFERENCE_DISTANC
 
 def _rotation_spread_deg(m: np.ndarray) -> float:
     """RMS angle (deg) of the rotations m [n,3,3] about their chordal mean."""
-    u, _, vt = np.linalg.svd(m.mean(axis=0))
-    mean = u @ np.diag([1.0, 1.0, np.linalg.det(u @ vt)]) @ vt
-    cos = (m.reshape(len(m), 9) @ mean.reshape(9) - 1.0) / 2.0
-    ang = np.arccos(np.clip(cos, -1.0, 1.0))
+    ang = matrix_angle(m, matrix_mean(m))
     return float(np.rad2deg(np.sqrt(np.mean(ang * ang))))
 
 

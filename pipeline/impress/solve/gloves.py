@@ -18,10 +18,10 @@ from __future__ import annotations
 from collections.abc import Mapping
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from impress.formats.take import GLOVE_SENSORS, Take
 from impress.motion import Motion, Skeleton
+from impress.rotations import qexp, qmul
 from impress.solve.rig import Rig
 
 # name, parent (None = the wrist), offset (along, thumb side, palmar) m, flexion sensor, abduction sensor, sign
@@ -93,16 +93,16 @@ def add_gloves(motion: Motion, take: Take, rig: Rig, cal: Mapping) -> tuple[Moti
             names.append(jname)
             parents.append(wrist if parent is None else names.index(parent + suffix))
             offsets.append(scale * (a * u + b * fw + c * p))
-            rot = Rotation.from_rotvec(angles[:, flex, None] * flex_axis)
+            rot = qexp(angles[:, flex, None] * flex_axis)
             ch = (f"{_nearest_axis(flex_axis)}rotation",)
             if abd is not None:
-                rot = rot * Rotation.from_rotvec(sign * angles[:, abd, None] * abd_axis)
+                rot = qmul(rot, qexp(sign * angles[:, abd, None] * abd_axis))
                 ch = ch + (f"{_nearest_axis(abd_axis)}rotation",)
             channels.append(ch)
             if limits is not None:
                 limits.append(np.full((3, 2), np.nan))
             trans.append(np.broadcast_to(offsets[-1], (f, 1, 3)))
-            quats.append(rot.as_quat()[:, None])
+            quats.append(rot[:, None])
             added[side].append(jname)
     if not added:
         return motion, {}

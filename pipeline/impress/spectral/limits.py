@@ -8,7 +8,8 @@ is clamped to its bound and counted, so that a blend can report how many samples
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+from impress.rotations import qexp, qlog
 
 
 def clamp_to_limits(quats: np.ndarray, limits: np.ndarray | None) -> tuple[np.ndarray, int]:
@@ -20,9 +21,7 @@ def clamp_to_limits(quats: np.ndarray, limits: np.ndarray | None) -> tuple[np.nd
     joints = np.flatnonzero(np.isfinite(limits).any(axis=(1, 2)))
     if joints.size == 0:
         return quats, 0
-    n = quats.shape[0]
-    sub = quats[:, joints].reshape(-1, 4)
-    rv = Rotation.from_quat(sub).as_rotvec().reshape(n, len(joints), 3)
+    rv = qlog(quats[:, joints])
     lo = np.where(np.isnan(limits[joints, :, 0]), -np.inf, limits[joints, :, 0])
     hi = np.where(np.isnan(limits[joints, :, 1]), np.inf, limits[joints, :, 1])
     clipped = np.clip(rv, lo, hi)
@@ -33,5 +32,5 @@ def clamp_to_limits(quats: np.ndarray, limits: np.ndarray | None) -> tuple[np.nd
     out = quats.copy()
     rows = changed.any(axis=2)  # only the joints/frames that changed are rebuilt
     fr, jj = np.nonzero(rows)
-    out[fr, joints[jj]] = Rotation.from_rotvec(clipped[fr, jj]).as_quat()
+    out[fr, joints[jj]] = qexp(clipped[fr, jj])
     return out, count

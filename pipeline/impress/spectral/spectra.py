@@ -32,14 +32,8 @@ from scipy.fft import rfft
 
 from impress.errors import InputError
 from impress.motion import Motion, Skeleton
-from impress.spectral.channels import (
-    heading_of,
-    mean_rotations,
-    moving_root,
-    qmul,
-    rotation_vectors,
-    yaw_quaternion,
-)
+from impress.rotations import qmean, qmul, quat_from_euler
+from impress.spectral.channels import heading_of, moving_root, rotation_vectors
 from impress.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
 MIN_SAMPLES_PER_CYCLE = 64
@@ -169,7 +163,7 @@ def analyze(
     # [C,frames] / [C,grid] arrays from here: rows are whole channels for the spline, the FFT and the
     # selection of the channels that vary.
     quats = motion.rotations
-    rot_all = rotation_vectors(quats[lo:hi], mean_rotations(quats[lo:hi], exact=False)).reshape(3 * j, hi - lo)
+    rot_all = rotation_vectors(quats[lo:hi], qmean(quats[lo:hi], exact=False)).reshape(3 * j, hi - lo)
     moving = np.flatnonzero(rot_all.std(axis=1) > 1e-4)
     if not moving.size:
         raise InputError("no stable period: no joint rotates", source)
@@ -184,7 +178,7 @@ def analyze(
     a = sel.start
     b = min(int(np.ceil(sel.end)) + 2, f)
     a0 = max(a - 2, 0)
-    mean = mean_rotations(quats[a:b])
+    mean = qmean(quats[a:b])
     values = np.empty((6 * j, b - a0))
     rot = rotation_vectors(quats[a0:b], mean, out=values[: 3 * j].reshape(j, 3, b - a0))
     values[3 * j :].reshape(j, 3, b - a0)[...] = motion.translations[a0:b].transpose(1, 2, 0)
@@ -227,7 +221,7 @@ def analyze(
     series = sampled[:, :g]
     series -= np.outer(trend[rows], np.arange(g) / m)
     stride = trend[[cx, cz]].copy()
-    mean[r] = qmul(yaw_quaternion(-heading), mean[r])
+    mean[r] = qmul(quat_from_euler([-heading], "Y", degrees=False), mean[r])
 
     # One-sided Fourier coefficients: rfft / g, the bins between 0 and Nyquist (their own conjugates'
     # halves) doubled.

@@ -27,6 +27,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 from impress.atomic import atomic_path
 from impress.errors import InputError
 from impress.motion import Motion, Skeleton
+from impress.rotations import qcanonical
 
 SKELETON = "Skeleton"
 ANIMATION = "Animation"
@@ -120,7 +121,7 @@ def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str) -> UsdSke
     anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((motion.skeleton.num_joints, 3), dtype=np.float16)))
     trans = motion.translations.astype(np.float32)
     # Vt.QuatfArray's memory order is (i, j, k, real): scipy's (x, y, z, w), no reordering needed.
-    quats = _canonical(motion.rotations).astype(np.float32)
+    quats = qcanonical(motion.rotations).astype(np.float32)  # stable signs for comparisons
     layer = stage.GetEditTarget().GetLayer()
     t_path, r_path = t_attr.GetPath(), r_attr.GetPath()
     with Sdf.ChangeBlock():
@@ -128,11 +129,6 @@ def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str) -> UsdSke
             layer.SetTimeSample(t_path, float(f), Vt.Vec3fArray.FromNumpy(trans[f]))
             layer.SetTimeSample(r_path, float(f), Vt.QuatfArray.FromNumpy(quats[f]))
     return anim
-
-
-def _canonical(q: np.ndarray) -> np.ndarray:
-    """Quaternions with a non-negative real part (the same rotations; stable signs for comparisons)."""
-    return np.where(q[..., 3:4] < 0, -q, q)
 
 
 def author_capture(
