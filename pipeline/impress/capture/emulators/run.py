@@ -1,5 +1,9 @@
 """Command lines of the device emulators (tools/emulate_flock.py, emulate_birdnet.py, emulate_glove.py):
-serve a device driven by a BVH or USD motion until Ctrl-C, printing the address to give `impress capture`."""
+serve a device driven by a BVH or USD motion until Ctrl-C, printing the address to give `impress capture`.
+
+The capture stage reads BVH itself (impress.formats); a USD motion needs the usd stage, which comes
+after capture on the data flow, so the tools hand `main` their motion reader (impress.ingest.load_motion).
+"""
 
 from __future__ import annotations
 
@@ -7,12 +11,14 @@ import argparse
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from impress.capture.emulators.base import Faults
 from impress.errors import InputError
 
 DEFAULT_MOTION = "bandai/dataset-1_walk_normal_001.bvh"
+MotionReader = Callable[..., object]  # (path, units=...) -> Motion
 
 
 def _parser(kind: str) -> argparse.ArgumentParser:
@@ -40,13 +46,21 @@ def _parser(kind: str) -> argparse.ArgumentParser:
     return p
 
 
-def build(kind: str, a: argparse.Namespace):
+def read_bvh_motion(path: str | Path, units: str = "cm"):
+    """The motion reader `main` uses when given none: BVH files only."""
+    from impress.formats.bvh import read_bvh
+
+    if Path(path).suffix.lower() != ".bvh":
+        raise InputError("this reader takes BVH only; tools/emulate_*.py also read USD capture layers", path)
+    return read_bvh(path, units=units)
+
+
+def build(kind: str, a: argparse.Namespace, load_motion: MotionReader = read_bvh_motion):
     """The emulator for parsed arguments (not started)."""
     import numpy as np
 
     from impress.capture.records import INCH
     from impress.capture.session import stage_poses
-    from impress.ingest import load_motion
     from impress.sample_data import bvh_file
 
     motion = load_motion(a.motion or bvh_file(DEFAULT_MOTION), units=a.units)
@@ -73,10 +87,11 @@ def build(kind: str, a: argparse.Namespace):
     return em
 
 
-def main(kind: str, argv: Sequence[str] | None = None) -> int:
+def main(kind: str, argv: Sequence[str] | None = None, load_motion: MotionReader = read_bvh_motion) -> int:
+    """Serve the emulator until Ctrl-C; load_motion(path, units=) reads --motion (default: BVH only)."""
     a = _parser(kind).parse_args(argv)
     try:
-        em = build(kind, a)
+        em = build(kind, a, load_motion)
     except (InputError, OSError, ValueError) as exc:
         print(f"emulate_{kind}: error: {exc}", file=sys.stderr)
         return 2
