@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from impress.capture.session import emulated_capture
-from impress.capture.simulate import BODY_SENSORS, range_of_motion, rigid_model, simulate_body_take, strap_sensors
+from impress.capture.simulate import range_of_motion, rigid_model, simulate_body_take, strap_sensors
+from impress.formats.rig import default_rig
 from impress.formats.take import read_take
 
 
@@ -26,7 +27,7 @@ def test_emulated_calibration_take_calibrates_like_the_simulation(tmp_path, body
     att = strap_sensors(body)
     take = emulated_capture(rom, tmp_path / "calib", duration=14.5, clock_scale=10.0, attachments=att, gloves=(),
                             protocol="flock", seed=4)
-    assert take.sensors == list(BODY_SENSORS) and take.valid.all() and take.num_frames >= 1400
+    assert take.sensors == default_rig().address_order and take.valid.all() and take.num_frames >= 1400
     got = calibrate(tmp_path / "calib")
     direct = calibrate(simulate_body_take(rom, att, seed=4))
     for name, joint in direct["joints"].items():
@@ -59,7 +60,7 @@ def test_emulated_demo_takes_calibrate_and_ingest(tmp_path, bvh_path, run_cli):
 def test_emulated_performance_with_gloves(tmp_path, body):
     take = emulated_capture(body, tmp_path / "take", duration=1.0, clock_scale=2.0)
     again = read_take(tmp_path / "take")
-    assert again.sensors == list(BODY_SENSORS) and again.valid.all() and again.num_frames >= 90
+    assert again.sensors == default_rig().address_order and again.valid.all() and again.num_frames >= 90
     assert set(again.gloves) == {"left", "right"} and len(again.gloves["left"].time) >= 90
     assert again.info["devices"]["body"]["protocol"] == "birdnet"
     assert take.num_frames == again.num_frames

@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from impress.capture.simulate import (
-    BODY_SENSORS,
     Attachment,
     add_tracker_noise,
     neutral_pose,
@@ -17,6 +16,7 @@ from impress.capture.simulate import (
     strap_sensors,
 )
 from impress.formats.bvh import read_bvh
+from impress.formats.rig import default_rig
 from impress.formats.take import read_take, write_take
 from impress.motion import Motion, Skeleton
 from scipy.spatial.transform import Rotation
@@ -67,9 +67,11 @@ def test_noise_size_grows_with_distance():
 
 def test_strapped_sensors_sit_at_skin_radius(walk):
     att = strap_sensors(walk)
-    assert set(att) == set(BODY_SENSORS) - {"reference"}
+    rig = default_rig()
+    assert list(att) == rig.sensors  # the rig's body sensors, in its address order
+    radii = {s.sensor: s.radius for s in rig.segments.values()}
     for name, a in att.items():
-        radius = BODY_SENSORS[name][4]
+        radius = radii[name]
         # the sensor's z axis points out of the skin: the joint is behind it, radius deep along -z
         r = np.asarray(a.rotation)
         np.testing.assert_allclose(r.T @ r, np.eye(3), atol=1e-12)
@@ -78,7 +80,7 @@ def test_strapped_sensors_sit_at_skin_radius(walk):
 
 def test_simulated_take_round_trips(tmp_path, walk):
     take = simulate_body_take(walk, seed=4, gloves={"left": True}, dropout={"hand_r": (10, 20)})
-    assert take.sensors == list(BODY_SENSORS)
+    assert take.sensors == default_rig().address_order
     assert take.position.shape == (walk.num_frames, 16, 3)
     assert not take.valid[10:20, take.sensor_index("hand_r")].any() and take.valid[20:].all()
     back = read_take(write_take(take, tmp_path / "take"))

@@ -9,7 +9,6 @@ import json
 import numpy as np
 import pytest
 from impress.capture.simulate import (
-    BODY_SENSORS,
     neutral_pose,
     range_of_motion,
     rigid_model,
@@ -18,9 +17,9 @@ from impress.capture.simulate import (
 )
 from impress.errors import InputError
 from impress.formats.bvh import read_bvh
+from impress.formats.rig import parse_rig
 from impress.formats.take import write_take
 from impress.solve import calibrate, default_rig, take_to_motion
-from impress.solve.rig import parse_rig
 from scipy.spatial.transform import Rotation
 
 # Elbow and knee swing like hinges (little motion off their flexion axis): the prior must resolve them.
@@ -46,10 +45,11 @@ def _sensor_of(att, joint):
     return next(s for s, a in att.items() if a.joint == joint)
 
 
-def test_default_rig_matches_simulated_sensors():
+def test_default_rig_matches_simulated_sensors(body):
     rig = default_rig()
     assert len(rig.joints) == 15 and rig.root.name == "pelvis"
-    assert set(rig.sensors) | set(rig.room_sensors) == set(BODY_SENSORS)
+    assert list(body["att"]) + list(rig.room_sensors) == rig.address_order
+    assert all(body["att"][s.sensor].joint == rig.joint_moving(s.name).name for s in rig.segments.values())
     dof = {j.name: len(j.dof) for j in rig.joints[1:]}
     two = {"elbow_l", "elbow_r", "wrist_l", "wrist_r", "ankle_l", "ankle_r"}
     assert {n for n, d in dof.items() if d == 2} == two and all(d == 3 for n, d in dof.items() if n not in two)

@@ -1,5 +1,5 @@
 """CyberGlove over serial: 18-sensor binary records, the resynchronising stream decoder, the per-sensor
-calibration (offset, gain) and the host driver.
+calibration (offset, gain; defaults from the rig TOML's [glove_calibration]) and the host driver.
 
 A record is `'G'` (polled) or `'S'` (streamed), 18 sensor bytes (1..254, never 0), then a tail: 0x00
 on success, or error pairs `'e' 's'` (sample error) / `'e' 'g'` (glove unplugged) before the 0x00
@@ -17,8 +17,10 @@ import numpy as np
 
 from impress.capture.flock import DeviceError
 from impress.errors import InputError, read_json
+from impress.formats.rig import default_glove_calibration
+from impress.formats.take import GLOVE_SENSORS
 
-SENSORS = 18
+SENSORS = GLOVE_SENSORS
 ABORT, REINIT, REBOOT = b"\x03", b"\x09", b"\x12"
 TERMINATOR = 0
 # CG_MASK18 = 0x007BBB3F: bit 4*group + joint; groups thumb, index, middle, ring, pinky, carpus.
@@ -31,16 +33,16 @@ SENSOR_NAMES = (
     "pinky_mcp", "pinky_pip", "pinky_abduct",
     "palm_arch", "wrist_pitch", "wrist_yaw",
 )
-DEFAULT_OFFSET, DEFAULT_GAIN = 50.0, 0.4  # counts, degrees per count
 
 
 # ---- calibration ------------------------------------------------------------------------------------
 @dataclass
 class Calibration:
-    """angle (degrees) = (raw - offset) * gain, per sensor."""
+    """angle (degrees) = (raw - offset) * gain, per sensor; by default the default rig's
+    [glove_calibration] (counts, degrees per count) for every sensor."""
 
-    offset: np.ndarray = field(default_factory=lambda: np.full(SENSORS, DEFAULT_OFFSET))
-    gain: np.ndarray = field(default_factory=lambda: np.full(SENSORS, DEFAULT_GAIN))
+    offset: np.ndarray = field(default_factory=lambda: np.full(SENSORS, default_glove_calibration()[0]))
+    gain: np.ndarray = field(default_factory=lambda: np.full(SENSORS, default_glove_calibration()[1]))
 
     def angles(self, raw: np.ndarray) -> np.ndarray:
         """uint8 [G,18] -> radians [G,18]."""
@@ -57,7 +59,7 @@ class Calibration:
     @classmethod
     def from_dict(cls, d: dict, source: object = "calibration") -> Calibration:
         out = []
-        for key, default in (("offset", DEFAULT_OFFSET), ("gain", DEFAULT_GAIN)):
+        for key, default in zip(("offset", "gain"), default_glove_calibration(), strict=True):
             v = d.get(key, default)
             arr = np.asarray(v, dtype=np.float64) if isinstance(v, (int, float, list)) else None
             if arr is None or arr.ndim > 1 or (arr.ndim == 1 and arr.size != SENSORS) or not np.isfinite(arr).all():
@@ -70,7 +72,7 @@ class Calibration:
 
 def load_calibration(path: str | Path | None) -> Calibration:
     """Read a calibration JSON file {"offset": [18] | number, "gain": [18] | number (degrees/count)};
-    None gives the defaults (offset 50, gain 0.4)."""
+    None, or a key left out, gives the default rig's [glove_calibration]."""
     if path is None:
         return Calibration()
     path = Path(path)

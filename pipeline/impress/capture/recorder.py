@@ -30,6 +30,7 @@ from impress.capture.journal import Journal, read_meta, read_stream
 from impress.capture.ports import Clock, JournaledPort, open_port
 from impress.capture.records import FORMATS, POSE_FORMATS
 from impress.errors import InputError
+from impress.formats.rig import default_rig
 from impress.formats.take import Glove, Take, write_take
 
 JOURNAL_DIR = "journal"
@@ -61,7 +62,7 @@ class GloveOptions:
     side: str
     port: str
     baud: int = 115200
-    calibration: str | None = None  # JSON file; None: offset 50, gain 0.4
+    calibration: str | None = None  # JSON file; None: the default rig's [glove_calibration]
 
 
 @dataclass
@@ -90,17 +91,16 @@ class _Reader:
 
 
 def sensor_names(n: int, names: Sequence[str] | None) -> list[str]:
-    """Names in address order: given, "default-rig" (the default rig's sensors, simulate.BODY_SENSORS:
-    pelvis, torso, head, ..., reference), or sensor01, sensor02, ..."""
+    """Names in address order: given, "default-rig" (the first n of the default rig TOML's sensors in
+    its address order, impress.formats.rig), or sensor01, sensor02, ..."""
     if names is None:
         return [f"sensor{i + 1:02d}" for i in range(n)]
     names = [str(x) for x in names]
     if names == ["default-rig"]:
-        from impress.capture.simulate import BODY_SENSORS
-
-        if n > len(BODY_SENSORS):
-            raise InputError(f"the default rig names {len(BODY_SENSORS)} sensors, --sensors is {n}")
-        return list(BODY_SENSORS)[:n]
+        rig = default_rig().address_order
+        if n > len(rig):
+            raise InputError(f"the default rig names {len(rig)} sensors, --sensors is {n}")
+        return rig[:n]
     if len(names) != n or len(set(names)) != n:
         raise InputError(f"{len(names)} distinct sensor names given for {n} sensors")
     return names

@@ -32,9 +32,9 @@ def summary(take: Take, folder: str | Path) -> str:
 def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, noise: bool = True,
                 gloves: Sequence[str] = ("left", "right"), attachments: Mapping | None = None,
                 transmitter: tuple[np.ndarray, np.ndarray] | str | None = None):
-    """What the emulators are driven by: the default rig's 16 sensors (simulate.BODY_SENSORS strapped on
-    the paper's 15-joint rigid model of a Bandai skeleton, the 16th the room "reference" sensor), sampled
-    at the device rate, with the tracker noise, and synthetic finger motion for the gloves.
+    """What the emulators are driven by: the default rig's sensors (strapped on the paper's 15-joint rigid
+    model of a Bandai skeleton where the rig TOML places them, then its room sensor), sampled at the
+    device rate, with the tracker noise, and synthetic finger motion for the gloves.
 
     motion: a Bandai BVH motion (folded with simulate.rigid_model) or a rigid-model motion already
     (e.g. simulate.range_of_motion). attachments: from simulate.strap_sensors (default: strapped on this
@@ -42,9 +42,9 @@ def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, n
     transmitter: (position, rotation) in the world, None for the world origin (as simulate.py does),
     or "centre" for the floor under the middle of the motion's path.
     Returns (names, position [F,S,3], rotation [F,S,3,3], {side: angles [F,18]})."""
-    from impress.capture.simulate import rigid_model, simulate_body_take
+    from impress.capture.simulate import BANDAI_15, rigid_model, simulate_body_take
 
-    model = motion if "pelvis" in motion.skeleton.names else rigid_model(motion)
+    model = motion if set(BANDAI_15) <= set(motion.skeleton.names) else rigid_model(motion)
     model = model.resample(rate)
     room = {}
     if isinstance(transmitter, str):

@@ -13,10 +13,11 @@ Helpers to build a realistic body: `rigid_model` folds a real BVH skeleton (e.g.
 into a rigid model with one joint per joint centre (the 15-joint model of the paper with
 `BANDAI_15`), `neutral_pose` stands it up (spine up, limbs hanging: the reference pose),
 `range_of_motion` drives it through every joint's range from that pose (a calibration take), and
-`strap_sensors` places the default rig's sensors (`BODY_SENSORS`) on the skin at a given radius from
-each bone; `simulate_body_take` adds the room sensor. `multilink` is the paper's Figure 7 test rig, and
-`write_demo_takes` writes a calibration take and a main take of a BVH's performer as take folders.
-Everything is vectorised over frames.
+`strap_sensors` straps a rig's sensors on the skin where the rig TOML places them (its segments'
+`on`, `toward`, `at` and radius; default: the default rig, impress.formats.rig); `simulate_body_take`
+adds the rig's room sensors. Glove bytes follow the default rig's glove calibration. `multilink` is
+the paper's Figure 7 test rig, and `write_demo_takes` writes a calibration take and a main take of a
+BVH's performer as take folders. Everything is vectorised over frames.
 """
 
 from __future__ import annotations
@@ -29,6 +30,8 @@ from pathlib import Path
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from impress.capture.cyberglove import Calibration
+from impress.formats.rig import Rig, default_rig
 from impress.formats.take import GLOVE_SENSORS, Glove, Take
 from impress.motion import Motion, Skeleton
 from impress.rotations import matrix_from_euler, matrix_from_quat, qexp, quat_from_matrix, turn_matrix
@@ -37,10 +40,6 @@ from impress.rotations import matrix_from_euler, matrix_from_quat, qexp, quat_fr
 POSITION_SD = 0.003  # metres, at REFERENCE_DISTANCE
 ROTATION_SD_DEG = 0.3  # degrees, at REFERENCE_DISTANCE
 REFERENCE_DISTANCE = 1.5  # metres from the transmitter ("working range")
-
-# CyberGlove raw -> angle convention (device-protocols.md section 4): angle = (raw - 50) * 0.4 degrees.
-GLOVE_OFFSET = 50.0
-GLOVE_GAIN_DEG = 0.4
 
 
 @dataclass(frozen=True)
@@ -120,17 +119,6 @@ def add_tracker_noise(
     return noisy_pos, noisy_rot
 
 
-def glove_raw(angles: np.ndarray) -> np.ndarray:
-    """CyberGlove raw bytes for angles (radians) with the default calibration (offset 50, 0.4 deg/step)."""
-    raw = np.rint(np.rad2deg(angles) / GLOVE_GAIN_DEG + GLOVE_OFFSET)
-    return np.clip(raw, 1, 254).astype(np.uint8)  # 0 is never a valid sample byte
-
-
-def glove_angles(raw: np.ndarray) -> np.ndarray:
-    """Angles in radians from CyberGlove raw bytes with the default calibration."""
-    return np.deg2rad((raw.astype(np.float64) - GLOVE_OFFSET) * GLOVE_GAIN_DEG)
-
-
 def synthetic_glove_angles(num_frames: int, fps: float, seed: int = 0) -> np.ndarray:
     """[F,18] smooth, plausible finger motion in radians (flexion 0..70 deg, small abduction), for a
     simulated glove when no real glove data exists."""
@@ -159,7 +147,7 @@ def simulate_take(
     """A take of `motion` as the virtual sensors see it (one record per motion frame, same fps).
 
     gloves: side ("left"/"right") -> angles [F,18] radians on the body clock, or True for synthetic
-        finger motion; stored as raw bytes and the angles those bytes decode to.
+        finger motion; stored as raw bytes (the default glove calibration) and the angles they decode to.
     dropout: sensor -> (first, last) frame range (inclusive-exclusive) where the sensor is invalid; its
         samples there are NaN, as a real recorder would leave them.
     noise_kw: passed to add_tracker_noise (position_sd, rotation_sd_deg, reference_distance).
@@ -178,12 +166,13 @@ def simulate_take(
         position[a:b, s] = np.nan
         rotation[a:b, s] = np.nan
     out_gloves: dict[str, Glove] = {}
+    calibration = Calibration()
     for k, (side, value) in enumerate((gloves or {}).items()):
         angles = synthetic_glove_angles(f, motion.fps, seed + 101 + k) if value is True else np.asarray(value)
         if angles.shape != (f, GLOVE_SENSORS):
             raise ValueError(f"glove {side}: angles must be [{f},{GLOVE_SENSORS}], got {angles.shape}")
-        raw = glove_raw(angles)
-        out_gloves[side] = Glove(time.copy(), raw, glove_angles(raw))
+        raw = calibration.raw(angles)
+        out_gloves[side] = Glove(time.copy(), raw, calibration.angles(raw))
     t_pos, t_rot = _pose(transmitter)
     info = {
         "devices": {"body": {"kind": device, "sensors": len(names), "noise": bool(noise),
@@ -218,32 +207,6 @@ BANDAI_15: dict[str, tuple[str | None, str, str]] = {
     "knee_r": ("hip_r", "LowerLeg_R", "LowerLeg_R"),
     "ankle_r": ("knee_r", "Foot_R", "Foot_R"),
 }
-
-# Where the default rig's 16 sensors sit: sensor -> (model joint whose segment carries it, `toward`,
-# `along`, the outward skin direction at frame 0, skin radius in metres). `toward` is a child joint
-# (`along` is then the fraction of the bone) or a direction: "bone" (on from the parent bone), "up",
-# "down", "front", "back", "left", "right" (`along` is then metres). The sixteenth sensor,
-# "reference", is fixed in the room on a stand (no joint), watching the transmitter field for drift.
-BODY_SENSORS: dict[str, tuple[str, str, float, str, float]] = {
-    "pelvis": ("pelvis", "backbone", 0.0, "back", 0.10),
-    "torso": ("backbone", "neck", 0.6, "back", 0.10),
-    "head": ("neck", "up", 0.10, "back", 0.08),
-    "upperarm_l": ("shoulder_l", "elbow_l", 0.5, "left", 0.045),
-    "forearm_l": ("elbow_l", "wrist_l", 0.6, "left", 0.035),
-    "hand_l": ("wrist_l", "bone", 0.06, "left", 0.02),
-    "upperarm_r": ("shoulder_r", "elbow_r", 0.5, "right", 0.045),
-    "forearm_r": ("elbow_r", "wrist_r", 0.6, "right", 0.035),
-    "hand_r": ("wrist_r", "bone", 0.06, "right", 0.02),
-    "thigh_l": ("hip_l", "knee_l", 0.5, "left", 0.07),
-    "shank_l": ("knee_l", "ankle_l", 0.5, "left", 0.05),
-    "foot_l": ("ankle_l", "front", 0.08, "up", 0.04),
-    "thigh_r": ("hip_r", "knee_r", 0.5, "right", 0.07),
-    "shank_r": ("knee_r", "ankle_r", 0.5, "right", 0.05),
-    "foot_r": ("ankle_r", "front", 0.08, "up", 0.04),
-    "reference": ("", "up", 0.0, "up", 0.0),
-}
-ROOM_SENSOR = "reference"
-
 
 def rigid_model(motion: Motion, model: Mapping[str, tuple[str | None, str, str]] = BANDAI_15,
                 reference_frame: int = 0) -> Motion:
@@ -380,26 +343,31 @@ def _body_axes(pos0: np.ndarray, skeleton: Skeleton) -> dict[str, np.ndarray]:
     return {"left": left, "right": -left, "up": up, "front": front, "back": -front}
 
 
-def strap_sensors(motion: Motion, placements: Mapping[str, tuple] = BODY_SENSORS,
-                  frame: int = 0, seed: int | None = None) -> dict[str, Attachment]:
-    """Attachments for sensors placed on the skin of `motion`'s body.
+def strap_sensors(motion: Motion, rig: Rig | None = None, frame: int = 0,
+                  seed: int | None = None) -> dict[str, Attachment]:
+    """Attachments for a rig's sensors strapped on the skin of `motion`'s body (a rigid model whose
+    joints are the rig's, e.g. `rigid_model`), in the rig's address order.
 
-    Each sensor sits `radius` metres from the bone, on the side facing `outward` at `frame` (projected
-    square to the bone), `along` of the way from its joint to `toward` (a child joint), or `along`
-    metres from the joint in the direction `toward` (see BODY_SENSORS). The sensor's z axis points out
-    of the skin (the rig's `inward = "-z"`) and its x axis along the bone. A sensor with an empty joint
-    name (the room sensor) is skipped: `simulate_body_take` adds it. seed: a random twist of each
-    sensor about its outward axis (None: none).
+    Each segment's sensor sits on the joint that moves the segment, `radius` metres from the bone on
+    the side `on` faces at `frame` (projected square to the bone), `at` of the way to the joint
+    `toward`, or `at` metres from the joint in the direction `toward` (the rig's placement). The
+    sensor's z axis points out of the skin and its x axis along the bone (the rig's inward and along:
+    -z and x). seed: a random twist of each sensor about its outward axis (None: none). Room sensors
+    are not on the body: `simulate_body_take` adds them.
     """
+    rig = default_rig() if rig is None else rig
     rng = np.random.default_rng(seed) if seed is not None else None
     rot_w, pos_w = motion.world_transforms()
     sk = motion.skeleton
     axes = {**_body_axes(pos_w[frame], sk)}
     axes["down"] = -axes["up"]
     out: dict[str, Attachment] = {}
-    for name, (joint, toward, along, outward, radius) in placements.items():
-        if not joint:
-            continue
+    for seg in rig.segments.values():
+        if seg.placement is None or seg.radius is None:
+            raise ValueError(f"rig {rig.name!r}: segment {seg.name!r} needs on, toward, at and a radius (or strap) "
+                             "for a simulated sensor")
+        joint = rig.joint_moving(seg.name).name
+        toward, along, outward, radius = seg.placement.toward, seg.placement.at, seg.placement.on, seg.radius
         j = sk.index(joint)
         r = rot_w[frame, j]
         if toward in sk.names:
@@ -422,7 +390,7 @@ def strap_sensors(motion: Motion, placements: Mapping[str, tuple] = BODY_SENSORS
         sensor_w = np.stack([x, y, n], axis=1)  # columns: sensor axes in world
         if rng is not None:
             sensor_w = sensor_w @ matrix_from_euler([rng.uniform(-np.pi, np.pi)], "Z", degrees=False)
-        out[name] = Attachment(joint, r.T @ centre_w, r.T @ sensor_w)
+        out[seg.sensor] = Attachment(joint, r.T @ centre_w, r.T @ sensor_w)
     return out
 
 
@@ -430,28 +398,33 @@ def simulate_body_take(
     motion: Motion,
     attachments: Mapping[str, Attachment] | None = None,
     *,
-    room_sensor: str | None = ROOM_SENSOR,
+    rig: Rig | None = None,
+    room: bool = True,
     room_position: tuple[float, float, float] = (0.0, 1.0, 1.0),
     **kw,
 ) -> Take:
-    """simulate_take for a rigid body model (see `rigid_model`) with the default rig's sensors
-    (`strap_sensors(motion)` unless given) plus a sensor fixed in the room named `room_sensor`."""
-    attachments = strap_sensors(motion) if attachments is None else attachments
+    """simulate_take for a rigid body model (see `rigid_model`) with a rig's sensors (default: the
+    default rig's; `strap_sensors(motion, rig)` unless attachments are given), plus, with `room`, the
+    rig's room sensors fixed on a stand at `room_position` (world, metres; each further one 10 cm along
+    +X), which see only the tracker's noise."""
+    rig = default_rig() if rig is None else rig
+    attachments = strap_sensors(motion, rig) if attachments is None else attachments
     take = simulate_take(motion, attachments, **kw)
-    if room_sensor:
-        rng = np.random.default_rng(kw.get("seed", 0) + 7)
-        f = take.num_frames
-        t_pos, t_rot = _pose(kw.get("transmitter"))
-        p = np.broadcast_to(t_rot.T @ (np.asarray(room_position) - t_pos), (f, 3)).copy()
+    rng = np.random.default_rng(kw.get("seed", 0) + 7)
+    f = take.num_frames
+    t_pos, t_rot = _pose(kw.get("transmitter"))
+    for i, name in enumerate(rig.room_sensors if room else ()):
+        at = np.asarray(room_position, dtype=np.float64) + [0.1 * i, 0.0, 0.0]
+        p = np.broadcast_to(t_rot.T @ (at - t_pos), (f, 3)).copy()
         r = np.broadcast_to(t_rot.T, (f, 3, 3)).copy()
         if kw.get("noise", True):
             noise_kw = {k: kw[k] for k in ("position_sd", "rotation_sd_deg", "reference_distance") if k in kw}
             p, r = add_tracker_noise(p, r, rng, **noise_kw)
-        take.sensors.append(room_sensor)
+        take.sensors.append(name)
         take.position = np.concatenate([take.position, p[:, None]], axis=1)
         take.rotation = np.concatenate([take.rotation, r[:, None]], axis=1)
         take.valid = np.concatenate([take.valid, np.ones((f, 1), dtype=bool)], axis=1)
-        take.info["devices"]["body"]["sensors"] = len(take.sensors)
+    take.info["devices"]["body"]["sensors"] = len(take.sensors)
     return take
 
 
@@ -502,7 +475,7 @@ def write_demo_takes(
 ) -> tuple[Path, Path]:
     """A calibration take and a main take of the person in `bvh`, as take folders under `folder`
     (`calib/` and `take/`): the BVH folded into the rigid 15-joint model (BANDAI_15, so a Bandai file),
-    the default rig's 16 sensors strapped on, a range-of-motion calibration take (starting still in the
+    the default rig's sensors strapped on, a range-of-motion calibration take (starting still in the
     neutral reference pose, near the transmitter) and the BVH's own motion as the main take, with
     MotionStar-like noise and (optionally) two synthetic CyberGlove streams. Returns both folders.
     Then: `impress calibrate calib -o cal.json` and `impress ingest take --calibration cal.json -o out.usdc`."""

@@ -3,7 +3,7 @@
 A calibration take (the subject moves every joint through its range) gives each joint's centre by
 least squares (`centres`), the fitted skeleton's bone lengths follow (`fit`), and the main take's joint
 angles come from each segment's sensor frame restricted to the joint's DOF (`angles`). The rig TOML
-(`rig`, default `rigs/body16.toml`) says which sensor is on which segment.
+(`impress.formats.rig`, default `rigs/body16.toml`) says which sensor is on which segment.
 
     cal = calibrate("calib_take/", "rig.toml")          # CAL.json content; write_calibration(cal, path)
     motion = take_to_motion("main_take/", "CAL.json")  # a Motion of the fitted 15-joint skeleton
@@ -16,10 +16,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from impress.formats.rig import Rig, default_rig, default_rig_path, load_rig
 from impress.formats.take import Take, read_take
 from impress.motion import Motion, Skeleton
 from impress.solve.calibration import calibrate, load_calibration, write_calibration
-from impress.solve.rig import Rig, default_rig, default_rig_path, load_rig
 
 __all__ = ["calibrate", "write_calibration", "load_calibration", "take_to_motion", "skeleton_from_calibration",
            "Rig", "load_rig", "default_rig", "default_rig_path"]

@@ -29,11 +29,11 @@ import numpy as np
 
 from impress.atomic import write_text_atomic
 from impress.errors import InputError, read_json
+from impress.formats.rig import Rig, Segment, default_rig, load_rig, parse_rig, rig_to_dict
 from impress.formats.take import Take, read_take
 from impress.rotations import matrix_angle, matrix_from_quat, qmean, quat_from_matrix
 from impress.solve.centres import SidePrior, distance_scale2, solve_centre
 from impress.solve.fit import fit_skeleton, root_point
-from impress.solve.rig import Rig, Segment, default_rig, load_rig, parse_rig
 
 FORMAT = "impress-calibration/1"
 LOW_RANGE_DEG = 10.0  # a joint that moved less than this (RMS) gets a warning in CAL.json
@@ -137,34 +137,6 @@ def _world_rotation(rig: Rig, joints: Mapping[str, Mapping], root: np.ndarray,
     x /= np.linalg.norm(x)
     q = np.stack([x, y, np.cross(x, y)], axis=1)  # body axes in transmitter coordinates
     return q.T
-
-
-def rig_to_dict(rig: Rig) -> dict:
-    """The rig as TOML-shaped data (parse_rig reads it back), kept inside CAL.json."""
-    segs = {s.name: {"sensor": s.sensor, **({"radius": s.radius} if s.radius is not None else {}),
-                     "inward": _axis_name(s.inward), "along": _axis_name(s.along)} for s in rig.segments.values()}
-    joints = {}
-    for j in rig.joints:
-        d: dict = {"child": j.child, "dof": j.dof}
-        if j.parent is not None:
-            d["parent"] = j.parent
-        if j.limits is not None:
-            d["limits"] = np.rad2deg(j.limits).tolist()
-        if j.prior is not None:
-            d["prior"] = list(j.prior)
-        joints[j.name] = d
-    out = {"name": rig.name, "root": rig.root.name, "root_at": list(rig.root_at),
-           "room_sensors": list(rig.room_sensors), "segments": segs, "joints": joints, "gloves": rig.gloves}
-    if rig.world:
-        out["world"] = dict(rig.world)
-    if rig.device:
-        out["device"] = rig.device
-    return out
-
-
-def _axis_name(v: np.ndarray) -> str:
-    k = int(np.argmax(np.abs(v)))
-    return ("-" if v[k] < 0 else "") + "xyz"[k]
 
 
 def calibrate(

@@ -15,8 +15,8 @@ from collections.abc import Mapping
 import numpy as np
 
 from impress.errors import InputError
+from impress.formats.rig import AXES, Rig
 from impress.motion import POSITION_CHANNELS, Skeleton
-from impress.solve.rig import AXES, Rig
 
 
 def root_point(rig: Rig, centres: Mapping[str, Mapping]) -> np.ndarray:

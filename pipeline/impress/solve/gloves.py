@@ -19,10 +19,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from impress.formats.rig import Rig
 from impress.formats.take import GLOVE_SENSORS, Take
 from impress.motion import Motion, Skeleton
 from impress.rotations import qexp, qmul
-from impress.solve.rig import Rig
 
 # name, parent (None = the wrist), offset (along, thumb side, palmar) m, flexion sensor, abduction sensor, sign
 FINGERS: tuple[tuple[str, str | None, tuple[float, float, float], int, int | None, float], ...] = (

@@ -2,7 +2,7 @@
 `?G ?N ?S ?R ?M ?K ?v ?i` and the set commands, with 18 sensors driven by finger angles.
 
 Driven by angles [G,18] radians sampled at `rate` (each `S` starts at row 0; it loops); the bytes follow a
-Calibration (default offset 50, gain 0.4 degrees a count). `unplug_after` device seconds into the
+Calibration (default: the default rig's [glove_calibration]). `unplug_after` device seconds into the
 first stream the glove comes unplugged (records then carry the `e g` error pair); `plugged=False`
 starts without a glove on the interface unit. Line faults (dropped or inserted bytes)
 come from Faults; flipping bit 7 is not offered because nothing in a glove record could detect it.

@@ -1,4 +1,9 @@
-"""The rig description (TOML): which sensor is on which body segment, and the joints between segments.
+"""The rig description (TOML): which sensor is on which body segment, the joints between segments, and
+the device facts the capture stage needs. It is the one home of these facts: the recorder names the
+sensors from it (`impress capture --names default-rig`), the simulator and the emulators strap their
+virtual sensors where it says, the CyberGlove decoder takes its default calibration from it, and the
+solve stage fits its joints. It sits in formats/ (the first stage on the data flow) so that capture and
+solve both read it through this one loader.
 
     name = "body16"
     root = "pelvis"                      # the root joint (its child segment is the root segment)
@@ -7,22 +12,32 @@
     [world]                              # the output world from the body in the reference pose:
     up = ["pelvis", "neck"]              #   +Y from the first joint to the second,
     left = ["hip_r", "hip_l"]            #   +X likewise (made square to +Y), +Z forward
-    [segments]
+    [segments]                           # in address order (then room_sensors): see Rig.address_order
     thigh_l = { sensor = "thigh_l", strap = 0.44, inward = "-z", along = "x" }   # or radius = 0.07
+    # optional per segment, where the sensor is strapped (the simulator straps its virtual ones there):
+    #   on = "left"            the side of the segment it sits on in the reference pose
+    #                          (left, right, front, back, up, down)
+    #   toward = "knee_l"      a joint: `at` is the fraction of the way from the segment's joint to it;
+    #   at = 0.5               or a direction (up, down, front, back, left, right, or "bone", on along
+    #                          the parent bone): `at` is metres from the joint that way
     [joints]
     knee_l = { parent = "thigh_l", child = "shank_l", dof = "XZY", limits = [[-5, 150], [-15, 15], [-30, 30]] }
     # optional per joint: prior = ["parent", "child"] (sides taking the bone-radius prior; default: see
     # Rig.prior_sides)
     [gloves.left]
     wrist = "wrist_l"
+    [glove_calibration]                  # CyberGlove angle = (raw - offset) x gain, for a glove recorded
+    offset = 50                          #   without a calibration file of its own (counts)
+    gain = 0.4                           #   (degrees per count)
 
 `dof` is the joint's rotation order (intrinsic axis letters); its length is the joint's degrees of
 freedom. `limits` are degrees per DOF, in `dof` order. The default rig is `rigs/body16.toml` (the paper's
-16 sensors and 15-joint model with two CyberGloves): `default_rig()`.
+16 sensors and 15-joint model with two CyberGloves, in impress/solve/rigs/): `default_rig()`.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from dataclasses import dataclass, field
@@ -34,6 +49,18 @@ import numpy as np
 from impress.errors import InputError, read_toml
 
 AXES = {"x": 0, "y": 1, "z": 2}
+SIDES = ("left", "right", "front", "back", "up", "down")  # body directions in the reference pose
+
+
+@dataclass(frozen=True)
+class Placement:
+    """Where a sensor is strapped on its segment: on the side `on` (a body direction in the reference
+    pose), `at` of the way from the segment's joint to the joint `toward`, or `at` metres from it in
+    the direction `toward` (a body direction, or "bone": on along the parent bone)."""
+
+    on: str
+    toward: str
+    at: float
 
 
 @dataclass(frozen=True)
@@ -46,6 +73,7 @@ class Segment:
     radius: float | None
     inward: np.ndarray
     along: np.ndarray
+    placement: Placement | None = None
 
 
 @dataclass(frozen=True)
@@ -72,6 +100,7 @@ class Rig:
     device: str | None = None
     source: str | None = None
     world: dict[str, tuple[str, str]] | None = None  # {"up": (from, to), "left": (from, to)} joint names
+    glove_calibration: dict[str, float] | None = None  # {"offset": counts, "gain": degrees per count}
 
     @property
     def root(self) -> Joint:
@@ -104,6 +133,12 @@ class Rig:
     def sensors(self) -> list[str]:
         """Body sensors in segment order (room sensors excluded)."""
         return [s.sensor for s in self.segments.values()]
+
+    @property
+    def address_order(self) -> list[str]:
+        """Every sensor in the order the body tracker addresses them: the body sensors in segment order,
+        then the room sensors (sensor index = FBB address - 1, device-protocols.md section 4)."""
+        return self.sensors + list(self.room_sensors)
 
 
 def _axis(text: str, where: str, source: str) -> np.ndarray:
@@ -144,7 +179,8 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
             s.get("along", "x"), where + ".along", source)
         if abs(inward @ along) > 0.5:
             raise InputError("inward and along must be different axes", source, where)
-        segments[name] = Segment(name, sensor, None if radius is None else float(radius), inward, along)
+        segments[name] = Segment(name, sensor, None if radius is None else float(radius), inward, along,
+                                 _placement(s, where, source))
     joints: list[Joint] = []
     for name, j in joints_in.items():
         where = f"joints.{name}"
@@ -208,6 +244,11 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
     for s in room:
         if s in used:
             raise InputError(f"room sensor {s!r} is also on segment {used[s]!r}", source, "room_sensors")
+    for seg in segments.values():
+        if seg.placement is not None and seg.placement.toward not in names and seg.placement.toward not in (
+                *SIDES, "bone"):
+            raise InputError(f"toward {seg.placement.toward!r} is neither a joint nor one of {', '.join(SIDES)}, "
+                             "bone", source, f"segments.{seg.name}.toward")
     world = None
     if data.get("world") is not None:
         w = data["world"]
@@ -218,7 +259,71 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
                 raise InputError("must be two joint names [from, to]", source, f"world.{key}")
             world[key] = (str(pair[0]), str(pair[1]))
     return Rig(str(data.get("name", Path(source).stem)), segments, ordered, root_at, room, gloves,
-               data.get("device"), source, world)
+               data.get("device"), source, world, _glove_calibration(data.get("glove_calibration"), source))
+
+
+def _placement(s: dict, where: str, source: str) -> Placement | None:
+    keys = [k for k in ("on", "toward", "at") if k in s]
+    if not keys:
+        return None
+    if len(keys) != 3:
+        raise InputError("a sensor's placement needs on, toward and at together", source, where)
+    if s["on"] not in SIDES:
+        raise InputError(f"on must be one of {', '.join(SIDES)}, not {s['on']!r}", source, f"{where}.on")
+    at = s["at"]
+    if isinstance(at, bool) or not isinstance(at, int | float) or not 0 <= at < 10:
+        raise InputError(f"at must be a fraction of the bone or metres (a number >= 0), not {at!r}", source,
+                         f"{where}.at")
+    return Placement(str(s["on"]), str(s["toward"]), float(at))
+
+
+def _glove_calibration(g: object, source: str) -> dict[str, float] | None:
+    if g is None:
+        return None
+    out = {}
+    for key in ("offset", "gain"):
+        v = g.get(key) if isinstance(g, dict) else None
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or (key == "gain" and v == 0):
+            raise InputError(f"needs {key} = a number{' (not 0)' if key == 'gain' else ''}", source,
+                             f"glove_calibration.{key}")
+        out[key] = float(v)
+    return out
+
+
+def rig_to_dict(rig: Rig) -> dict:
+    """The rig as TOML-shaped data (parse_rig reads it back): kept inside CAL.json, so that ingest needs
+    no rig file."""
+    segs = {}
+    for s in rig.segments.values():
+        d: dict = {"sensor": s.sensor, **({"radius": s.radius} if s.radius is not None else {}),
+                   "inward": _axis_name(s.inward), "along": _axis_name(s.along)}
+        if s.placement is not None:
+            d.update(on=s.placement.on, toward=s.placement.toward, at=s.placement.at)
+        segs[s.name] = d
+    joints = {}
+    for j in rig.joints:
+        d = {"child": j.child, "dof": j.dof}
+        if j.parent is not None:
+            d["parent"] = j.parent
+        if j.limits is not None:
+            d["limits"] = np.rad2deg(j.limits).tolist()
+        if j.prior is not None:
+            d["prior"] = list(j.prior)
+        joints[j.name] = d
+    out = {"name": rig.name, "root": rig.root.name, "root_at": list(rig.root_at),
+           "room_sensors": list(rig.room_sensors), "segments": segs, "joints": joints, "gloves": rig.gloves}
+    if rig.world:
+        out["world"] = dict(rig.world)
+    if rig.device:
+        out["device"] = rig.device
+    if rig.glove_calibration:
+        out["glove_calibration"] = dict(rig.glove_calibration)
+    return out
+
+
+def _axis_name(v: np.ndarray) -> str:
+    k = int(np.argmax(np.abs(v)))
+    return ("-" if v[k] < 0 else "") + "xyz"[k]
 
 
 def load_rig(path: str | os.PathLike) -> Rig:
@@ -231,9 +336,21 @@ def load_rig(path: str | os.PathLike) -> Rig:
 
 
 def default_rig_path() -> Path:
-    """The bundled default rig (the paper's 16 sensors, 15 joints, two gloves)."""
-    return Path(str(resources.files("impress.solve") / "rigs" / "body16.toml"))
+    """The bundled default rig (the paper's 16 sensors, 15 joints, two gloves): impress/solve/rigs/body16.toml
+    (found without importing the solve stage)."""
+    return Path(str(resources.files("impress") / "solve" / "rigs" / "body16.toml"))
 
 
 def default_rig() -> Rig:
+    """The bundled default rig, read afresh (a Rig holds mutable tables)."""
     return load_rig(default_rig_path())
+
+
+@functools.cache
+def default_glove_calibration() -> tuple[float, float]:
+    """(offset counts, gain degrees per count) of the default rig's [glove_calibration]: the CyberGlove
+    calibration of a glove recorded without a file of its own."""
+    g = default_rig().glove_calibration
+    if g is None:
+        raise InputError("the default rig has no [glove_calibration] table", default_rig_path())
+    return g["offset"], g["gain"]

@@ -1,0 +1,208 @@
+"""The package's layering, read from the source (every import statement, inside functions too).
+
+A module of stage X imports only the shared modules and the stages at or before X on the data flow
+(DESIGN.md): formats < capture < solve < characters < spectral < usd < analysis < render < batch <
+console. The shared modules (motion, rotations, errors, atomic, sample_data, _schemas) import only each
+other. Top-level glue: ingest.py may import formats, solve and usd; demo.py and cli.py anything.
+`runtime` (the process settings of the command and of the Dask workers) sits with batch: batch and
+what comes after it may import it.
+
+Where current code breaks a rule in a module being moved elsewhere, the import is listed in ALLOWED
+below, each entry naming it; delete an entry when its import is gone (test_allowlist_is_current fails
+until you do).
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "pipeline" / "impress"
+STAGES = ("formats", "capture", "solve", "characters", "spectral", "usd", "analysis", "render", "batch", "console")
+SHARED = {"motion", "rotations", "errors", "atomic", "sample_data", "_schemas"}
+GLUE = {"ingest": {"formats", "solve", "usd"}, "demo": None, "cli": None}  # None: anything
+RUNTIME_FROM = STAGES.index("batch")
+
+# (importing module, imported module) pairs that break the rules today, to be removed as they are fixed.
+ALLOWED: set[tuple[str, str]] = {
+    # Stages calling the top-level ingest glue for "any motion source -> Motion" (load_motion); the lead
+    # is moving ingest.py into console/, and load_motion needs a home a stage may import.
+    ("impress.analysis.sources", "impress.ingest"),  # analyze_path / analyze_paths: load_motion
+    ("impress.render.source", "impress.ingest"),  # load_render_input: load_motion
+    ("impress.batch.graph", "impress.ingest"),  # the input-analysis task: load_motion
+    # `impress capture` (capture_from_args) and `impress blend` (spectral/run.py) parse their
+    # arguments in the stage; both are moving into console/.
+    ("impress.spectral.run", "impress.usd.impression"),  # blend_from_args writes the blend layer
+    ("impress.spectral.run", "impress.ingest"),  # blend_from_args: load_motion
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _modules() -> dict[str, Path]:
+    return {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _imports(path: Path, name: str, known: set[str] | None = None) -> set[str]:
+    """Every impress module `path` (module `name`) imports: at module level, in functions, under
+    TYPE_CHECKING; `from a import b` counts as importing a and a.b. Only modules in `known`
+    (default: the package's) are kept."""
+    tree = ast.parse(path.read_text(), str(path))
+    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)
+    known = set(_modules()) if known is None else known
+    return {m for m in out if m in known and m != name}
+
+
+def _place(module: str) -> tuple[str, int | None]:
+    """('stage', index) | ('shared', None) | ('glue', None) | ('runtime', None) | ('root', None)."""
+    parts = module.split(".")
+    if len(parts) == 1:
+        return "root", None
+    top = parts[1]
+    if top in STAGES:
+        return "stage", STAGES.index(top)
+    if top in SHARED:
+        return "shared", None
+    if top in GLUE:
+        return "glue", None
+    if top == "runtime":
+        return "runtime", None
+    raise AssertionError(f"{module}: not a stage, a shared module or glue; add it to test_layering.py")
+
+
+def _allowed(importer: str, imported: str) -> bool:
+    kind, index = _place(importer)
+    target, t_index = _place(imported)
+    if target in ("shared", "root"):
+        return True  # `import impress` registers the schemas: harmless anywhere
+    if kind == "shared":
+        return False
+    if kind == "glue":
+        reach = GLUE[importer.split(".")[1]]
+        return reach is None or (target == "stage" and STAGES[t_index] in reach)
+    if kind == "runtime":
+        return False
+    if target == "runtime":
+        return kind == "stage" and index >= RUNTIME_FROM
+    if target == "glue":
+        return False
+    return kind == "stage" and t_index <= index
+
+
+def violations() -> set[tuple[str, str]]:
+    out = set()
+    for name, path in _modules().items():
+        for imported in _imports(path, name):
+            if not _allowed(name, imported):
+                out.add((name, imported))
+    return out
+
+
+def test_every_module_imports_only_shared_modules_and_stages_up_to_its_own():
+    new = sorted(violations() - ALLOWED)
+    assert not new, "imports against the data flow (DESIGN.md: a stage imports the stages before it):\n" + "\n".join(
+        f"  {a} imports {b}" for a, b in new)
+
+
+def test_allowlist_is_current():
+    fixed = sorted(ALLOWED - violations())
+    assert not fixed, "fixed, remove from ALLOWED in test_layering.py: " + ", ".join(f"{a} -> {b}" for a, b in fixed)
+
+
+def test_the_checker_sees_imports_inside_functions_and_relative_ones(tmp_path):
+    mods = _modules()
+    assert "impress.capture.emulators.run" in mods and "impress.rotations" in mods
+    # capture/session.py imports the simulator inside functions only; the checker sees them.
+    assert "impress.capture.simulate" in _imports(mods["impress.capture.session"], "impress.capture.session")
+    assert not _allowed("impress.capture.flock", "impress.solve.rig")
+    assert not _allowed("impress.rotations", "impress.capture.records")
+    assert _allowed("impress.ingest", "impress.usd.skel") and not _allowed("impress.ingest", "impress.render.gl")
+    assert _allowed("impress.batch.graph", "impress.runtime") and not _allowed("impress.usd.skel", "impress.runtime")
+    fake = tmp_path / "impress" / "capture" / "x.py"
+    fake.parent.mkdir(parents=True)
+    fake.write_text("def f():\n    from ..solve import rig\n    from . import simulate\n")
+    want = {"impress.solve", "impress.solve.rig", "impress.capture", "impress.capture.simulate"}
+    assert _imports(fake, "impress.capture.x", known=want | {"impress.usd"}) == want
+
+
+def _closure(start: str) -> set[str]:
+    """Every impress module reachable from `start` through imports (function-level ones included)."""
+    mods = _modules()
+    seen, todo = set(), [start]
+    while todo:
+        m = todo.pop()
+        if m in seen:
+            continue
+        seen.add(m)
+        todo.extend(_imports(mods[m], m))
+        parts = m.split(".")
+        todo.extend(".".join(parts[:k]) for k in range(2, len(parts)))  # importing a.b.c runs a.b first
+    return seen
+
+
+def test_the_recorder_does_not_import_the_simulator_or_the_emulators():
+    reach = _closure("impress.capture.recorder")
+    assert not {m for m in reach if m == "impress.capture.simulate" or m.startswith("impress.capture.emulators")}, reach
+    assert not {m for m in reach if _place(m)[0] == "stage" and _place(m)[1] > STAGES.index("capture")}
+    # and in a real interpreter, with everything the recording path imports at module level
+    code = ("import sys, impress.capture.recorder, impress.capture.session; "
+            "print(sorted(m for m in sys.modules if m.startswith('impress.')))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert "impress.capture.simulate" not in loaded and "impress.solve" not in loaded, loaded
+
+
+def test_session_imports_the_simulator_only_in_its_emulation_functions():
+    path = _modules()["impress.capture.session"]
+    tree = ast.parse(path.read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            assert "simulate" not in ast.unparse(node), ast.unparse(node)
+        if isinstance(node, ast.FunctionDef) and node.name in ("capture_from_args", "summary"):
+            assert "simulate" not in ast.unparse(node), node.name
+
+
+def test_emulators_reach_no_later_stage():
+    for name in [m for m in _modules() if m.startswith("impress.capture.emulators")]:
+        later = {m for m in _closure(name) if _place(m)[0] in ("stage", "glue")
+                 and (_place(m)[0] == "glue" or _place(m)[1] > STAGES.index("capture"))}
+        assert not later, f"{name} reaches {sorted(later)}"
+
+
+def test_the_rig_sensor_names_live_in_the_rig_toml_only():
+    """No module spells a sensor of the default rig (the rig TOML is their one source): only names that
+    are also the rig's joints (pelvis) or plain words (head) may appear."""
+    from impress.formats.rig import default_rig
+
+    rig = default_rig()
+    names = set(rig.address_order) - {j.name for j in rig.joints} - {"head"}
+    spelled = {(name, node.value) for name, path in _modules().items() for node in ast.walk(ast.parse(path.read_text()))
+               if isinstance(node, ast.Constant) and node.value in names}
+    assert not spelled, spelled
+
+
+def test_scipy_rotations_only_inside_the_rotations_module():
+    """The rotation maths has one home: no other module uses scipy's Rotation (motion.py hands a
+    Motion's rotations to scipy on request, which is interop, not maths)."""
+    users = set()
+    for name, path in _modules().items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("scipy.spatial"):
+                users.add(name)
+    assert users <= {"impress.rotations", "impress.motion"}, users
