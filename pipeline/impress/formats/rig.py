@@ -27,8 +27,8 @@ solve both read it through this one loader.
     [gloves.left]
     wrist = "wrist_l"
     [glove_calibration]                  # CyberGlove angle = (raw - offset) x gain, for a glove recorded
-    offset = 50                          #   without a calibration file of its own (counts)
-    gain = 0.4                           #   (degrees per count)
+    offset = 52                          #   without a calibration file of its own (counts)
+    gain = 0.38                          #   (degrees per count)
 
 `dof` is the joint's rotation order (intrinsic axis letters); its length is the joint's degrees of
 freedom. `limits` are degrees per DOF, in `dof` order. The default rig is `rigs/body16.toml` (the paper's
