@@ -53,6 +53,15 @@ def test_qmul_is_scipys_composition_and_qconj_its_inverse():
 def test_qmul_matrix_is_left_multiplication():
     a, p = random_quats(200, 3), random_quats(200, 4)
     np.testing.assert_allclose(np.einsum("nij,nj->ni", rot.qmul_matrix(a), p), rot.qmul(a, p), atol=1e-15)
+    np.testing.assert_array_equal(rot.qmul_matrix(a, inverse=True), rot.qmul_matrix(rot.qconj(a)))
+
+
+@pytest.mark.parametrize("axis", [(0.0, 1.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.6, -0.8)])
+@pytest.mark.parametrize("angle", [0.0, 0.3, -2.0, np.pi, 4.0])
+def test_quat_from_axis_angle_is_from_rotvec(axis, angle):
+    got = rot.quat_from_axis_angle(axis, angle)
+    same_rotation(got, Rotation.from_rotvec(np.asarray(axis) * angle).as_quat(), atol=1e-15)
+    assert got[3] == pytest.approx(np.cos(angle / 2))
 
 
 @given(unit, unit)

@@ -55,17 +55,19 @@ _LEFT_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
 _LEFT_SIGN = np.array([[1.0, -1.0, 1.0, 1.0], [1.0, 1.0, -1.0, 1.0], [-1.0, 1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, 1.0]])
 
 
-def qmul_matrix(a: np.ndarray) -> np.ndarray:
-    """[...,4] quaternions -> [...,4,4] matrices L with qmul(a, p) = L @ p: a product by a fixed a as one
-    batched matmul over many p laid out component-major (rows that are whole arrays)."""
-    return a[..., _LEFT_INDEX] * _LEFT_SIGN
+_LEFT_SIGN_OF_INVERSE = _LEFT_SIGN * np.array([-1.0, -1.0, -1.0, 1.0])[_LEFT_INDEX]
 
 
-def _component(a: np.ndarray, axis: int, k: int | slice) -> np.ndarray:
-    """a[..., k, ...] with k on `axis` (a view)."""
-    index = [slice(None)] * a.ndim
-    index[axis] = k
-    return a[tuple(index)]
+def qmul_matrix(a: np.ndarray, inverse: bool = False) -> np.ndarray:
+    """[...,4] quaternions -> [...,4,4] matrices L with qmul(a, p) = L @ p (with `inverse`, of a's
+    inverse: qmul(qconj(a), p) = L @ p): a product by a fixed a as one batched matmul over many p laid
+    out component-major (rows that are whole arrays)."""
+    return a[..., _LEFT_INDEX] * (_LEFT_SIGN_OF_INVERSE if inverse else _LEFT_SIGN)
+
+
+def _at(axis: int, k: int | slice | None) -> tuple:
+    """The index of k on `axis` (a[_at(axis, k)] is a view; k = None inserts an axis there)."""
+    return (slice(None),) * axis + (k,)
 
 
 def _log_scale(x: np.ndarray, y: np.ndarray, z: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -93,8 +95,8 @@ def qlog(q: np.ndarray, axis: int = -1, out: np.ndarray | None = None) -> np.nda
     if q.ndim == 1:
         return qlog(q[None], out=None if out is None else out[None])[0]
     axis %= q.ndim
-    scale = _log_scale(*(_component(q, axis, k) for k in range(4)))
-    return np.multiply(_component(q, axis, slice(0, 3)), np.expand_dims(scale, axis), out=out)
+    scale = _log_scale(q[_at(axis, 0)], q[_at(axis, 1)], q[_at(axis, 2)], q[_at(axis, 3)])
+    return np.multiply(q[_at(axis, slice(0, 3))], scale[_at(axis, None)], out=out)
 
 
 def qexp(r: np.ndarray, axis: int = -1) -> np.ndarray:
@@ -104,7 +106,7 @@ def qexp(r: np.ndarray, axis: int = -1) -> np.ndarray:
     if r.ndim == 1:
         return qexp(r[None])[0]
     axis %= r.ndim
-    rx, ry, rz = (_component(r, axis, k) for k in range(3))
+    rx, ry, rz = r[_at(axis, 0)], r[_at(axis, 1)], r[_at(axis, 2)]
     half = rx * rx
     half += ry * ry
     half += rz * rz
@@ -113,13 +115,20 @@ def qexp(r: np.ndarray, axis: int = -1) -> np.ndarray:
     shape = list(r.shape)
     shape[axis] = 4
     e = np.empty(shape)
-    np.cos(half, out=_component(e, axis, 3))
+    np.cos(half, out=e[_at(axis, 3)])
     # sin(a/2) / a (-> 1/2 as a -> 0, to the last bit for any a > 0; at a = 0 the vector is 0 anyway)
     scale = np.sin(half)
     scale /= np.maximum(half, 1e-300, out=half)
     scale *= 0.5
-    np.multiply(r, np.expand_dims(scale, axis), out=_component(e, axis, slice(0, 3)))
+    np.multiply(r, scale[_at(axis, None)], out=e[_at(axis, slice(0, 3))])
     return e
+
+
+def quat_from_axis_angle(axis: np.ndarray | tuple[float, float, float], angle: float) -> np.ndarray:
+    """One rotation by `angle` radians about the unit vector `axis` -> [4] (x, y, z, w); scalar
+    arithmetic, for the single rotations of a heading and the like (arrays of rotation vectors: qexp)."""
+    s = np.sin(angle / 2)
+    return np.array([axis[0] * s, axis[1] * s, axis[2] * s, np.cos(angle / 2)])
 
 
 def qslerp(q0: np.ndarray, q1: np.ndarray, t: np.ndarray | float) -> np.ndarray:
@@ -189,7 +198,10 @@ def quat_from_euler(angles: np.ndarray, order: str, degrees: bool = True) -> np.
         else:
             qe = (y, -x, w, -z)
         comp = [c[k] * comp[i] + s[k] * qe[i] for i in range(4)]
-    return np.stack(comp, axis=1).reshape(lead + (4,))
+    out = np.empty((n, 4))
+    for i in range(4):
+        out[:, i] = comp[i]
+    return out.reshape(lead + (4,))
 
 
 def euler_from_quat(quats: np.ndarray, order: str, degrees: bool = True, unwrap: bool = False) -> np.ndarray:

@@ -19,9 +19,10 @@ from __future__ import annotations
 import numpy as np
 
 from impress.motion import Motion
-from impress.rotations import qconj, qexp, qlog, qmul_matrix
+from impress.rotations import qexp, qlog, qmul_matrix
 
 MOVING_TRANSLATION_M = 1e-3
+UP = (0.0, 1.0, 0.0)  # the up axis (USD upAxis Y): headings turn about it, heading 0 walks along +Z
 
 
 def moving_root(motion: Motion) -> int:
@@ -45,7 +46,7 @@ def rotation_channels(quats: np.ndarray, mean: np.ndarray) -> np.ndarray:
 def rotation_vectors(quats: np.ndarray, mean: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """rotation_channels channel-major: [F,J,4] quats and [J,4] means -> [J,3,F] (contiguous, or
     written into `out`)."""
-    p = np.matmul(qmul_matrix(qconj(mean)), quats.transpose(1, 2, 0))  # [J,4,F]
+    p = np.matmul(qmul_matrix(mean, inverse=True), quats.transpose(1, 2, 0))  # [J,4,F]
     return qlog(p, axis=1, out=out)
 
 

@@ -32,8 +32,8 @@ from scipy.fft import rfft
 
 from impress.errors import InputError
 from impress.motion import Motion, Skeleton
-from impress.rotations import qmean, qmul, quat_from_euler
-from impress.spectral.channels import heading_of, moving_root, rotation_vectors
+from impress.rotations import qmean, qmul, quat_from_axis_angle
+from impress.spectral.channels import UP, heading_of, moving_root, rotation_vectors
 from impress.spectral.cycles import CycleSelection, FrameSpline, select_cycles
 
 MIN_SAMPLES_PER_CYCLE = 64
@@ -221,7 +221,7 @@ def analyze(
     series = sampled[:, :g]
     series -= np.outer(trend[rows], np.arange(g) / m)
     stride = trend[[cx, cz]].copy()
-    mean[r] = qmul(quat_from_euler([-heading], "Y", degrees=False), mean[r])
+    mean[r] = qmul(quat_from_axis_angle(UP, -heading), mean[r])
 
     # One-sided Fourier coefficients: rfft / g, the bins between 0 and Nyquist (their own conjugates'
     # halves) doubled.

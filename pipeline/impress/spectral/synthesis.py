@@ -42,8 +42,14 @@ import numpy as np
 
 from impress.errors import InputError
 from impress.motion import Motion, Skeleton
-from impress.rotations import qmul, quat_from_euler
-from impress.spectral.channels import rotation_channels, rotations_from_channels, rotations_from_vectors, wrap_angle
+from impress.rotations import qmul, quat_from_axis_angle
+from impress.spectral.channels import (
+    UP,
+    rotation_channels,
+    rotations_from_channels,
+    rotations_from_vectors,
+    wrap_angle,
+)
 from impress.spectral.limits import clamp_to_limits
 from impress.spectral.spectra import Spectrum, analyze, source_label
 
@@ -342,7 +348,7 @@ def _to_motion(
 
     # The root's heading turns its mean rotation: yaw * (mean * exp(r)) = (yaw * mean) * exp(r).
     mean = mean.copy()
-    mean[r] = qmul(quat_from_euler([heading], "Y", degrees=False), mean[r])
+    mean[r] = qmul(quat_from_axis_angle(UP, heading), mean[r])
     quats = rotations_from_vectors(x[: 3 * j].reshape(j, 3, n), mean)
 
     trans = np.ascontiguousarray(x[3 * j :].reshape(j, 3, n).transpose(2, 0, 1))
