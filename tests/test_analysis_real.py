@@ -92,7 +92,7 @@ def test_cli_analyze_bad_input_is_one_line_and_writes_nothing(run_cli, tmp_path)
 
 
 def test_usd_capture_layer_gives_the_bvh_features(bvh_path, tmp_path, walk_rows):
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
     from impress.usd.skel import write_capture_layer
 
     layer = write_capture_layer(load_motion(bvh_path(WALKS["normal"][0])), tmp_path / "normal.usdc")

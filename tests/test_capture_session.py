@@ -47,7 +47,7 @@ def test_emulated_demo_takes_calibrate_and_ingest(tmp_path, bvh_path, run_cli):
     assert rc == 0, err
     # The layer holds the performance as solved: every frame of the take, the calibrated 15-joint body
     # with its fingers, finite values, and a pelvis that walks (the Bandai walk: about 1 m in 0.8 s).
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
 
     got = load_motion(tmp_path / "take.usdc")
     assert got.num_frames == read_take(take).num_frames

@@ -40,7 +40,7 @@ def test_units_take_a_plain_factor(tmp_path, run_cli):
     src = sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh")
     for units, name in (("0.0254", "factor"), ("in", "inch")):
         rc, out, err = run_cli("ingest", src, "-o", tmp_path / f"{name}.usdc", "--units", units)
-        assert rc == 0 and "3.37 m tall" in err and "--units cm gives 1.33 m" in err, err  # a person in inches is not 1.7 m: said, and written
+        assert rc == 0 and "3.37 m tall" in err and "--units cm gives 1.33 m" in err, err  # said, and written
     factor, inch = (read_capture_layer(tmp_path / f"{n}.usdc").world_positions() for n in ("factor", "inch"))
     np.testing.assert_allclose(factor, inch, atol=1e-6)
     np.testing.assert_allclose(factor, read_bvh(src, units="cm").world_positions() * 2.54, atol=1e-5)

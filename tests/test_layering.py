@@ -26,15 +26,7 @@ GLUE = {"ingest": {"formats", "solve", "usd"}, "demo": None, "cli": None}  # Non
 RUNTIME_FROM = STAGES.index("batch")
 
 # (importing module, imported module) pairs that break the rules today, to be removed as they are fixed.
-ALLOWED: set[tuple[str, str]] = {
-    # Stages calling the top-level ingest glue for "any motion source -> Motion" (load_motion, which reads
-    # BVH through formats and USD through usd): load_motion needs a home the usd stage and the stages after
-    # it may import (e.g. usd/), then these go.
-    ("impress.usd.blends", "impress.ingest"),  # blend_files: load_motion
-    ("impress.analysis.sources", "impress.ingest"),  # analyze_path / analyze_paths: load_motion
-    ("impress.render.source", "impress.ingest"),  # load_render_input: load_motion
-    ("impress.batch.graph", "impress.ingest"),  # the input-analysis task: load_motion
-}
+ALLOWED: set[tuple[str, str]] = set()  # every import follows the flow; add an entry here only with its reason
 
 
 def _module_name(path: Path) -> str:

@@ -7,7 +7,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from impress.capture.emulators.run import main  # noqa: E402
-from impress.ingest import load_motion  # noqa: E402  (BVH or USD)
+from impress.usd.load import load_motion  # noqa: E402  (BVH or USD)
 
 if __name__ == "__main__":
     sys.exit(main("birdnet", load_motion=load_motion))

@@ -29,7 +29,7 @@ register_schemas()
 _EXPORTS = {
     "Motion": "impress.motion",
     "Skeleton": "impress.motion",
-    "load_motion": "impress.ingest",
+    "load_motion": "impress.usd.load",
     "ingest": "impress.ingest",
     "write_capture_layer": "impress.usd.skel",
     "analyze": "impress.spectral",

@@ -9,28 +9,9 @@ import os
 from pathlib import Path
 
 from impress.errors import InputError
-from impress.formats.bvh import read_bvh
 from impress.motion import Motion
-from impress.units import metres_per_unit
-from impress.usd.skel import is_usd_path, read_capture_layer, write_capture_layer
-
-
-def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | None = None) -> Motion:
-    """A BVH file (lengths in `units`) or a USD capture layer, as a Motion in metres."""
-    path = Path(path)
-    metres_per_unit(units)  # reject an unknown unit before touching the file
-    if path.is_dir():
-        raise InputError("is a folder; a take folder needs --calibration (impress ingest TAKE --calibration CAL)",
-                         path)
-    if not path.exists():
-        raise InputError("no such file", path)
-    suffix = path.suffix.lower()
-    if suffix == ".bvh":
-        return read_bvh(path, units=units)
-    if is_usd_path(path):
-        return read_capture_layer(path, root_path=root_path)
-    raise InputError(f"unknown motion format {suffix or '(no extension)'!r}; expected .bvh or .usd/.usda/.usdc", path)
-
+from impress.usd.load import load_motion
+from impress.usd.skel import write_capture_layer
 
 PERSON_HEIGHT_M = (0.5, 3.0)  # outside this, a BVH's unit is almost surely wrong for a human performer
 

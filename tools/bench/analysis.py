@@ -37,9 +37,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
 
 from impress.analysis import analyze_asset_root, features_of  # noqa: E402
 from impress.analysis.joints import body_map  # noqa: E402
-from impress.ingest import load_motion  # noqa: E402
 from impress.motion import Motion  # noqa: E402
 from impress.sample_data import bvh_file  # noqa: E402
+from impress.usd.load import load_motion  # noqa: E402
 
 
 def build(n: int, folder: Path) -> tuple[list[Motion], Path]:

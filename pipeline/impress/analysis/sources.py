@@ -91,7 +91,7 @@ def analyze_path(path: str | os.PathLike, units: str = "cm") -> list[dict[str, A
         raise InputError("no such file", path)
     suffix = path.suffix.lower()
     if suffix == ".bvh":
-        from impress.ingest import load_motion
+        from impress.usd.load import load_motion
 
         return [make_row(load_motion(path, units=units), input=str(path))]
     from impress.usd.skel import is_usd_path
@@ -146,7 +146,7 @@ def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> l
     """Rows for a library folder (LIBRARY_DIR/library.json, see notes/library_json.md): every variant of
     its asset root and, when `originals`, each input capture it was made from (kind "original", weight 1
     for an impression's capture, none for the standard's) so plots can mark where the originals lie."""
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
 
     library_dir = Path(library_dir)
     lib = _read_library_json(library_dir / LIBRARY_JSON)

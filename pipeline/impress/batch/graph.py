@@ -90,7 +90,7 @@ class RenderJob:
 # ---- task functions (run on workers) ----------------------------------------------------------------
 def load_input(path: str, units: str) -> Any:
     """Parse one input (BVH or USD capture layer) into a Motion."""
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
 
     return load_motion(path, units=units)
 

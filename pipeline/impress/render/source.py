@@ -28,7 +28,7 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
                       units: str = "cm") -> tuple[Motion, dict[str, Any]]:
     """The Motion to render and its metadata: {'source', 'variant', 'impressions', 'weights', 'weight'}.
 
-    Without `variant`, `path` is any motion file impress.ingest reads (BVH, capture or impression
+    Without `variant`, `path` is any motion file impress.usd.load reads (BVH, capture or impression
     layer, or an asset root with its default selection). With 'SET=NAME', `path` is a USD stage whose
     prim (the default prim, else the first that has one) carries variant set SET: InputError when no
     prim has it, when it has no variants, or when NAME is not among them (naming those it has)."""
@@ -38,7 +38,7 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
 
 def _load(path: str | os.PathLike, variant: str | None, units: str):
     """load_render_input, plus the composed stage (None for a BVH) and the SkelRoot's path."""
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
     from impress.usd.skel import is_usd_path, open_stage, read_capture_layer
 
     path = Path(path)

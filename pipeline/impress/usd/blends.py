@@ -41,7 +41,7 @@ def blend_files(
     name: str | None = None,
 ) -> BlendResult:
     """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`."""
-    from impress.ingest import load_motion
+    from impress.usd.load import load_motion
 
     output = Path(output)
     if output.suffix not in (".usda", ".usdc", ".usd"):

@@ -2,7 +2,7 @@
 serve a device driven by a BVH or USD motion until Ctrl-C, printing the address to give `impress capture`.
 
 The capture stage reads BVH itself (impress.formats); a USD motion needs the usd stage, which comes
-after capture on the data flow, so the tools hand `main` their motion reader (impress.ingest.load_motion).
+after capture on the data flow, so the tools hand `main` their motion reader (impress.usd.load.load_motion).
 """
 
 from __future__ import annotations
