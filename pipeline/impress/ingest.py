@@ -11,7 +11,6 @@ from pathlib import Path
 from impress.errors import InputError
 from impress.motion import Motion
 from impress.usd.load import load_motion
-from impress.usd.skel import write_capture_layer
 
 PERSON_HEIGHT_M = (0.5, 3.0)  # outside this, a BVH's unit is almost surely wrong for a human performer
 
@@ -64,6 +63,8 @@ def ingest(
 ) -> str:
     """Write `source` (BVH, USD, or a take folder with its calibration) as a capture layer; returns the
     summary line of what was written."""
+    from impress.usd.skel import write_capture_layer  # USD loads when a layer is written, not for inspect
+
     source, output = Path(source), Path(output)
     if output.suffix not in (".usdc", ".usda"):
         raise InputError(f"output must end in .usdc or .usda, not {output.suffix or 'nothing'!r}", output)

@@ -13,7 +13,6 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from impress.rotations import matrix_from_quat, qslerp
 
@@ -208,7 +207,12 @@ class Motion:
         if f == 1:
             idx = np.zeros(len(times), dtype=int)
             return replace(self, translations=self.translations[idx], rotations=self.rotations[idx])
-        trans = CubicSpline(src, self.translations, axis=0)(times) if f >= 4 else _lerp(src, self.translations, times)
+        if f >= 4:
+            from scipy.interpolate import CubicSpline  # here, not at import: it costs 0.7 s of a 1 s command
+
+            trans = CubicSpline(src, self.translations, axis=0)(times)
+        else:
+            trans = _lerp(src, self.translations, times)
         quats = slerp_frames(self.rotations, times * self.fps)
         return replace(self, translations=trans, rotations=quats)
 

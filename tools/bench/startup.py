@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -67,16 +68,19 @@ def main() -> None:
     bvh = sample_data.bvh_file("cmu/131_02.bvh") if sample_data.shared_data() else sample_data.bvh_file(
         "cmu/131_01.bvh")
     times: dict[str, list[float]] = {}
+    # As an installed tool runs: with its bytecode cached (pip compiles a wheel's modules when it
+    # installs it; a shell with PYTHONDONTWRITEBYTECODE set would recompile every module every run).
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
     with tempfile.TemporaryDirectory() as tmp:
         cmds = commands(bvh, Path(tmp), args.baseline, args.bpy_python)
         for name, cmd in cmds.items():  # one untimed run each: disk caches warm, errors seen once
-            proc = subprocess.run(cmd, capture_output=True, text=True)
+            proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
             if proc.returncode != 0:
                 raise SystemExit(f"{name}: exit {proc.returncode}: {proc.stderr[-500:]}")
         for _ in range(args.runs):
             for name, cmd in cmds.items():
                 t = time.perf_counter()
-                subprocess.run(cmd, capture_output=True, check=True)
+                subprocess.run(cmd, capture_output=True, check=True, env=env)
                 times.setdefault(name, []).append(time.perf_counter() - t)
     med = {k: statistics.median(v) for k, v in times.items()}
     goals = {"help": 0.2, "inspect": 0.4, "ingest": 0.4}

@@ -10,7 +10,8 @@ from impress.errors import InputError
 from impress.formats.bvh import read_bvh
 from impress.motion import Motion
 from impress.units import metres_per_unit
-from impress.usd.skel import is_usd_path, read_capture_layer
+
+USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 
 
 def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | None = None) -> Motion:
@@ -25,6 +26,8 @@ def load_motion(path: str | os.PathLike, units: str = "cm", root_path: str | Non
     suffix = path.suffix.lower()
     if suffix == ".bvh":
         return read_bvh(path, units=units)
-    if is_usd_path(path):
+    if suffix in USD_SUFFIXES:
+        from impress.usd.skel import read_capture_layer  # USD loads only for a USD input
+
         return read_capture_layer(path, root_path=root_path)
     raise InputError(f"unknown motion format {suffix or '(no extension)'!r}; expected .bvh or .usd/.usda/.usdc", path)

@@ -28,10 +28,10 @@ from impress.atomic import atomic_path
 from impress.errors import InputError
 from impress.motion import Motion, Skeleton
 from impress.rotations import qcanonical
+from impress.usd.load import USD_SUFFIXES
 
 SKELETON = "Skeleton"
 ANIMATION = "Animation"
-USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 
 
 # ---- names ----------------------------------------------------------------------------------------
