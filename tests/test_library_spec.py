@@ -3,12 +3,16 @@ with a message naming the key (and nothing is written)."""
 
 from __future__ import annotations
 
+from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from hypothesis import example, given
+from hypothesis import strategies as st
 from impress.batch.spec import load_spec, variant_name
 from impress.errors import InputError
 from impress.sample_data import PACKAGE_DATA
+from impress.spectral import WEIGHT_LIMIT
 
 DATA = PACKAGE_DATA  # the bundled copies (impress/data)
 BANDAI = (DATA / "bvh" / "bandai").resolve()
@@ -41,6 +45,51 @@ def test_variant_names():
     assert variant_name("sad", 1.0) == "sad_p100"
     assert variant_name("sad", 0.07) == "sad_p007"
     assert variant_name("sad", -2.25) == "sad_m225"
+    assert variant_name("sad", 10.0) == "sad_p1000" and variant_name("sad", -0.0) == "sad_p000"
+    # finer weights: their further digits, after the hundredths
+    assert variant_name("sad", 0.125) == "sad_p0125"
+    assert variant_name("sad", -0.875) == "sad_m0875"
+    assert variant_name("sad", 1.25) == "sad_p125"
+    assert variant_name("sad", 0.0125) == "sad_p00125"
+    assert variant_name("sad", 1 / 3) == "sad_p03333333333333333"
+
+
+def test_multiples_of_a_hundredth_keep_their_names():
+    """Every weight k / 100 in the range is named as before finer weights were allowed."""
+    for k in range(-1000, 1001):
+        w = k / 100
+        assert variant_name("sad", w) == f"sad_{'m' if k < 0 else 'p'}{abs(k):03d}", w
+
+
+weights = st.floats(min_value=-WEIGHT_LIMIT, max_value=WEIGHT_LIMIT, allow_nan=False)
+
+
+def _weight_of(name: str) -> float:
+    """The weight a name says (the rule of variant_name read backwards): the first three digits are the
+    hundredths' whole part (four for 10), the rest further decimals."""
+    sign, digits = name[4], name[5:]
+    whole, fraction = (digits, "") if digits == "1000" else (digits[:3], digits[3:])
+    return float(("-" if sign == "m" else "") + str(Decimal(f"{whole}.{fraction or 0}").scaleb(-2)))
+
+
+@given(weights, weights)
+@example(0.125, 1.25)
+@example(0.12, 0.125)
+@example(10.0, 1.0)
+@example(1.0005, 10.0)
+@example(5e-324, 0.0)
+@example(-10.0, -2.0)
+def test_names_are_unique_readable_and_in_weight_order(a, b):
+    na, nb = variant_name("sad", a), variant_name("sad", b)
+    assert na.startswith("sad_") and na[4:].replace("m", "p", 1)[1:].isdigit()
+    assert _weight_of(na) == a  # readable: the name gives the weight back, exactly
+    assert (na == nb) == (a == b)  # unique (0.0 and -0.0 are one weight)
+    if 0 <= a < b < 10:
+        assert na < nb  # sorted as text, the weights of an impression are in order
+    if a < 0 <= b:
+        assert na < nb  # negative weights first
+    if -10 < a < b < 0:
+        assert na > nb  # among them, in order of magnitude (m050 before m100)
 
 
 def test_good_spec_lists_variants(tmp_path):
@@ -92,6 +141,15 @@ sad = { path = "in/sad.bvh", weights = [0.25, 2.0] }
     assert [v.name for v in spec.variants] == ["standard", "sad_p025", "sad_p200"]
 
 
+def test_any_weight_in_the_range(tmp_path):
+    spec = load_spec(write_spec(tmp_path, GOOD.replace("weights = [-0.5, 0.0, 0.5, 1.0, 1.5]",
+                                                       "weights = [0.125, -0.875, 0.0125, 10, -10, 2.5e-7]")))
+    sad = [v for v in spec.variants if v.impressions == ("sad",)]
+    assert [(v.name, v.weights) for v in sad] == [
+        ("sad_p0125", (0.125,)), ("sad_m0875", (-0.875,)), ("sad_p00125", (0.0125,)), ("sad_p1000", (10.0,)),
+        ("sad_m1000", (-10.0,)), ("sad_p000000025", (2.5e-7,))]
+
+
 BAD = [
     # (what, TOML edit applied to GOOD, key named in the message, words in the message)
     ("missing standard file", ('dataset-1_walk_normal_001.bvh', 'nope.bvh'), "standard", "no such file"),
@@ -108,7 +166,11 @@ BAD = [
     ("name not an identifier", ('name = "walker"', 'name = "2 walkers"'), "name", "not a valid name"),
     ("unknown key", ('name = "walker"', 'rendr = 3\nname = "walker"'), "rendr", "unknown key"),
     ("repeated weight", ("0.0, 0.5,", "0.5, 0.5,"), "weights[2]", "repeats"),
-    ("weight finer than names", ("0.0, 0.5,", "0.125, 0.5,"), "weights[1]", "multiple of 0.01"),
+    ("weight outside the range", ("0.0, 0.5,", "10.5, 0.5,"), "weights[1]", "outside the weights' range -10 .. 10"),
+    ("infinite weight", ("0.0, 0.5,", "-inf, 0.5,"), "weights[1]", "not a finite number"),
+    ("mix weight outside the range", ("sad = 0.5,", "sad = -12,"), "mix[0].weights.sad", "outside the weights'"),
+    ("repeated fine weight", ("0.0, 0.5,", "0.125, 0.1250,"), "weights[2]", "repeats weights[1]"),
+    ("name too long for a file", ("0.0, 0.5,", "1e-250, 0.5,"), "weights", "characters long"),
     ("mix named like a variant", ('name = "bittersweet"', 'name = "sad_p050"'), "mix", "both be named"),
     ("mix named standard", ('name = "bittersweet"', 'name = "standard"'), "mix", "both be named"),
     ("not a motion file", ('dataset-1_walk_sad_001.bvh', 'dataset-1_walk_sad_001.json'), "impressions.sad",

@@ -226,6 +226,14 @@ def test_too_few_cycles_and_bad_weights(spectra):
         synthesize(s1, [(s2, 3.0)])
     with pytest.raises(InputError, match="analysed over"):
         synthesize(s1, [(analyze(CMP, cycles=2), 0.5)])
+    # the documented range of weights, |w| <= WEIGHT_LIMIT (10), its ends included
+    from impress.spectral import WEIGHT_LIMIT
+
+    assert WEIGHT_LIMIT == 10.0
+    for w in (10.5, -10.000001, float("inf"), float("nan")):
+        with pytest.raises(InputError, match="outside the range -10 .. 10|not a number"):
+            synthesize(s1, [(s2, w)])
+    assert synthesize(s1, [(s2, -WEIGHT_LIMIT)]).info["weights"] == [-10.0]
 
 
 def test_comparison_at_another_frame_rate(spectra):

@@ -5,7 +5,7 @@ one-line message naming the key, not a half-built library.
     name = "walker"                        # asset name: the SkelRoot prim and the root layer's stem
     units = "cm"                           # length unit of BVH inputs
     standard = "walk_normal.bvh"           # BVH or USD capture layer, relative to the spec
-    weights = [-0.5, 0.0, 0.5, 1.0, 1.5]   # applied to each impression
+    weights = [-0.5, 0.0, 0.5, 1.0, 1.5]   # applied to each impression: finite, |w| <= 10
     clip_frames = 600                      # optional: longer variants are authored as value clips
     licenses = ["LICENSE-data.txt"]        # optional: the inputs' license texts, copied into the library
     [impressions]
@@ -43,8 +43,10 @@ _TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blen
 _MIX_KEYS = ("name", "weights")
 _BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics")
 _RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
-# A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only.
+# A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only, and
+# short enough for the longest file name made of it (a clipped layer's temporary adds 24 characters).
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+NAME_MAX = 200
 
 
 @dataclass(frozen=True)
@@ -94,11 +96,26 @@ class LibrarySpec:
 
 
 def variant_name(impression: str, weight: float) -> str:
-    """`sad_p050` for +0.5, `sad_m050` for -0.5, `sad_p150` for 1.5, `sad_p000` for 0 (weight x 100,
-    at least 3 digits, p/m sign)."""
-    hundredths = round(weight * 100)
-    sign = "m" if hundredths < 0 else "p"
-    return f"{impression}_{sign}{abs(hundredths):03d}"
+    """The variant of one impression at one weight: `<impression>_<sign><digits>`, the sign `p` (0 and
+    above) or `m`, the digits |weight| x 100 written out in full: its whole part in at least 3 digits,
+    then, for a weight finer than 0.01, its further decimal digits (those of the float's shortest
+    repr; no trailing zeros). So multiples of 0.01 are named as they always were, and finer weights
+    get more digits:
+
+        0.5 -> sad_p050    -0.5 -> sad_m050    1.5 -> sad_p150    0 -> sad_p000    10 -> sad_p1000
+        0.125 -> sad_p0125    -0.875 -> sad_m0875    1.25 -> sad_p125    0.0125 -> sad_p00125
+
+    Unique for every weight in the documented range (|w| <= WEIGHT_LIMIT = 10: below 10, the first
+    three digits are the whole part, and a fraction never ends in 0, so no two weights share a name).
+    Sorted as text, the names of the weights 0 <= w < 10 of an impression are in weight order, every
+    negative weight comes before them (in order of magnitude, as `m050` before `m100`), and +-10
+    (`p1000`, `m1000`) sort just after +-1 (`p100`, `m100`)."""
+    from decimal import Decimal
+
+    hundredths = abs(Decimal(repr(float(weight)))).scaleb(2)  # exact: the decimal digits the float prints
+    whole, _, fraction = f"{hundredths:f}".partition(".")
+    sign = "m" if weight < 0 else "p"
+    return f"{impression}_{sign}{int(whole):03d}{fraction.rstrip('0')}"
 
 
 def load_spec(path: str | os.PathLike) -> LibrarySpec:
@@ -177,11 +194,15 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
             if imp not in impressions:
                 raise fail(wkey, f"no impression named {imp!r} (have: {', '.join(impressions)})")
             names.append(imp)
-            values.append(_number(w, wkey, fail))
+            values.append(_weight(w, wkey, fail))
         variants.append(VariantSpec(mix_name, "mix", tuple(names), tuple(values)))
 
     seen: dict[str, int] = {}
     for i, v in enumerate(variants):
+        if len(v.name) > NAME_MAX:
+            where = "mix" if v.kind == "mix" else "weights"
+            raise fail(where, f"variant name {v.name[:24]}... is {len(v.name)} characters long; a variant's files "
+                       f"need names of at most {NAME_MAX} (a weight with fewer decimal places, a shorter name)")
         if v.name in seen:
             where = "mix" if v.kind == "mix" else "weights"
             raise fail(where, f"two variants would both be named {v.name!r}")
@@ -276,6 +297,16 @@ def _number(value: Any, key: str, fail) -> float:
     return float(value)
 
 
+def _weight(value: Any, key: str, fail) -> float:
+    """A weight: a finite number within the documented range (impress.spectral.WEIGHT_LIMIT)."""
+    from impress.spectral.synthesis import WEIGHT_LIMIT
+
+    w = _number(value, key, fail)
+    if abs(w) > WEIGHT_LIMIT:
+        raise fail(key, f"{value!r} is outside the weights' range -{WEIGHT_LIMIT:g} .. {WEIGHT_LIMIT:g}")
+    return w
+
+
 def _weights(value: Any, key: str, fail) -> tuple[float, ...]:
     if not isinstance(value, list):
         raise fail(key, "must be an array of numbers, e.g. [-0.5, 0.5, 1.0]")
@@ -283,9 +314,7 @@ def _weights(value: Any, key: str, fail) -> tuple[float, ...]:
     names: dict[str, int] = {}
     for i, w in enumerate(value):
         k = f"{key}[{i}]"
-        w = _number(w, k, fail)
-        if abs(w * 100 - round(w * 100)) > 1e-6:
-            raise fail(k, f"{w!r} is not a multiple of 0.01 (variant names carry the weight x 100)")
+        w = _weight(w, k, fail)
         tag = variant_name("x", w)
         if tag in names:
             raise fail(k, f"{w!r} repeats {key}[{names[tag]}]")

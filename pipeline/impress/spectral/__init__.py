@@ -12,9 +12,10 @@ limits (joint-limit clamping).
 
 from impress.spectral.cycles import CycleSelection, select_cycles
 from impress.spectral.spectra import Spectrum, analyze
-from impress.spectral.synthesis import BlendResult, blend, synthesize, time_shift
+from impress.spectral.synthesis import WEIGHT_LIMIT, BlendResult, blend, synthesize, time_shift
 
 __all__ = [
+    "WEIGHT_LIMIT",
     "BlendResult",
     "CycleSelection",
     "Spectrum",

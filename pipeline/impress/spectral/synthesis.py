@@ -54,6 +54,10 @@ from impress.spectral.limits import clamp_to_limits
 from impress.spectral.spectra import Spectrum, analyze, source_label
 
 NEGLIGIBLE = 1e-12  # amplitude below which a bin's phase carries no information
+# The documented range of a comparison's weight: any finite w with |w| <= WEIGHT_LIMIT (0 is the
+# standard, 1 the comparison; beyond 1 or below 0 extrapolates). Far outside it a blend is no longer
+# the input's impression made stronger, only its differences amplified past any human motion.
+WEIGHT_LIMIT = 10.0
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,12 +69,18 @@ class BlendResult:
     info: dict
 
 
-def _check(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
+def check_comparisons(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
+    """InputError naming the comparison's source unless every (comparison, weight) can be blended with
+    the standard: a finite weight within +-WEIGHT_LIMIT, the standard's skeleton and root joint, the
+    same number of analysed cycles."""
     for spec, w in comps:
         if not isinstance(spec, Spectrum):
             raise TypeError(f"comparisons must be (Spectrum, weight) pairs, got {type(spec).__name__}")
         if not np.isfinite(w):
             raise InputError(f"weight {w} is not a number", source_label(spec))
+        if abs(w) > WEIGHT_LIMIT:
+            raise InputError(f"weight {w!r} is outside the range -{WEIGHT_LIMIT:g} .. {WEIGHT_LIMIT:g}",
+                             source_label(spec))
         check_skeleton(standard.skeleton, spec.skeleton, source_label(standard), source_label(spec))
         if spec.root != standard.root:
             names = standard.skeleton.names
@@ -177,7 +187,7 @@ def synthesize(
     and 1); `fps` (default the standard's); `harmonics` (keep harmonics 1..H of the fundamental;
     default all)."""
     comps = [(s, float(w)) for s, w in comparisons]
-    _check(standard, comps)
+    check_comparisons(standard, comps)
     fps_out = float(fps or standard.fps)
     if not np.isfinite(fps_out) or fps_out <= 0:
         raise InputError(f"output frame rate must be positive, not {fps}")
