@@ -18,9 +18,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from impress.batch.manifest import read_library
+from impress.batch.spec import variant_name
 from impress.formats.bvh import read_bvh
 from impress.render.images import gif_frame_count, read_image, read_meta, write_gif
-from impress.render.review import read_library, sheet_grid, write_review
+from impress.render.review import sheet_grid, weight_label, write_review
 from impress.usd.impression import write_blend_layer
 from impress.usd.skel import read_capture_layer, write_capture_layer
 from scipy.spatial.transform import Rotation
@@ -38,10 +40,6 @@ def _blend(std, other, w):
     r1 = Rotation.from_quat(other.rotations.reshape(-1, 4))
     q = (r0 * Rotation.from_rotvec((r0.inv() * r1).as_rotvec() * w)).as_quat().reshape(std.rotations.shape)
     return std.with_arrays(std.translations + w * (other.translations - std.translations), q)
-
-
-def _variant_name(imp: str, w: float) -> str:
-    return f"{imp}_{'p' if w >= 0 else 'm'}{round(abs(w) * 100):03d}"
 
 
 def make_library(d: Path, bvh_path) -> Path:
@@ -64,7 +62,7 @@ def make_library(d: Path, bvh_path) -> Path:
     for imp, weights in WEIGHTS.items():
         others[imp] = read_bvh(bvh_path(BANDAI.format(imp)))[:60:3]
         for w in weights:
-            add(_variant_name(imp, w), _blend(std, others[imp], w), "impression", [imp], [w], 0.9 + 0.05 * w)
+            add(variant_name(imp, w), _blend(std, others[imp], w), "impression", [imp], [w], 0.9 + 0.05 * w)
     mix = _blend(_blend(std, others["sad"], 0.5), others["happy"], 0.25)
     add("sad_happy_mix", mix, "mix", ["sad", "happy"], [0.5, 0.5], 0.95)
     doc = {"format": "impress-library/1", "name": "walker", "root": "walker.usda", "spec": "walker.toml",
@@ -214,6 +212,11 @@ def test_review_reuses_the_library_renders(tmp_path, bvh_path, run_cli):
     assert px.shape[1] == 4 * (px.shape[1] // 4) and px.shape[1] > 2 * px.shape[0]
     assert meta["frames"] == [round(k / 4 / 0.95 * 10) for k in range(4)] == [0, 3, 5, 8]
     assert meta["variant"] == "sad_p100"
+
+
+def test_weight_labels_show_every_digit_of_a_weight():
+    assert [weight_label(w) for w in (0.5, -1.0, 0.0, 1.5)] == ["w = +0.50", "w = -1.00", "w = +0.00", "w = +1.50"]
+    assert [weight_label(w) for w in (0.125, -0.875, 0.0125)] == ["w = +0.125", "w = -0.875", "w = +0.0125"]
 
 
 def test_review_of_a_bad_library_is_a_one_line_error(tmp_path, run_cli):

@@ -16,12 +16,12 @@ from pathlib import Path
 from typing import Any
 
 from impress.analysis.features import features_of
-from impress.errors import InputError, read_json
+from impress.batch import manifest
+from impress.errors import InputError
 from impress.motion import Motion
 
 ROW_META = ("input", "variant", "kind", "impressions", "weights", "frames", "fps", "duration_s",
             "fundamental_hz_recorded")
-LIBRARY_JSON = "library.json"
 STANDARD = "standard"
 
 
@@ -84,9 +84,9 @@ def analyze_path(path: str | os.PathLike, units: str = "cm") -> list[dict[str, A
     """Feature rows of one input (see analyze_paths)."""
     path = Path(path)
     if path.is_dir():
-        if (path / LIBRARY_JSON).is_file():
+        if manifest.is_library(path):
             return analyze_library(path)
-        raise InputError(f"is a folder without {LIBRARY_JSON} (give a .bvh, a USD layer or a library folder)", path)
+        raise InputError(f"is a folder without {manifest.FILE} (give a .bvh, a USD layer or a library folder)", path)
     if not path.exists():
         raise InputError("no such file", path)
     suffix = path.suffix.lower()
@@ -110,7 +110,7 @@ def analyze_path(path: str | os.PathLike, units: str = "cm") -> list[dict[str, A
 
 # ---- asset roots and libraries --------------------------------------------------------------------------
 def analyze_asset_root(
-    root: str | os.PathLike, stage: Any = None, library: Mapping[str, Any] | None = None
+    root: str | os.PathLike, stage: Any = None, library: manifest.Library | None = None
 ) -> list[dict[str, Any]]:
     """One row per variant of the root's "impression" variant set: each variant is selected in the
     session layer and its composed SkelAnimation read. Impression names and weights come from the
@@ -121,9 +121,9 @@ def analyze_asset_root(
 
     root = Path(root)
     stage = stage if stage is not None else skel.open_stage(root)
-    if library is None and (root.parent / LIBRARY_JSON).is_file():
-        library = _read_library_json(root.parent / LIBRARY_JSON)
-    records = {v.get("name"): v for v in (library or {}).get("variants", []) if isinstance(v, Mapping)}
+    if library is None and manifest.is_library(root.parent):
+        library = manifest.read_library(root.parent)
+    records = {v.name: v.info for v in library.variants} if library is not None else {}
     rows = []
     for name in list_variants(stage):
         select_variant(stage, name)
@@ -143,19 +143,18 @@ def analyze_asset_root(
 
 
 def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> list[dict[str, Any]]:
-    """Rows for a library folder (LIBRARY_DIR/library.json, see notes/library_json.md): every variant of
+    """Rows for a library folder (LIBRARY_DIR/library.json, impress.batch.manifest): every variant of
     its asset root and, when `originals`, each input capture it was made from (kind "original", weight 1
     for an impression's capture, none for the standard's) so plots can mark where the originals lie."""
     from impress.ingest import load_motion
 
     library_dir = Path(library_dir)
-    lib = _read_library_json(library_dir / LIBRARY_JSON)
-    root = library_dir / str(lib.get("root") or f"{lib.get('name', 'library')}.usda")
-    rows = analyze_asset_root(root, library=lib)
+    lib = manifest.read_library(library_dir)
+    rows = analyze_asset_root(lib.root_path, library=lib)
     if originals:
-        units = str(lib.get("units") or "cm")
-        for imp, entry in (lib.get("inputs") or {}).items():
-            src = _resolve_input(library_dir, lib, entry.get("path") if isinstance(entry, Mapping) else entry)
+        units = lib.units
+        for imp, entry in lib.inputs.items():
+            src = _resolve_input(library_dir, lib.doc, entry.get("path") if isinstance(entry, Mapping) else entry)
             if src is None:
                 continue
             names, ws = ([], []) if imp == STANDARD else ([imp], [1.0])
@@ -169,13 +168,6 @@ def analyze_library(library_dir: str | os.PathLike, originals: bool = True) -> l
         if here == path or here in path.parents:
             row["input"] = path.relative_to(here).as_posix()
     return rows
-
-
-def _read_library_json(path: Path) -> dict[str, Any]:
-    lib = read_json(path)
-    if not isinstance(lib, dict):
-        raise InputError("not a library description (expected a JSON object)", path)
-    return lib
 
 
 def _resolve_input(library_dir: Path, lib: Mapping[str, Any], rel: Any) -> Path | None:

@@ -2,7 +2,7 @@
 
     write_review("walker/", "walker/review/")   ->  walker/review/index.html
 
-It reads LIBRARY_DIR/library.json (format impress-library/1, see the library contract) and shows:
+It reads LIBRARY_DIR/library.json through impress.batch.manifest (the library contract) and shows:
 * the contact sheet (rows = impressions, columns = weights, as the paper's Figure 5),
 * every variant's turntable as an animated GIF (LIBRARY_DIR/renders/<variant>.gif when the library
   has rendered it, copied; else rendered here),
@@ -17,77 +17,15 @@ import html
 import os
 import shutil
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from impress.atomic import atomic_path, write_text_atomic
-from impress.errors import InputError, read_format_json
+from impress.batch.manifest import Library, Variant, read_library
+from impress.errors import InputError
 from impress.motion import Motion
-
-FORMAT = "impress-library/1"
-
-
-@dataclass
-class Variant:
-    """One entry of library.json's "variants" (unknown keys kept in `extra`)."""
-
-    name: str
-    kind: str
-    impressions: list[str]
-    weights: list[float]
-    layer: str
-    info: dict[str, Any] = field(default_factory=dict)
-
-    @property
-    def weight(self) -> float | None:
-        return self.weights[0] if len(self.weights) == 1 else None
-
-    @property
-    def impression(self) -> str | None:
-        return self.impressions[0] if len(self.impressions) == 1 else None
-
-
-@dataclass
-class Library:
-    dir: Path
-    name: str
-    root: str
-    variants: list[Variant]
-    doc: dict[str, Any]
-
-    def layer_path(self, v: Variant) -> Path:
-        return (self.dir / v.layer).resolve()
-
-    def variant(self, name: str) -> Variant | None:
-        return next((v for v in self.variants if v.name == name), None)
-
-
-def read_library(library_dir: str | os.PathLike) -> Library:
-    """Parse LIBRARY_DIR/library.json; InputError naming the file and key when it does not hold."""
-    library_dir = Path(library_dir)
-    path = library_dir / "library.json"
-    doc = read_format_json(path, FORMAT, "no library.json (not a library folder)", library_dir)
-    raw = doc.get("variants")
-    if not isinstance(raw, list) or not raw:
-        raise InputError("no variants", path, "variants")
-    variants = []
-    for i, v in enumerate(raw):
-        where = f"variants[{i}]"
-        if not isinstance(v, dict) or not isinstance(v.get("name"), str) or not isinstance(v.get("layer"), str):
-            raise InputError("each variant needs a string 'name' and 'layer'", path, where)
-        try:
-            weights = [float(w) for w in v.get("weights", [])]
-        except (TypeError, ValueError):
-            raise InputError(f"weights of {v['name']!r} are not numbers", path, where) from None
-        variants.append(Variant(v["name"], str(v.get("kind", "impression")), [str(s) for s in v.get("impressions", [])],
-                                weights, v["layer"], dict(v)))
-    names = [v.name for v in variants]
-    if len(set(names)) != len(names):
-        raise InputError("variant names are not unique", path, "variants")
-    return Library(library_dir, str(doc.get("name", library_dir.name)), str(doc.get("root", "")), variants, doc)
 
 
 def sheet_grid(lib: Library) -> tuple[list[str], list[float], list[list[Variant | None]]]:
@@ -100,13 +38,13 @@ def sheet_grid(lib: Library) -> tuple[list[str], list[float], list[list[Variant 
     for v in singles:
         if v.impression not in rows:
             rows.append(v.impression)
-    cols = sorted({round(v.weight, 6) for v in singles})
+    cols = sorted({v.weight for v in singles})
     standard = lib.variant("standard")
     grid = []
     for imp in rows:
         cells: list[Variant | None] = []
         for w in cols:
-            cell = next((v for v in singles if v.impression == imp and round(v.weight, 6) == w), None)
+            cell = next((v for v in singles if v.impression == imp and v.weight == w), None)
             if cell is None and w == 0.0 and standard is not None:
                 cell = standard
             cells.append(cell)
@@ -117,7 +55,18 @@ def sheet_grid(lib: Library) -> tuple[list[str], list[float], list[list[Variant 
 
 
 def weight_label(w: float) -> str:
-    return f"w = {w:+.2f}"
+    return f"w = {signed_weight(w)}"
+
+
+def signed_weight(w: float) -> str:
+    """A weight as the page shows it: with its sign and at least two decimals (+0.50, -1.00), and every
+    further digit a finer weight has (+0.125), so that no two weights of a library read alike."""
+    text = f"{w:+.2f}"
+    if float(text) != w:
+        from decimal import Decimal
+
+        text = f"{Decimal(repr(float(w))):+f}"
+    return text
 
 
 def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
@@ -140,7 +89,7 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     for v in lib.variants:
         layer = lib.layer_path(v)
         if not layer.is_file():
-            raise InputError(f"variant {v.name!r}: no layer {v.layer}", lib.dir / "library.json", "variants")
+            raise InputError(f"variant {v.name!r}: no layer {v.layer}", lib.path, "variants")
         motions[v.name] = read_capture_layer(layer)
 
     missing = [v for v in lib.variants if not ((lib.dir / "renders" / f"{v.name}.gif").is_file()
@@ -328,7 +277,7 @@ def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features
     parts.append("".join(f"<th>{h}</th>" for h in heads) + "</tr></thead><tbody>")
     for v in lib.variants:
         i = v.info
-        cells = [e(v.name), e(v.kind), e(", ".join(v.impressions)), e(", ".join(f"{w:+.2f}" for w in v.weights)),
+        cells = [e(v.name), e(v.kind), e(", ".join(v.impressions)), e(", ".join(signed_weight(w) for w in v.weights)),
                  _num(i.get("fundamental_hz"), 3), _num(i.get("fundamental_hz_standard"), 3), _num(i.get("frames"), 0),
                  _num(i.get("fps"), 2), _num(i.get("clamped"), 0)]
         tds = "".join(f'<td class="n">{c}</td>' if k >= 4 else f"<td>{c}</td>" for k, c in enumerate(cells))
