@@ -6,8 +6,8 @@ value-clipped variants read back exactly the monolithic ones."""
 
 from __future__ import annotations
 
+import io
 import json
-import os
 import shutil
 from pathlib import Path
 
@@ -135,68 +135,116 @@ def test_rerun_redoes_nothing(library, client, capsys):
 
 
 def test_a_new_weight_makes_only_the_new_variant(library, client, tmp_path):
+    """A weight finer than 0.01 (any weight in the range is) adds its variant, named with its digits."""
     out, _ = library
     copy = tmp_path / "walker"
     shutil.copytree(out, copy)
     spec = tmp_path / "spec.toml"
-    spec.write_text(SMALL.read_text().replace("weights = [-0.5, 0.5, 1.0]", "weights = [-0.5, 0.5, 1.0, 1.5]")
+    spec.write_text(SMALL.read_text().replace("weights = [-0.5, 0.5, 1.0]", "weights = [-0.5, 0.5, 1.0, 0.125]")
                     .replace('"../bvh/', f'"{(DATA / "bvh").resolve()}/'))
     before = files_state(copy)
     build_library(spec, copy, client=client, render=False, progress=False)
     after = files_state(copy)
     new = sorted(k for k in after if k not in before)
-    assert new == ["variants/happy_p150.usdc", "variants/sad_p150.usdc"]
+    assert new == ["variants/happy_p0125.usdc", "variants/sad_p0125.usdc"]
     assert all(after[k] == before[k] for k in before if k.startswith("variants/"))
-    assert "sad_p150" in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
+    stage = variants.open_root(copy / "walker.usda", "sad_p0125")
+    assert read_impression(stage.GetPrimAtPath(ANIM))["weights"] == [0.125]
+    del stage  # (an open stage keeps its root layer, as it is now, in USD's layer registry)
+    doc = json.loads((copy / "library.json").read_text())
+    assert next(v for v in doc["variants"] if v["name"] == "sad_p0125")["weights"] == [0.125]
+    f = {}  # the tempo lies between those of its neighbours
+    for v in doc["variants"]:
+        f[v["name"]] = v["fundamental_hz"]
+    assert f["standard"] > f["sad_p0125"] > f["sad_p050"]
     # and back: the variants the spec no longer has are removed, nothing else is touched
     spec.write_text(SMALL.read_text().replace('"../bvh/', f'"{(DATA / "bvh").resolve()}/'))
     build_library(spec, copy, client=client, render=False, progress=False)
     again = files_state(copy)
     assert sorted(k for k in after if k not in again) == new
     assert all(again[k] == before[k] for k in before if k.startswith("variants/"))
-    assert "sad_p150" not in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
+    assert "sad_p0125" not in variants.list_variants(variants.open_root(copy / "walker.usda", load=False))
+
+
+FAILING = f"""
+name = "walker"
+standard = "{DATA / 'bvh/bandai/dataset-1_walk_normal_001.bvh'}"
+weights = [0.5, 5.0]
+[impressions]
+sad = "{DATA / 'bvh/bandai/dataset-1_walk_sad_001.bvh'}"
+happy = "{DATA / 'bvh/bandai/dataset-1_walk_happy_001.bvh'}"
+[[mix]]
+name = "toofar"
+weights = {{ sad = 4.0, happy = 0.5 }}
+"""
 
 
 def test_failing_variant_is_reported_by_name_and_the_others_finish(client, tmp_path):
-    """An impression whose skeleton does not match the standard's (a CMU take against Bandai walks)
-    fails its blends, reported by variant name; every other variant is made and in the root."""
+    """Weights that extrapolate a slower walk past a standstill (a blended tempo below 0 Hz) fail their
+    blends in the middle of the build; they are reported by variant name, once, and every other variant
+    is made and in the root."""
     spec = tmp_path / "spec.toml"
-    spec.write_text(f"""
-name = "walker"
-standard = "{DATA / 'bvh/bandai/dataset-1_walk_normal_001.bvh'}"
-weights = [0.5, 1.0]
-[impressions]
-sad = "{DATA / 'bvh/bandai/dataset-1_walk_sad_001.bvh'}"
-odd = "{DATA / 'bvh/cmu/131_01.bvh'}"
-[[mix]]
-name = "oddmix"
-weights = {{ sad = 0.5, odd = 0.5 }}
-""")
+    spec.write_text(FAILING)
     out = tmp_path / "lib"
+    stream = io.StringIO()
     with pytest.raises(LibraryIncomplete) as info:
-        build_library(spec, out, client=client, render=False, progress=False)
-    assert set(info.value.failures) == {"odd_p050", "odd_p100", "oddmix"}
-    assert all(msg for msg in info.value.failures.values())
+        build_library(spec, out, client=client, render=False, features=False, progress=stream)
+    assert set(info.value.failures) == {"sad_p500", "toofar"}
+    assert all("extrapolate too far" in msg for msg in info.value.failures.values())
+    assert (info.value.made, info.value.total) == (4, 6) and info.value.reported
+    said = stream.getvalue()
+    assert said.count("sad_p500: failed:") == 1 and said.count("toofar: failed:") == 1
+    assert "Traceback" not in said
     root = out / "walker.usda"
-    assert sorted(variants.list_variants(variants.open_root(root, load=False))) == ["sad_p050", "sad_p100",
-                                                                                    "standard"]
+    assert sorted(variants.list_variants(variants.open_root(root, load=False))) == [
+        "happy_p050", "happy_p500", "sad_p050", "standard"]
     doc = json.loads((out / "library.json").read_text())
-    assert sorted(f["name"] for f in doc["failed"]) == ["odd_p050", "odd_p100", "oddmix"]
-    assert not (out / "variants" / "odd_p050.usdc").exists()
+    assert sorted(f["name"] for f in doc["failed"]) == ["sad_p500", "toofar"]
+    assert not (out / "variants" / "sad_p500.usdc").exists()
+    log = (out / ".impress" / "build.log").read_text()  # the tracebacks, for whoever looks into it
+    assert info.value.log == out / ".impress" / "build.log"
+    assert log.count("Traceback (most recent call last)") == 2 and "in synthesize" in log
+    # once the weights are fixed, the rebuild is whole and the log of the failures is gone
+    spec.write_text(FAILING.replace("5.0]", "1.5]").replace("sad = 4.0", "sad = 0.4"))
+    build_library(spec, out, client=client, render=False, features=False, progress=False)
+    assert not (out / ".impress" / "build.log").exists()
 
 
-def test_cli_reports_failures_with_status_1(client, tmp_path, run_cli):
+def test_cli_reports_each_failure_once_and_counts_what_was_made(tmp_path, run_cli):
     spec = tmp_path / "spec.toml"
-    spec.write_text(f"""
-name = "walker"
-standard = "{DATA / 'bvh/bandai/dataset-1_walk_normal_001.bvh'}"
-weights = [0.5]
-[impressions]
-odd = "{DATA / 'bvh/cmu/131_01.bvh'}"
-""")
-    rc, out, err = run_cli("library", spec, "-o", tmp_path / "lib", "--scheduler", "serial", "--quiet")
-    assert rc == 1
-    assert "odd_p050: failed:" in err and "Traceback" not in err
+    spec.write_text(FAILING)
+    rc, out, err = run_cli("library", spec, "-o", tmp_path / "lib", "--scheduler", "serial", "--no-features")
+    assert rc == 1 and out == ""
+    assert err.count("sad_p500: failed: the blended fundamental frequency") == 1
+    assert err.count("toofar: failed:") == 1 and "Traceback" not in err
+    lib = tmp_path / "lib"
+    assert err.strip().splitlines()[-1] == (f"impress library: 2 failed; 4 of 6 variant(s) made, in {lib}; "
+                                            f"tracebacks in {lib / '.impress' / 'build.log'}")
+    rc, _, quiet = run_cli("library", spec, "-o", tmp_path / "lib2", "--scheduler", "serial", "--no-features",
+                           "--quiet")
+    assert rc == 1 and quiet.count("sad_p500: failed:") == 1 and quiet.count("toofar: failed:") == 1
+    assert len(quiet.strip().splitlines()) == 3
+
+
+def test_inputs_that_cannot_be_blended_are_refused_before_any_work(tmp_path, run_cli):
+    """Each input is loaded and analysed by the spec check: a standard with no stable period (the CMU
+    take starts, walks and stops) and an impression whose skeleton differs from the standard's (the
+    sad walk with a joint renamed) are refused in one line naming the spec's key, nothing written."""
+    sad = tmp_path / "sad_renamed.bvh"
+    sad.write_text((DATA / "bvh/bandai/dataset-1_walk_sad_001.bvh").read_text().replace("JOINT Spine", "JOINT Torso"))
+    cases = [
+        ("standard", "no stable period", FAILING.replace("bandai/dataset-1_walk_normal_001.bvh", "cmu/131_01.bvh")),
+        ("impressions.sad", "skeleton differs from the standard's",
+         FAILING.replace(f'"{DATA / "bvh/bandai/dataset-1_walk_sad_001.bvh"}"', f'"{sad}"')),
+    ]
+    for key, words, text in cases:
+        spec = tmp_path / "spec.toml"
+        spec.write_text(text)
+        rc, out, err = run_cli("library", spec, "-o", tmp_path / "lib", "--no-render")
+        assert rc == 2 and out == "", err
+        assert err.startswith(f"impress library: error: {spec}:{key}: ") and words in err, err
+        assert "cannot be blended" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert not (tmp_path / "lib").exists()
 
 
 def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_path):
@@ -276,108 +324,6 @@ def test_demo_library(client, tmp_path):
     assert (out / "licenses" / "LICENSE-dataset-1-CC-BY-NC-4.0.txt").is_file()
     tired = skel.read_capture_layer(variants.open_root(root, "tired_p100"))
     assert tired.num_frames > 30 and tired.skeleton.num_joints == 22
-
-
-def _worker_settings(layer_dir: str) -> dict:
-    """Inside a worker: its USD thread limit, and blend_figures over a few blends (layers in a folder
-    of its own)."""
-    import os
-
-    from pxr import Work
-    from test_runtime import blend_figures
-
-    own = os.path.join(layer_dir, str(os.getpid()))
-    os.makedirs(own)
-    return {"usd_threads": Work.GetConcurrencyLimit(), **blend_figures(own, warm=10, timed=30)}
-
-
-def test_workers_run_blends_on_one_thread_without_refaulting(client, tmp_path):
-    # Dask starts workers with a 64 KiB trim threshold: untuned, every blend re-faulted its arrays.
-    for worker, got in client.run(_worker_settings, str(tmp_path)).items():
-        assert got["usd_threads"] == 1, worker
-        assert got["faults"] < 50, worker
-        assert got["cpu_per_wall"] < 1.3, worker  # no other thread of the worker busy beside the task
-
-
-def _thread_cpus() -> list[list[int]]:
-    """Inside a worker: the CPUs each of its threads may run on."""
-    import os
-
-    return sorted(sorted(os.sched_getaffinity(int(t))) for t in os.listdir("/proc/self/task"))
-
-
-@pytest.mark.skipif(not hasattr(os, "sched_setaffinity"), reason="no CPU affinity calls on this system")
-def test_a_local_cluster_of_one_worker_per_cpu_binds_each_to_a_cpu_of_its_own(monkeypatch):
-    """One single-threaded worker per usable CPU: every thread of worker i on cpus[i] (also the task
-    thread, started after the binding). Fewer workers than CPUs: unbound, free to use any."""
-    from impress.batch import graph
-    from impress.runtime import usable_cpus
-
-    cpus = usable_cpus()
-    if len(cpus) < 2:
-        pytest.skip("one CPU: nothing to bind")
-    monkeypatch.setattr(graph, "usable_cpus", lambda: cpus[:2])  # the machine as if it had its first 2 CPUs
-    with dask_client(None, 2) as c:
-        for w in c.scheduler_info()["workers"]:  # a task on each: its task thread exists
-            c.submit(len, "started", workers=[w], allow_other_workers=False, pure=False).result()
-        names = c.run(lambda dask_worker: dask_worker.name)
-        got = {names[w]: threads for w, threads in c.run(_thread_cpus).items()}
-    assert got == {i: [[cpus[i]]] * len(got[i]) for i in (0, 1)}
-    assert all(len(t) >= 2 for t in got.values())  # event loop and task thread at least
-    with dask_client(None, 1) as c:
-        (threads,) = c.run(_thread_cpus).values()
-    assert threads == [cpus] * len(threads)  # as this process may
-
-
-def test_blend_chunks_not_queued_are_dealt_over_the_workers_by_thread(client):
-    from impress.batch.graph import Task, _dealer, cluster_facts
-
-    threads = cluster_facts(client)["threads"]
-    workers = sorted(threads)
-    assert list(threads.values()) == [1, 1]
-    tasks = [Task(f"k{i}", "variant", f"v{i}", len) for i in range(5)]
-    hands = dict(_dealer(threads)("variant", tasks))
-    assert sorted(hands) == workers  # 2 single-threaded workers: alternate, in plan order
-    assert [t.key for t in hands[workers[0]]] == ["k0", "k2", "k4"]
-    assert [t.key for t in hands[workers[1]]] == ["k1", "k3"]
-    assert _dealer(threads)("render", tasks) == [(None, tasks)]  # renders: the scheduler's choice
-    # Those the scheduler queues get no hint (a hint would make them not root-ish, so not queued).
-    hands = dict(_dealer(threads, queued={"k1", "k2"})("variant", tasks))
-    assert [t.key for t in hands[None]] == ["k1", "k2"]
-    assert [t.key for t in hands[workers[0]]] == ["k0", "k4"] and [t.key for t in hands[workers[1]]] == ["k3"]
-
-
-def _rootish(prefix: str, dask_scheduler=None) -> dict:
-    return {k: dask_scheduler.is_rootish(ts) for k, ts in dask_scheduler.tasks.items() if k.startswith(prefix)}
-
-
-def test_the_scheduler_queues_the_chunks_the_runner_leaves_unhinted(client, tmp_path):
-    """The runner's prediction of which tasks the scheduler queues (and so leaves without placement
-    hints) is the scheduler's own: the blend chunks when there are more than twice the cluster's
-    threads of them, whatever the number of inputs, but not the standard (one task, placed where its
-    inputs are) nor a mix of one variant (a group of its own); in the small library (4 chunks on 2
-    threads), none. Without queuing (worker-saturation inf), nothing is predicted queued."""
-    from impress.batch.graph import _queued_tasks, cluster_facts, run_dask
-    from impress.batch.library import plan_library
-
-    facts = cluster_facts(client)
-    assert facts["saturation"] < float("inf")
-    spec = tmp_path / "more.toml"
-    spec.write_text(SMALL.read_text().replace("weights = [-0.5, 0.5, 1.0]", "weights = [-0.5, 0.5, 1.0, 1.5, 2.0]")
-                    .replace('"../', f'"{DATA}/'))
-    for path, n_queued in ((SMALL, 0), (spec, 6)):
-        plan = plan_library(load_spec(path), tmp_path / path.stem, clip_frames=None, render=False)
-        keys_of = {t.key: f"{t.stage}-{t.label}-{t.key[:12]}-x" for t in plan.tasks}
-        predicted = _queued_tasks(facts, plan.tasks, keys_of)
-        assert len(predicted) == n_queued, path.name
-        assert _queued_tasks({**facts, "saturation": float("inf")}, plan.tasks, keys_of) == set()
-        seen: dict = {}
-        for _task, _result, exc in run_dask(client, plan.tasks):  # ask the scheduler while tasks are alive
-            assert exc is None  # (the client holds them all to the end; later graph updates arrive later)
-            seen.update(client.run_on_scheduler(_rootish, "variant-"))
-        assert len(seen) == sum(1 for t in plan.tasks if t.stage == "variant")
-        assert {k for k, rootish in seen.items() if rootish} == {k for k in seen if k.split("-")[-2] in
-                                                                 {p[:12] for p in predicted}}, path.name
 
 
 def test_a_stale_record_is_not_taken_for_this_runs_outcome(library, client, tmp_path):

@@ -66,6 +66,8 @@ def test_sigkill_midway_then_rerun_finishes_without_redoing(tmp_path):
     assert not (out / "library.json").exists() and not (out / "walker.usda").exists()
     # nothing half-written under a final name: every layer there opens and holds its animation
     for layer in (out / "variants").glob("*.usdc"):
+        if layer.name.startswith("."):  # a temporary the kill interrupted (swept by the rerun, below)
+            continue
         assert Sdf.Layer.FindOrOpen(str(layer)) is not None, layer
         assert skel.read_capture_layer(layer).num_frames > 1
     stamps = {f: (out / f).stat().st_mtime_ns for r in complete.values() for f in r["files"]}

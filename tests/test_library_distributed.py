@@ -1,11 +1,13 @@
 """The real distributed path: a separately started `dask scheduler` and `dask worker` on loopback
 (ports chosen free), driven by `impress library --scheduler tcp://...`, makes the same files, byte for
-byte, as the built-in LocalCluster run of the same spec."""
+byte (library.json too, but for how the build ran), as the built-in LocalCluster run of the same spec,
+and leaves the cluster's workers as it found them."""
 
 from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -78,7 +80,22 @@ def layer_files(folder: Path) -> dict[str, bytes]:
             and p.name != "library.json"}
 
 
+def without_run(text: str) -> str:
+    """library.json's text without its "run" object (scheduler, workers, elapsed time: how it was built)."""
+    out, n = re.subn(r',\n  "run": \{[^{}]*\}', "", text)
+    assert n == 1
+    return out
+
+
 def test_separate_scheduler_and_workers_make_the_same_files(cluster, tmp_path, run_cli):
+    from distributed import Client
+
+    def worker_plugins(c: Client) -> dict:
+        return c.run(lambda dask_worker: sorted(dask_worker.plugins))  # (a lambda travels by value)
+
+    with Client(cluster) as c:
+        c.wait_for_workers(2, timeout=60)
+        plugins = worker_plugins(c)
     local = tmp_path / "local"
     build_library(SMALL, local, workers=2, render=False, progress=False, clip_frames=80)
     farm = tmp_path / "farm"
@@ -90,12 +107,14 @@ def test_separate_scheduler_and_workers_make_the_same_files(cluster, tmp_path, r
     assert sorted(a) == sorted(b)
     assert len([k for k in a if k.startswith("variants/") and k.count("/") == 1]) == 8
     assert any("/clips/" in k for k in a)  # clipped variants travel the same way
+    assert "features.csv" in a and "walker.usda" in a
     for name in a:
         assert a[name] == b[name], name
-    ja, jb = (json.loads((d / "library.json").read_text()) for d in (local, farm))
-    for key in ("format", "name", "root", "inputs", "variants", "failed"):
-        assert ja[key] == jb[key], key
-    assert jb["run"]["scheduler"] == cluster
+    ja, jb = ((d / "library.json").read_text() for d in (local, farm))
+    assert without_run(ja) == without_run(jb)
+    assert json.loads(jb)["run"]["scheduler"] == cluster and json.loads(ja)["run"]["scheduler"] == "LocalCluster"
+    with Client(cluster) as c:  # nothing installed on the cluster's workers
+        assert worker_plugins(c) == plugins
 
 
 def test_unreachable_scheduler_is_a_one_line_error(tmp_path, run_cli, monkeypatch):

@@ -3,9 +3,11 @@
     from impress.batch import build_library
     build_library("walker.toml", "lib/")        # -> lib/walker.usda (+ variants/, renders/, review/, library.json)
 
-Modules: spec (the TOML library spec, checked before any work), graph (the tasks and how they run on
-Dask or serially), store (content-addressed records of finished work, the folder lock), progress (the
-progress line), library (build_library: plan, run, asset root, library.json).
+Modules: spec (the TOML library spec, checked before any work), inputs (the spec's inputs loaded,
+analysed and checked for blending, before any work), manifest (library.json: written and read there
+only), graph (the tasks and how they run on Dask or serially), store (content-addressed records of
+finished work, the folder lock), progress (the progress line), library (build_library: plan, run,
+asset root, library.json, the failure report).
 """
 
 from __future__ import annotations

@@ -1,29 +1,28 @@
 """The library's task graph, and the functions its tasks run on Dask workers.
 
-    load:<input>      parse a BVH / USD input once                     -> Motion
-    analyze:<input>   cycles and spectrum of it, once (shared by every blend that needs it) -> Spectrum
     variant:<a..b>    a chunk of blends of the same impressions (or the standard: the capture itself),
                       each written as its layer (value clips when long) and committed on its own
-                                                                        -> [(name, record, error)]
+                                                                        -> [(name, record, error, trace)]
     render:<name>     turntable frames and GIF of one variant layer     -> record dict
-    review            the review page of the finished library           -> record dict
+    features, review  the features table and the review page of the finished library -> record dict
 
-Every task is an ordinary module-level function (picklable by reference), and every output is written
-by the worker straight into LIBRARY_DIR (shared storage, as on any render farm) atomically, then
-committed to the TaskStore; the client reads the records back from there (or, failing that, gets
-them from the task). `run_dask` submits a plan to a distributed Client, whose scheduler queues the blend
-chunks where it can and otherwise gets them dealt over the workers; `run_serial` runs the same plan
-in-process (the benchmark's baseline).
+The inputs are loaded and analysed once, in the client, by the spec check (impress.batch.inputs), and
+reach the tasks as data: scattered to the cluster once, so that each worker fetches a spectrum at most
+once. Every task is an ordinary module-level function (picklable by reference), and every output is
+written by the worker straight into LIBRARY_DIR (shared storage, as on any render farm) atomically,
+then committed to the TaskStore; the client reads the records back from there (or, failing that, gets
+them from the task). `run_dask` submits a plan to a distributed Client and leaves scheduling,
+placement and balancing to Dask; `run_serial` runs the same plan in-process (no Dask).
 """
 
 from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import os
 import secrets
-from collections.abc import Callable, Iterator, Sequence
+import traceback
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,14 +30,16 @@ from typing import Any
 from impress.batch.spec import VariantSpec
 from impress.batch.store import TaskStore
 from impress.errors import InputError
-from impress.runtime import ONE_USD_THREAD_ENV, usable_cpus
+from impress.runtime import WORKER_ENV
 
-Outcome = tuple[str, "dict[str, Any] | None", "str | None"]  # variant name, record, error
+# variant name, record (None when it failed), error (one line), trace (the failure's traceback, for the log)
+Outcome = tuple[str, "dict[str, Any] | None", "str | None", "str | None"]
 
 
 @dataclass(frozen=True)
 class Ref:
-    """A task argument standing for the result of the task with this key."""
+    """A task argument standing for the result of the task with this key, or for one of the plan's
+    data (an input's Motion or Spectrum, `Plan.data`)."""
 
     key: str
 
@@ -46,7 +47,7 @@ class Ref:
 @dataclass
 class Task:
     key: str
-    stage: str  # "load" | "analyze" | "variant" | "render"
+    stage: str  # "variant" | "render" | "features" | "review"
     label: str  # the input or variant it is about (what a failure report names)
     func: Callable[..., Any]
     args: tuple = ()
@@ -88,20 +89,6 @@ class RenderJob:
 
 
 # ---- task functions (run on workers) ----------------------------------------------------------------
-def load_input(path: str, units: str) -> Any:
-    """Parse one input (BVH or USD capture layer) into a Motion."""
-    from impress.ingest import load_motion
-
-    return load_motion(path, units=units)
-
-
-def analyze_input(motion: Any, cycles: int | None) -> Any:
-    """The input's cycles and spectrum (impress.spectral.analyze), computed once per input."""
-    from impress.spectral import analyze
-
-    return analyze(motion, cycles=cycles) if cycles else analyze(motion)
-
-
 def make_variant(job: VariantJob, std_spectrum: Any, *spectra: Any) -> dict[str, Any]:
     """Blend the standard with the impressions at the variant's weights and write its layer."""
     from impress.spectral import synthesize
@@ -115,13 +102,14 @@ def make_variant(job: VariantJob, std_spectrum: Any, *spectra: Any) -> dict[str,
 def make_variants(jobs: tuple[VariantJob, ...], std_spectrum: Any, *spectra: Any) -> list[Outcome]:
     """A chunk of variants of the same impressions, one after the other on one worker (a blend takes a
     few milliseconds: chunks keep the scheduler's per-task cost small against the work). Each variant
-    succeeds or fails on its own: [(variant name, record or None, error message or None)]."""
+    succeeds or fails on its own: [(variant name, record or None, error message or None, traceback or
+    None)]."""
     out: list[Outcome] = []
     for job in jobs:
         try:
-            out.append((job.variant.name, make_variant(job, std_spectrum, *spectra), None))
+            out.append((job.variant.name, make_variant(job, std_spectrum, *spectra), None, None))
         except Exception as exc:  # noqa: BLE001 - reported with the variant's name; the others go on
-            out.append((job.variant.name, None, describe_error(exc)))
+            out.append((job.variant.name, None, describe_error(exc), format_trace(exc)))
     return out
 
 
@@ -136,7 +124,7 @@ def stored_outcomes(library: str, members: tuple[tuple[str, str], ...]) -> list[
         record = store.record(key)
         if record is None:
             return None
-        out.append((name, record, None))
+        out.append((name, record, None, None))
     return out
 
 
@@ -146,8 +134,13 @@ def describe_error(exc: BaseException) -> str:
     return text if isinstance(exc, InputError) else f"{type(exc).__name__}: {text}"
 
 
+def format_trace(exc: BaseException) -> str:
+    """The failure's traceback as text, for the library's build log (never the console)."""
+    return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
+
+
 def make_standard_variant(job: VariantJob, motion: Any, std_spectrum: Any = None) -> list[Outcome]:
-    return [(job.variant.name, make_standard(job, motion, std_spectrum), None)]
+    return [(job.variant.name, make_standard(job, motion, std_spectrum), None, None)]
 
 
 def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dict[str, Any]:
@@ -217,7 +210,7 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     from impress.render.turntable import render_turntable
 
     if isinstance(variant_record, list):  # the outcomes of the variant's chunk
-        variant_record = next((r for n, r, _ in variant_record if n == job.variant), None)
+        variant_record = next((r for n, r, *_ in variant_record if n == job.variant), None)
         if variant_record is None:
             raise RuntimeError(f"variant {job.variant} was not made, nothing to render")
     lib = Path(job.library)
@@ -266,9 +259,10 @@ def review_library(library: str, key: str) -> dict[str, Any]:
 TaskOutcome = tuple[Task, Any, BaseException | None]
 
 
-def run_serial(tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
-    """Run the plan in this process, in order (tasks come parents first); a failure fails its dependents."""
-    results: dict[str, Any] = {}
+def run_serial(tasks: Sequence[Task], data: Mapping[str, Any] | None = None) -> Iterator[TaskOutcome]:
+    """Run the plan in this process, in order (tasks come parents first); a failure fails its dependents.
+    `data`: the objects a Ref may stand for besides task results (Plan.data)."""
+    results: dict[str, Any] = dict(data or {})
     failed: dict[str, BaseException] = {}
     for t in tasks:
         bad = next((failed[d] for d in t.deps if d in failed), None)
@@ -286,39 +280,38 @@ def run_serial(tasks: Sequence[Task]) -> Iterator[TaskOutcome]:
         yield t, results[t.key], None
 
 
-def run_dask(client: Any, tasks: Sequence[Task], held: list | None = None) -> Iterator[TaskOutcome]:
-    """Submit the plan to a distributed Client and yield each task's outcome as it completes. Inputs
-    are submitted once and passed to their dependents as futures, so each worker fetches a parsed input
-    at most once; the results of loads and analyses stay on the workers (their outcome's result is
-    None). The futures are released at the end, or handed to `held` for the caller to release once
-    its own work is done: releasing keeps the scheduler and workers busy for a few milliseconds, which
-    then does not slow what the caller does next in this process (the library's root and library.json)."""
+def run_dask(client: Any, tasks: Sequence[Task], data: Mapping[str, Any] | None = None,
+             held: list | None = None) -> Iterator[TaskOutcome]:
+    """Submit the plan to a distributed Client and yield each task's outcome as it completes. `data`
+    (an input's Spectrum, the standard's Motion) is scattered once and passed to the tasks as futures,
+    so each worker fetches it at most once; where tasks run is Dask's choice. The futures are released
+    at the end, or handed to `held` for the caller to release once its own work is done (the
+    scheduler's and workers' release work would otherwise run beside the library's root and
+    library.json being written in this process)."""
     from distributed import as_completed
 
     token = secrets.token_hex(4)
     futures: dict[str, Any] = {}
     by_dask_key: dict[str, Task] = {}
+    if data:
+        names = {k: f"input-{k[:12]}-{token}" for k in data}
+        scattered = client.scatter({names[k]: v for k, v in data.items()}, hash=False)
+        futures.update({k: scattered[names[k]] for k in data})
     # Runs of tasks alike (same function, arity and priority: a library's blend chunks) go to the
-    # scheduler in one client.map, one graph update for all of them instead of one per task (each
-    # update costs the scheduler ~1 ms of CPU, which a worker on the same machine loses).
+    # scheduler in one client.map, one graph update for all of them instead of one per task.
     batch: list[Task] = []
     keys_of = {t.key: f"{t.stage}-{t.label}-{t.key[:12]}-{token}" for t in tasks}
-    facts = cluster_facts(client)
-    deal = _dealer(facts["threads"], queued=_queued_tasks(facts, tasks, keys_of))
 
     def flush() -> None:
         if not batch:
             return
         t0 = batch[0]
-        for worker, tasks_ in deal(t0.stage, list(batch)):
-            keys = [keys_of[t.key] for t in tasks_]
-            columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in tasks_],
-                          strict=True)
-            where = {"workers": [worker], "allow_other_workers": True} if worker else {}
-            futs = client.map(t0.func, *columns, key=keys, pure=False, retries=0, priority=_priority(t0), **where)
-            for t, k, fut in zip(tasks_, keys, futs, strict=True):
-                futures[t.key] = fut
-                by_dask_key[k] = t
+        keys = [keys_of[t.key] for t in batch]
+        columns = zip(*[[futures[a.key] if isinstance(a, Ref) else a for a in t.args] for t in batch], strict=True)
+        futs = client.map(t0.func, *columns, key=keys, pure=False, retries=0, priority=_priority(t0))
+        for t, k, fut in zip(batch, keys, futs, strict=True):
+            futures[t.key] = fut
+            by_dask_key[k] = t
         batch.clear()
 
     for t in tasks:
@@ -329,24 +322,20 @@ def run_dask(client: Any, tasks: Sequence[Task], held: list | None = None) -> It
         batch.append(t)
     flush()
     try:
-        # A parsed input or a spectrum stays on the workers (its dependents' business only): it is
-        # not fetched at all. A blend chunk's records are read from the library's store, where the
-        # workers committed them (Task.read_back): no round trip to a worker, whose event loop would
-        # take the CPU from its blends (this process's loop: 0.070 -> 0.052 CPU-s a library on 2
-        # workers, tools/bench/library.py). What is fetched (a render's record, a failed chunk's
-        # errors) is fetched in one gather per batch of completions.
-        pending = len(futures)
-        ac = as_completed(list(futures.values()))
+        # A blend chunk's records are read from the library's store, where the workers committed them
+        # (Task.read_back): no round trip to a worker. What is fetched (a render's record, a failed
+        # chunk's errors) is fetched in one gather per batch of completions.
+        pending = len(by_dask_key)
+        ac = as_completed([futures[t.key] for t in by_dask_key.values()])
         while pending:
-            batch = ac.next_batch(block=True)
-            pending -= len(batch)
+            done = ac.next_batch(block=True)
+            pending -= len(done)
             results: dict[str, Any] = {}
-            for fut in batch:
+            for fut in done:
                 t = by_dask_key[fut.key]
                 if fut.status != "finished":
-                    yield t, None, fut.exception()
-                elif t.stage in _KEPT_ON_WORKERS:
-                    yield t, None, None
+                    exc = fut.exception()
+                    yield t, None, exc.with_traceback(fut.traceback())
                 elif t.read_back is not None and (r := t.read_back[0](*t.read_back[1])) is not None:
                     yield t, r, None
                 else:
@@ -361,79 +350,6 @@ def run_dask(client: Any, tasks: Sequence[Task], held: list | None = None) -> It
                 fut.release()
 
 
-def cluster_facts(client: Any) -> dict[str, Any]:
-    """What placement needs to know of the cluster, in one round trip: each worker's threads, and how
-    its scheduler queues root-ish tasks (`_scheduler_facts`). A scheduler that does not run client
-    code (distributed.scheduler.pickle off) is taken as one that does not queue."""
-    try:
-        return client.run_on_scheduler(_scheduler_facts)
-    except Exception:  # noqa: BLE001 - any refusal: the workers from scheduler_info, no queuing
-        info = client.scheduler_info().get("workers", {})
-        return {"threads": {w: int(i.get("nthreads") or 1) for w, i in info.items()}, "saturation": math.inf,
-                "rootish": (0, 0)}
-
-
-def _scheduler_facts(dask_scheduler: Any) -> dict[str, Any]:
-    return {"threads": {w: ws.nthreads for w, ws in dask_scheduler.workers.items()},
-            "saturation": float(getattr(dask_scheduler, "WORKER_SATURATION", math.inf)),
-            "rootish": (getattr(dask_scheduler, "rootish_tg_threshold", 0),
-                        getattr(dask_scheduler, "rootish_tg_dependencies_threshold", 0))}
-
-
-def _queued_tasks(facts: dict[str, Any], tasks: Sequence[Task], keys_of: dict[str, str]) -> set[str]:
-    """The tasks (keys) the scheduler will queue and hand to whichever worker has a free slot (dynamic
-    balance, inputs fetched where needed): its queuing is on, and the task's group is root-ish there:
-    more tasks than twice the cluster's threads, depending on few task groups (distributed's
-    `Scheduler.is_rootish`; a group is the key's prefix, `dask.utils.key_split`). Tasks with placement
-    hints are never root-ish, so only those not queued get any."""
-    from dask.utils import key_split
-
-    if not math.isfinite(facts["saturation"]) or not facts["threads"]:
-        return set()
-    group_of = {t.key: key_split(keys_of[t.key]) for t in tasks}
-    members: dict[str, list[Task]] = {}
-    for t in tasks:
-        members.setdefault(group_of[t.key], []).append(t)
-    groups_max, tasks_max = facts["rootish"]
-    threads = sum(facts["threads"].values())
-    queued: set[str] = set()
-    for group in members.values():
-        deps = {group_of[d] for t in group for d in t.deps if d in group_of}
-        if len(group) > 2 * threads and len(deps) < groups_max and sum(len(members[g]) for g in deps) < tasks_max:
-            queued.update(t.key for t in group)
-    return queued
-
-
-def _dealer(threads: dict[str, int], queued: set[str] = frozenset()
-            ) -> Callable[[str, list[Task]], list[tuple[str | None, list[Task]]]]:
-    """Placement hints: loads, and blend chunks the scheduler does not queue (`_queued_tasks`), dealt
-    round-robin over the workers in plan order (loose: any worker may still take or steal a task).
-    Left to itself the scheduler puts a task it does not queue only where its inputs already are, so
-    whichever worker happened to analyse the standard and an impression got every blend of that
-    impression (measured: 114 ms of one worker's idle tail in a 0.4 s library on two), and its work
-    stealing does not move tasks of a few milliseconds. Dealt, each worker fetches each spectrum at
-    most once and the blends split evenly. A worker gets one turn per thread it has. Analyses follow
-    their loads; renders are left to the scheduler."""
-    seats = [w for level in range(max(threads.values(), default=0)) for w in sorted(threads) if threads[w] > level]
-    turn = {"load": 0, "variant": 0}
-
-    def deal(stage: str, tasks: list[Task]) -> list[tuple[str | None, list[Task]]]:
-        free = [t for t in tasks if t.key in queued]
-        if len(threads) < 2 or stage not in turn or len(free) == len(tasks):
-            return [(None, tasks)]
-        hands: dict[str | None, list[Task]] = {None: free} if free else {}
-        for t in tasks:
-            if t.key not in queued:
-                hands.setdefault(seats[turn[stage] % len(seats)], []).append(t)
-                turn[stage] += 1
-        return list(hands.items())
-
-    return deal
-
-
-_KEPT_ON_WORKERS = ("load", "analyze")  # results only other tasks use
-
-
 def _priority(task: Task) -> int:
     """Its Dask priority (higher first), by stage."""
     return _PRIORITY.get(task.stage, 0)
@@ -441,42 +357,19 @@ def _priority(task: Task) -> int:
 
 CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
 
-# The LocalCluster impress starts, set for many tasks of a few milliseconds on a machine whose every
-# core runs a worker (tools/bench/library.py, 2 workers on 2 cores):
-LOCAL_CLUSTER_CONFIG = {
-    # Queuing: each single-threaded worker holds one task running and one ready (ceil(1.1) slots), and
-    # takes the next from the scheduler's queue as it frees one: the workers finish together (the
-    # last one done 35 -> 8 ms after the first, median of 12 builds) where a static deal of the
-    # blends left one idle while the other finished its share.
-    "distributed.scheduler.worker-saturation": 1.1,
-    # ... for every blend chunk: they depend on one spectrum per input, which every worker fetches
-    # once, so they are root-ish whatever the number of inputs (the default 5 stops at 4 inputs).
-    "distributed.scheduler.rootish-taskgroup": 1000,
-    "distributed.scheduler.rootish-taskgroup-dependencies": 1000,
-    # No statistical profiler in the workers: its sampling thread takes CPU from the blends (0.50 ->
-    # 0.45 s a library).
-    "distributed.worker.profile.enabled": False,
-    # Housekeeping at a calmer pace. An idle 2-worker cluster used 84 ms of CPU a second (44 in this
-    # process: scheduler and nannies; 40 in the workers), mostly the 20 ms event-loop tick of every
-    # server, the nannies' 100 ms memory polls and the 0.5 s system monitors; with these, 15 ms.
-    "distributed.admin.tick.interval": "1s",  # (blocked-loop warnings still at distributed.admin.tick.limit)
-    "distributed.worker.memory.monitor-interval": "1s",
-    "distributed.admin.system-monitor.interval": "2s",
-}
-
-# Inputs first, then blends, then renders: a library is usable (root written) before its renders.
-# (plan_library orders the inputs: the standard first, its loads before their analyses.)
-_PRIORITY = {"load": 1000, "analyze": 1000, "variant": 10, "render": 0}
+# Blends before renders: a library is usable (root written) before its renders.
+_PRIORITY = {"variant": 10, "render": 0}
 
 
 @contextlib.contextmanager
 def dask_client(scheduler: str | None = None, workers: int | None = None, library: str | None = None
                 ) -> Iterator[Any]:
     """A distributed Client: to the cluster at `scheduler` (waiting for `workers` workers when given),
-    or to a LocalCluster of `workers` single-threaded worker processes (default: one per CPU this
-    process may use), each bound to a CPU of its own when there is one per CPU (PinnedWorker). A
-    smaller cluster is left unbound: two runs of it at once would otherwise share the same CPUs."""
-    from distributed import Client, LocalCluster
+    or to a LocalCluster of `workers` single-threaded worker processes (default: Dask's, one per CPU),
+    each started with one USD and one BLAS thread (impress.runtime.WORKER_ENV). Everything else is
+    Dask's own: scheduling, placement, configuration. On a cluster given by address nothing about the
+    workers is changed."""
+    from distributed import Client
 
     if scheduler:
         try:
@@ -490,44 +383,34 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
                 client.wait_for_workers(1, timeout=60)
             if library:
                 probe_workers(client, library)
-            _set_up_workers(client)
             yield client
         finally:
             client.close()
         return
-    import dask
-
-    n = workers or len(usable_cpus())
-    bind = bound_cpus(n)
-    # The LocalCluster's settings (LOCAL_CLUSTER_CONFIG); USD on one thread per worker
-    # (pipeline/impress/runtime.py); the workers' allocator is set by the ImpressWorker plugin, on any cluster.
-    with dask.config.set(LOCAL_CLUSTER_CONFIG):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                               silence_logs=logging.ERROR, env=dict(ONE_USD_THREAD_ENV))
+    cluster = local_cluster(workers)
     try:
         with Client(cluster) as client:
-            _set_up_workers(client)
-            if bind:
-                from impress.batch.worker_setup import PinnedWorker
-
-                client.register_plugin(PinnedWorker(bind))
             yield client
     finally:
         cluster.close()
 
 
-def bound_cpus(workers: int) -> list[int] | None:
-    """The CPUs dask_client binds a LocalCluster of this many workers to (worker i to the i-th), or
-    None when it leaves them unbound: only a cluster of one worker per usable CPU is bound (each
-    worker owns a core anyway; a smaller cluster bound would share its CPUs with a second run)."""
-    cpus = usable_cpus()
-    return cpus if workers == len(cpus) > 1 else None
+def local_cluster(workers: int | None = None) -> Any:
+    """A LocalCluster of `workers` (default: Dask's choice) single-threaded worker processes whose
+    environment holds WORKER_ENV from the start: it goes through Dask's own setting for variables a
+    process reads as it starts (distributed.nanny.pre-spawn-environ, added to Dask's defaults there),
+    since a worker process imports USD and numpy before the Nanny's `env` reaches it whenever the
+    program that starts it imports them at its top (the `impress` command does). Like Dask's defaults,
+    the variables are also left in this process's environment, where nothing already loaded reads them.
+    Worker log lines below CRITICAL are silenced: a task's failure is reported by the library, once,
+    with its traceback in the library's build log."""
+    import dask
+    from distributed import LocalCluster
 
-
-def _set_up_workers(client: Any) -> None:
-    from impress.batch.worker_setup import ImpressWorker
-
-    client.register_plugin(ImpressWorker())
+    environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **WORKER_ENV}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            silence_logs=logging.CRITICAL)
 
 
 def _worker_sees(library: str) -> str:

@@ -1,18 +1,19 @@
 """Build an impression-variant library: spec -> task graph on Dask -> variant layers, asset root, renders,
-library.json (the layout in the module docstring of impress.batch and notes/library_json.md).
+library.json (its layout: impress.batch.manifest).
 
     build_library("walker.toml", "lib/")                       # LocalCluster, one worker per CPU
     build_library("walker.toml", "lib/", scheduler="tcp://farm:8786", render=False)
 
-The spec is checked in full first (InputError naming the key), then the folder is locked, temporaries
-of an interrupted run are swept, and only the tasks without a valid record run. A failing task is
-reported with its variant's name and the others go on; the root and library.json then list what was
-made, and LibraryIncomplete says what was not.
+The spec is checked in full first, its inputs loaded and analysed (impress.batch.inputs: InputError
+naming the key, before any work), then the folder is locked, temporaries of an interrupted run are
+swept, and only the tasks without a valid record run. A failing variant is reported once, with its
+name and a one-line reason (its traceback goes to LIB/.impress/build.log), and the others go on; the
+root and library.json then list what was made, and LibraryIncomplete says what was not
+(`report_failures` prints that for the console).
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import time
@@ -21,14 +22,16 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from impress.atomic import write_bytes_atomic, write_text_atomic
-from impress.batch import graph
+from impress.batch import graph, manifest
 from impress.batch.graph import Ref, RenderJob, Task, VariantJob
+from impress.batch.inputs import Inputs, check_inputs
 from impress.batch.progress import Progress
 from impress.batch.spec import STANDARD, LibrarySpec, load_spec
 from impress.batch.store import (
     FEATURES_CODE,
     RENDER_CODE,
     REVIEW_CODE,
+    STATE_DIR,
     TaskStore,
     library_lock,
     publish,
@@ -38,16 +41,33 @@ from impress.batch.store import (
 )
 from impress.errors import InputError
 
-FORMAT = "impress-library/1"
+FORMAT = manifest.FORMAT
 SERIAL = "serial"  # scheduler name for an in-process run without Dask (debugging, benchmark baseline)
+BUILD_LOG = f"{STATE_DIR}/build.log"  # the tracebacks of a build's failures, relative to the library
 
 
 class LibraryIncomplete(Exception):
-    """Some tasks failed; the library holds the others. `failures` maps variant name -> message."""
+    """Some tasks failed; the library holds the others. `failures` maps variant name -> one-line reason;
+    `made` and `total` count the variants; `log` is the build log with the failures' tracebacks;
+    `reported`: each failure was already printed once, on the build's progress stream."""
 
-    def __init__(self, root: Path, failures: dict[str, str]) -> None:
-        self.root, self.failures = root, failures
+    def __init__(self, root: Path, failures: dict[str, str], made: int = 0, total: int = 0,
+                 log: Path | None = None, reported: bool = False) -> None:
+        self.root, self.failures, self.made, self.total = root, failures, made, total
+        self.log, self.reported = log, reported
         super().__init__(f"{len(failures)} variant(s) failed: " + "; ".join(f"{k}: {v}" for k, v in failures.items()))
+
+
+def report_failures(exc: LibraryIncomplete, stream: TextIO, prog: str = "impress library") -> None:
+    """What `impress library` prints when a build is incomplete: each failure once (unless the build's
+    progress already showed it), then one line counting what was made and naming the build log."""
+    if not exc.reported:
+        for name, msg in exc.failures.items():
+            print(f"{prog}: {name}: failed: {msg}", file=stream)
+    where = f", in {exc.root.parent}" if exc.made else ""
+    log = f"; tracebacks in {exc.log}" if exc.log is not None else ""
+    print(f"{prog}: {len(exc.failures)} failed; {exc.made} of {exc.total} variant(s) made{where}{log}",
+          file=stream)
 
 
 def build_library(
@@ -72,7 +92,8 @@ def build_library(
     render: turntables, contact sheet and review page when the spec has a [render] table.
     features: the kinematic features table (features.csv / .json, impress.analysis) of every variant.
     clip_frames: variants longer than this are value clips of this many frames (default: the spec's
-    clip_frames, else never)."""
+    clip_frames, else never). progress: the progress line and each failure as it happens, on stderr
+    or the given stream (False: nothing printed; the failures are in LibraryIncomplete)."""
     spec = load_spec(spec_path)
     if clip_frames is not None and clip_frames < 2:
         raise InputError(f"--clip-frames {clip_frames}: must be at least 2")
@@ -82,13 +103,14 @@ def build_library(
         raise InputError("LIBRARY_DIR exists and is not a folder", out)
     if workers is not None and workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
+    inputs = check_inputs(spec)  # every input loaded and analysed: refused here, before any work
     stream = progress if not isinstance(progress, bool) else sys.stderr
     show = progress is not False
     t0 = time.perf_counter()
     with Runner(scheduler, workers, client, out) as runner, library_lock(out):
         swept = sweep_temporaries(out)
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
-                            chunk=chunk)
+                            chunk=chunk, inputs=inputs)
         review = render and spec.render is not None and spec.render.review
         bar = Progress(len(plan.work) + int(features) + int(review), label=f"library {spec.name}", stream=stream,
                        enabled=show)
@@ -98,64 +120,88 @@ def build_library(
         bar.draw()
         records = dict(plan.cached)
         failures: dict[str, str] = {}
+        traces: dict[str, str] = {}
 
-        def failed(name: str, msg: str) -> None:
-            failures.setdefault(name, msg)
-            bar.message(f"FAILED {name}: {msg}")
+        def failed(name: str, msg: str, trace: str | None) -> None:
+            if name not in failures:  # (a render of a variant that was not made: said once, for the variant)
+                failures[name] = msg
+                traces[name] = trace or msg
+                bar.message(f"{name}: failed: {msg}")
             bar.update(False)
 
-        for task, result, exc in runner.run(plan.tasks):
+        for task, result, exc in runner.run(plan.tasks, plan.data):
             if task.stage == "render":
                 if exc is None:
                     records[task.key] = result
                     bar.update(True)
                 else:
-                    failed(task.label, "render: " + _describe(task, exc, plan))
+                    failed(task.label, "render: " + graph.describe_error(exc), graph.format_trace(exc))
             elif task.stage == "variant":
                 if exc is not None:
                     for name in task.members:
-                        failed(name, _describe(task, exc, plan))
+                        failed(name, graph.describe_error(exc), graph.format_trace(exc))
                     continue
-                for name, record, error in result:
+                for name, record, error, trace in result:
                     if error is None:
                         records[plan.variant_keys[name]] = record
                         bar.update(True)
                     else:
-                        failed(name, error)
-        root = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
-        features_key = _library_task(out, runner, bar, failures, "features", FEATURES_CODE, graph.library_features) \
-            if features else None
-        review_key = _library_task(out, runner, bar, failures, "review", REVIEW_CODE, graph.review_library) \
-            if review else None
-        removed = TaskStore(out).prune([k for _, _, k in plan.work] + [features_key, review_key])
-        if removed:
-            bar.message(f"removed {len(removed)} file(s) of variants or options no longer in the spec")
+                        failed(name, error, trace)
+        root = out / f"{spec.name}.usda"
+        made = 0
+        if plan.variant_keys[STANDARD] in records:  # a root needs the standard's skeleton
+            made = sum(plan.variant_keys[v.name] in records for v in spec.variants)
+            lib = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
+            features_key = _library_task(lib, runner, bar, failures, traces, "features", FEATURES_CODE,
+                                         graph.library_features) if features else None
+            review_key = _library_task(lib, runner, bar, failures, traces, "review", REVIEW_CODE,
+                                       graph.review_library) if review else None
+            removed = TaskStore(out).prune([k for _, _, k in plan.work] + [features_key, review_key])
+            if removed:
+                bar.message(f"removed {len(removed)} file(s) of variants or options no longer in the spec")
+        else:
+            failures.setdefault(STANDARD, "the standard could not be made")
+        log = _write_log(out, spec, traces)
         bar.draw(final=True)
     if failures:
-        raise LibraryIncomplete(root, failures)
+        raise LibraryIncomplete(root, failures, made=made, total=len(spec.variants), log=log, reported=show)
     return root
+
+
+def _write_log(out: Path, spec: LibrarySpec, traces: dict[str, str]) -> Path | None:
+    """LIB/.impress/build.log: the tracebacks of this build's failures (removed when it has none)."""
+    path = out / BUILD_LOG
+    if not traces:
+        path.unlink(missing_ok=True)
+        return None
+    parts = [f"impress library {spec.name} from {spec.path}: {len(traces)} failure(s)\n"]
+    parts += [f"\n---- {name}\n{trace.rstrip()}\n" for name, trace in traces.items()]
+    write_text_atomic(path, "".join(parts))
+    return path
 
 
 # ---- planning -----------------------------------------------------------------------------------------
 class Plan:
-    """The tasks to run (parents first), and the records of finished ones found in the store."""
+    """The tasks to run (parents first), the data they take (Ref keys -> the inputs' analyses), and the
+    records of finished ones found in the store."""
 
     def __init__(self) -> None:
         self.tasks: list[Task] = []
+        self.data: dict[str, Any] = {}  # Ref key -> an input's Spectrum, or the standard's Motion
         self.work: list[tuple[str, str, str]] = []  # (stage, variant, key) of every output, cached or not
         self.chunk_of: dict[str, str] = {}  # variant name -> key of the chunk task that makes it
         self.cached: dict[str, dict] = {}
         self.variant_keys: dict[str, str] = {}  # variant name -> key
         self.render_keys: dict[str, str] = {}
         self.input_hashes: dict[str, str] = {}
-        self.labels: dict[str, str] = {}  # task key -> input name (for failure reports)
 
 
 def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool,
-                 chunk: int | None = None) -> Plan:
-    """The tasks that make what the store does not hold yet: loads and analyses of the inputs those
-    need, the standard, blends in chunks of `chunk` variants of the same impressions (default: about
-    16 chunks of falling sizes, the first at most 8 blends, largest first), and renders."""
+                 chunk: int | None = None, inputs: Inputs | None = None) -> Plan:
+    """The tasks that make what the store does not hold yet: the standard, blends in chunks of `chunk`
+    variants of the same impressions (default: about 16 chunks of falling sizes, the first at most 8
+    blends, largest first), and renders, taking the inputs' analyses (`inputs`, from check_inputs;
+    made here when not given) as data."""
     plan = Plan()
     store = TaskStore(out)
     hashes = {STANDARD: sha256_file(spec.standard)}
@@ -166,21 +212,14 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics"}
     synth = tuple(sorted((rename[k], v) for k, v in spec.blend.items() if k in rename))
 
-    load_keys: dict[str, str] = {}
-    analyze_keys: dict[str, str] = {}
-    needed: list[Task] = []
-
-    def input_tasks(name: str) -> tuple[str, str]:
-        if name not in load_keys:
-            path = str(spec.input_path(name))
-            lk = task_key(stage="load", sha=hashes[name], units=spec.units)
-            ak = task_key(stage="analyze", load=lk, cycles=cycles)
-            # The standard first; loads, then analyses (each a batch: one graph update on Dask).
-            needed.append(Task(lk, "load", name, graph.load_input, (path, spec.units)))
-            needed.append(Task(ak, "analyze", name, graph.analyze_input, (Ref(lk), cycles)))
-            load_keys[name], analyze_keys[name] = lk, ak
-            plan.labels[lk] = plan.labels[ak] = name
-        return load_keys[name], analyze_keys[name]
+    def data(name: str, what: str) -> Ref:
+        """A Ref to an input's spectrum or motion (content-addressed: the same input, the same key)."""
+        nonlocal inputs
+        key = task_key(stage=what, sha=hashes[name], units=spec.units, cycles=cycles)
+        if key not in plan.data:
+            inputs = inputs if inputs is not None else check_inputs(spec)
+            plan.data[key] = (inputs.spectra if what == "spectrum" else inputs.motions)[name]
+        return Ref(key)
 
     variant_tasks: list[Task] = []
     pending: dict[tuple[str, ...], list[VariantJob]] = {}  # impressions -> blends still to make
@@ -202,9 +241,9 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             clip_frames=clip_frames,
         )
         if v.kind == "standard":
-            lk, ak = input_tasks(STANDARD)
             variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
-                                      (job, Ref(lk), Ref(ak)), members=(v.name,), read_back=_records_of(out, [job])))
+                                      (job, data(STANDARD, "motion"), data(STANDARD, "spectrum")),
+                                      members=(v.name,), read_back=_records_of(out, [job])))
         else:
             pending.setdefault(v.impressions, []).append(job)
     size = chunk or _auto_chunk(sum(len(j) for j in pending.values()))
@@ -214,15 +253,14 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         bounds = _guided_bounds(len(jobs), n_chunks) if chunk is None else \
             [c * len(jobs) // n_chunks for c in range(n_chunks + 1)]
         parts += [(imps, tuple(jobs[a:b])) for a, b in zip(bounds[:-1], bounds[1:], strict=True) if b > a]
-    # Largest chunks first, of every impression (the Dask scheduler queues them, or the runner deals
-    # them out, in this order): the workers finish on small ones, together.
+    # Largest chunks first, of every impression (the order they are submitted in): when the scheduler
+    # runs them about in that order, the workers finish on small ones, together.
     parts.sort(key=lambda p: -len(p[1]))
     for imps, part in parts:
         key = task_key(stage="chunk", members=[j.key for j in part])
         names = tuple(j.variant.name for j in part)
         label = names[0] if len(names) == 1 else f"{names[0]}..{names[-1]}"
-        _, ak = input_tasks(STANDARD)
-        args = (part, Ref(ak), *(Ref(input_tasks(i)[1]) for i in imps))
+        args = (part, data(STANDARD, "spectrum"), *(data(i, "spectrum") for i in imps))
         variant_tasks.append(Task(key, "variant", label, graph.make_variants, args, members=names,
                                   read_back=_records_of(out, part)))
         for j in part:
@@ -244,8 +282,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             dep = plan.cached[vkey] if vkey in plan.cached else Ref(plan.chunk_of.get(v.name, vkey))
             render_tasks.append(Task(key, "render", v.name, graph.render_variant, (job, dep),
                                      members=(v.name,)))
-    needed.sort(key=lambda t: t.stage != "load")  # stable: inputs in order, loads before analyses
-    plan.tasks = needed + variant_tasks + render_tasks
+    plan.tasks = variant_tasks + render_tasks
     return plan
 
 
@@ -269,10 +306,6 @@ def _guided_bounds(n: int, k: int) -> list[int]:
 
 def _auto_chunk(blends: int) -> int:
     return max(1, min(8, blends // 16))
-
-
-def _describe(task: Task, exc: BaseException, plan: Plan) -> str:
-    return graph.describe_error(exc)
 
 
 class Runner:
@@ -309,25 +342,25 @@ class Runner:
             self._ctx.__exit__(*exc)
             self._ctx = None
 
-    def run(self, tasks: list[Task]) -> Iterable[tuple[Task, Any, BaseException | None]]:
+    def run(self, tasks: list[Task], data: dict[str, Any] | None = None
+            ) -> Iterable[tuple[Task, Any, BaseException | None]]:
         if not tasks:
             return []
         if self.scheduler == SERIAL:
-            return graph.run_serial(tasks)
+            return graph.run_serial(tasks, data)
         if self.client is None:
             self._connect()
-        return graph.run_dask(self.client, tasks, held=self._held)
+        return graph.run_dask(self.client, tasks, data, held=self._held)
 
 
-# ---- finishing: root, library.json, sheet, review ------------------------------------------------------
+# ---- finishing: root, library.json, features, review ----------------------------------------------------
 def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], failures: dict[str, str],
-            scheduler: str | None, workers: int | None, elapsed: float) -> Path:
+            scheduler: str | None, workers: int | None, elapsed: float) -> manifest.Library:
+    """The asset root of the variants made (the standard among them) and library.json."""
     from impress.usd.variants import write_asset_root
 
     made = [(v, records[plan.variant_keys[v.name]]) for v in spec.variants if plan.variant_keys[v.name] in records]
     root = out / f"{spec.name}.usda"
-    if not any(v.name == STANDARD for v, _ in made):
-        raise LibraryIncomplete(root, failures or {STANDARD: "the standard could not be made"})
     std = next(r for v, r in made if v.name == STANDARD)
     write_asset_root(root, spec.name, out / std["layer"], [(v.name, r["layer"]) for v, r in made],
                      fps=std["fps"], doc=f"impress library {spec.name!r} from {spec.path.name}")
@@ -349,7 +382,6 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
             write_bytes_atomic(dest, data)
         licenses.append({"path": dest.relative_to(out).as_posix(), "source": str(lic)})
     doc = {
-        "format": FORMAT,
         "name": spec.name,
         "root": root.name,
         "spec": str(spec.path),
@@ -364,36 +396,28 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
                 "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
     }
-    write_text_atomic(out / "library.json", _library_json(doc))
-    for p in (root, out / "library.json", *(out / x["path"] for x in licenses)):
+    path = manifest.write_library(out, doc)
+    for p in (root, path, *(out / x["path"] for x in licenses)):
         publish(p)
-    return root
+    return manifest.read_library(out)
 
 
-def _library_json(doc: dict[str, Any]) -> str:
-    """library.json's text: indented, one line per variant (diffs name the variant that changed, and
-    json's C encoder writes the rows: 1.8 -> 0.7 ms for 101 variants; `indent` takes the Python one)."""
-    head = json.dumps({**doc, "variants": []}, indent=2)
-    rows = ",\n    ".join(json.dumps(v) for v in doc["variants"])
-    return (head.replace('"variants": []', '"variants": [\n    ' + rows + "\n  ]", 1) if rows else head) + "\n"
-
-
-def _library_task(out: Path, runner: Runner, bar: Progress, failures: dict[str, str], stage: str,
-                  code: tuple[str, ...], fn: Any) -> str:
+def _library_task(lib: manifest.Library, runner: Runner, bar: Progress, failures: dict[str, str],
+                  traces: dict[str, str], stage: str, code: tuple[str, ...], fn: Any) -> str:
     """One more task over the whole library (the features table, the review page), redone only when
     library.json's content (inputs, variants, renders) or the code it runs changed."""
-    doc = json.loads((out / "library.json").read_text())
-    key = task_key(code, stage=stage, library={k: v for k, v in doc.items() if k != "run"})
-    store = TaskStore(out)
+    key = task_key(code, stage=stage, library=manifest.content(lib))
+    store = TaskStore(lib.dir)
     if store.lookup(key) is not None:
         bar.skip()
         return key
-    task = Task(key, stage, stage, fn, (str(out), key))
+    task = Task(key, stage, stage, fn, (str(lib.dir), key))
     for _, _, exc in runner.run([task]):
         if exc is None:
             bar.update(True)
         else:
-            failures[stage] = _describe(task, exc, Plan())
-            bar.message(f"FAILED {stage}: {failures[stage]}")
+            failures[stage] = graph.describe_error(exc)
+            traces[stage] = graph.format_trace(exc)
+            bar.message(f"{stage}: failed: {failures[stage]}")
             bar.update(False)
     return key

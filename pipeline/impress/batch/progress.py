@@ -20,6 +20,7 @@ class Progress:
         self.done = self.failed = self.skipped = 0
         self.start = time.perf_counter()
         self._last = 0.0
+        self._shown: tuple[int, int] | None = None  # (done, failed) of the last line written
 
     @property
     def remaining(self) -> int:
@@ -51,7 +52,10 @@ class Progress:
         now = time.perf_counter()
         if not final and not self.tty and now - self._last < self.interval:
             return
-        self._last = now
+        state = (self.done, self.failed)
+        if final and not self.tty and state == self._shown:  # a log: the last line already says it
+            return
+        self._last, self._shown = now, state
         if self.tty:
             self.stream.write("\r" + self.line() + ("\n" if final else ""))
         else:
