@@ -131,8 +131,8 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
                    help="output folder (created; a rerun reuses finished work)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786); "
                    "default: a LocalCluster on this machine ('serial': no Dask, in this process)")
-    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: one "
-                   "per CPU, each bound to its CPU); with --scheduler, wait for N workers")
+    p.add_argument("--workers", type=int, metavar="N", help="LocalCluster worker processes (default: Dask's, "
+                   "one per CPU); with --scheduler, wait for N workers")
     p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
     p.add_argument("--no-features", action="store_true", help="skip the kinematic features table (features.csv)")
     p.add_argument("--clip-frames", type=int, metavar="N",
@@ -140,17 +140,14 @@ def _add_library(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
     def run(a: argparse.Namespace) -> int:
-        from impress.batch.library import LibraryIncomplete, build_library
+        from impress.batch.library import LibraryIncomplete, build_library, report_failures
 
         try:
             root = build_library(a.spec, a.output, scheduler=a.scheduler, workers=a.workers,
                                  render=not a.no_render, features=not a.no_features, clip_frames=a.clip_frames,
                                  progress=not a.quiet)
         except LibraryIncomplete as exc:
-            for name, msg in exc.failures.items():
-                print(f"impress library: {name}: failed: {msg}", file=sys.stderr)
-            print(f"impress library: {len(exc.failures)} variant(s) failed; the others are in {exc.root.parent}",
-                  file=sys.stderr)
+            report_failures(exc, sys.stderr)
             return 1
         print(root)
         review = root.parent / "review" / "index.html"
@@ -297,9 +294,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    from impress.runtime import tune_allocator
-
-    tune_allocator()  # the allocator settings the pipeline's processes run with (pipeline/impress/runtime.py)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:
