@@ -267,6 +267,10 @@ def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_p
     listed = {v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
     on_disk = {p.relative_to(clipped).as_posix() for p in (clipped / "variants").rglob("*") if p.is_file()}
     assert on_disk == listed
+    # built again without clips: each variant is one layer again, its bundle gone
+    build_library(SMALL, clipped, client=client, render=False, progress=False)
+    assert sorted(p.name for p in (clipped / "variants").iterdir()) == sorted(
+        f"{v['name']}.usdc" for v in doc["variants"])
 
 
 def test_root_and_variants_pass_usd_validation(library):

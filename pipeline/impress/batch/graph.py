@@ -73,6 +73,7 @@ class VariantJob:
     comparisons: tuple[str, ...] = ()
     synth: tuple[tuple[str, Any], ...] = ()  # keyword arguments of impress.spectral.synthesize
     clip_frames: int | None = None
+    stale_bundles: bool = False  # variants/ holds clip bundles of this variant (made when it was clipped)
 
     @property
     def layer(self) -> Path:
@@ -178,7 +179,8 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[s
                 mono.unlink()
     else:
         write_blend_layer(motion, info, layer, name=job.asset)
-        clips.remove_stale_bundles(layer)
+        if job.stale_bundles:
+            clips.remove_stale_bundles(layer)
         files = [layer]
     v = job.variant
     lib = Path(job.library)

@@ -223,6 +223,10 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
 
     variant_tasks: list[Task] = []
     pending: dict[tuple[str, ...], list[VariantJob]] = {}  # impressions -> blends still to make
+    try:  # the variants with clip bundles, listed once (not once per variant, by each variant's task)
+        bundled = {n.partition(".clips-")[0] for n in os.listdir(out / "variants") if ".clips-" in n}
+    except FileNotFoundError:
+        bundled = set()
     for v in spec.variants:
         facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
                      standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
@@ -238,7 +242,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         job = VariantJob(
             library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
             comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
-            clip_frames=clip_frames,
+            clip_frames=clip_frames, stale_bundles=v.name in bundled,
         )
         if v.kind == "standard":
             variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
