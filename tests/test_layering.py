@@ -2,11 +2,11 @@
 
 A module of stage X imports only the shared modules and the stages at or before X on the data flow
 (DESIGN.md): formats < capture < solve < characters < spectral < usd < analysis < render < batch <
-console. The shared modules (motion, rotations, errors, atomic, sample_data, _schemas, units) import
-only each other. Top-level glue: ingest.py may import formats, solve and usd; demo.py and cli.py
-anything; console (the commands, last on the flow) may import the glue, no stage may. `runtime` (the
-process settings of the command and of the Dask workers) sits with batch: batch and what comes after
-it may import it.
+console. The shared modules (motion, rotations, errors, atomic, sample_data, _schemas, units) and the
+contracts (batch.manifest, library.json's one reader and writer) import only each other. Top-level
+glue: ingest.py may import formats, solve and usd; demo.py and cli.py anything; console (the commands,
+last on the flow) may import the glue, no stage may. `runtime` (the environment of the Dask workers)
+sits with batch: batch and what comes after it may import it.
 
 Where current code breaks a rule, the import is listed in ALLOWED below, each entry naming it; delete
 an entry when its import is gone (test_allowlist_is_current fails until you do).
@@ -24,6 +24,10 @@ STAGES = ("formats", "capture", "solve", "characters", "spectral", "usd", "analy
 SHARED = {"motion", "rotations", "errors", "atomic", "sample_data", "_schemas", "units"}
 GLUE = {"ingest": {"formats", "solve", "usd"}, "demo": None, "cli": None}  # None: anything
 RUNTIME_FROM = STAGES.index("batch")
+# Contracts: modules that define a file format other stages read, with no dependency of their own but
+# the shared modules. The library manifest (library.json, written by batch) is read by analysis and
+# the review page, which come before batch on the flow; its module imports only impress.errors.
+CONTRACTS = {"impress.batch.manifest"}
 
 # (importing module, imported module) pairs that break the rules today, to be removed as they are fixed.
 ALLOWED: set[tuple[str, str]] = set()  # every import follows the flow; add an entry here only with its reason
@@ -65,6 +69,8 @@ def _place(module: str) -> tuple[str, int | None]:
     parts = module.split(".")
     if len(parts) == 1:
         return "root", None
+    if module in CONTRACTS:
+        return "shared", None
     top = parts[1]
     if top in STAGES:
         return "stage", STAGES.index(top)
@@ -109,6 +115,12 @@ def test_every_module_imports_only_shared_modules_and_stages_up_to_its_own():
     new = sorted(violations() - ALLOWED)
     assert not new, "imports against the data flow (DESIGN.md: a stage imports the stages before it):\n" + "\n".join(
         f"  {a} imports {b}" for a, b in new)
+
+
+def test_contracts_import_only_shared_modules():
+    for name in CONTRACTS:
+        got = _imports(_modules()[name], name)
+        assert all(_place(m)[0] == "shared" or m == "impress" for m in got), (name, got)
 
 
 def test_allowlist_is_current():

@@ -18,7 +18,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786); "
                    "default: a LocalCluster on this machine ('serial': no Dask, in this process)")
     p.add_argument("--workers", type=positive_int, metavar="N", help="LocalCluster worker processes (default: "
-                   "Dask's choice for this machine); with --scheduler, wait for N workers")
+                   "Dask's, one per CPU); with --scheduler, wait for N workers")
     p.add_argument("--no-render", action="store_true", help="skip turntables, contact sheet and review page")
     p.add_argument("--no-features", action="store_true", help="skip the kinematic features table (features.csv)")
     p.add_argument("--clip-frames", type=positive_int, metavar="N",
@@ -29,17 +29,14 @@ def configure(p: argparse.ArgumentParser) -> None:
 def main(a: argparse.Namespace) -> int:
     import sys
 
-    from impress.batch.library import LibraryIncomplete, build_library
+    from impress.batch.library import LibraryIncomplete, build_library, report_failures
 
     try:
         root = build_library(a.spec, a.output, scheduler=a.scheduler, workers=a.workers,
                              render=not a.no_render, features=not a.no_features, clip_frames=a.clip_frames,
                              progress=not a.quiet)
     except LibraryIncomplete as exc:
-        for name, msg in exc.failures.items():
-            print(f"impress library: {name}: failed: {msg}", file=sys.stderr)
-        print(f"impress library: {len(exc.failures)} variant(s) failed; the others are in {exc.root.parent}",
-              file=sys.stderr)
+        report_failures(exc, sys.stderr)
         return 1
     print(root)
     review = root.parent / "review" / "index.html"
