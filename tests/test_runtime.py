@@ -1,7 +1,7 @@
-"""The environment of the LocalCluster workers impress starts (pipeline/impress/runtime.py): one USD and
-one BLAS thread in every worker, in effect from the worker's start, also when the program that starts
-the cluster imports USD and numpy at its top (as the `impress` command does, and as a worker process
-then does too, before Dask hands it any setting of its own)."""
+"""The LocalCluster workers impress starts: one USD and one BLAS thread in every worker (impress.runtime),
+in effect from the worker's start, also when the program that starts the cluster imports USD and numpy
+at its top (as the `impress` command does, and as a worker process then does too, before Dask hands it
+any setting of its own); and Dask's own settings otherwise, unless `lean` is asked for."""
 
 from __future__ import annotations
 
@@ -12,6 +12,11 @@ import sys
 import textwrap
 from pathlib import Path
 
+import dask
+import distributed  # noqa: F401 - (the defaults of its settings)
+import pytest
+from impress.batch.graph import LEAN_CLUSTER_CONFIG, dask_client
+from impress.errors import InputError
 from impress.runtime import WORKER_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,3 +65,23 @@ def test_local_cluster_workers_run_one_usd_and_one_blas_thread(tmp_path):
         assert {k: w["env"].get(k) for k in WORKER_ENV} == WORKER_ENV
         assert w["usd"] == 1  # USD read its limit as it loaded (Work.SetConcurrencyLimit later would spin)
         assert w["blas"] in (None, 1)  # None: no OpenBLAS found beside numpy to ask
+
+
+def _worker_settings(keys: list[str]) -> dict:
+    import dask
+
+    return {k: dask.config.get(k) for k in keys}
+
+
+def test_local_cluster_keeps_dask_settings_unless_lean_is_asked_for():
+    """By default the LocalCluster's workers run with Dask's own settings; `lean` (opt-in) is the one
+    way impress changes them, and only on the cluster it starts itself."""
+    keys = sorted(LEAN_CLUSTER_CONFIG)
+    stock = {k: dask.config.get(k) for k in keys}
+    assert stock != LEAN_CLUSTER_CONFIG
+    for lean, want in ((False, stock), (True, LEAN_CLUSTER_CONFIG)):
+        with dask_client(None, 1, lean=lean) as client:
+            assert list(client.run(_worker_settings, keys).values()) == [want]
+    with pytest.raises(InputError, match="not a cluster given by address"):
+        with dask_client("tcp://127.0.0.1:1", lean=True):
+            pass

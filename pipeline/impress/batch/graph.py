@@ -363,16 +363,31 @@ CONNECT_TIMEOUT = "10s"  # to a scheduler given by address
 _PRIORITY = {"variant": 10, "render": 0}
 
 
+# Opt-in only (build_library(lean_cluster=True)), for the LocalCluster impress starts: Dask's worker
+# diagnostics off and its housekeeping at a calmer pace. Its statistical profiler samples every task's
+# stack every 10 ms, and every server ticks every 20 ms; with libraries of blends of a few milliseconds
+# on a machine whose every core runs a worker, that is CPU the blends lose (tools/bench/library.py,
+# 100 variants on 2 workers of 2 shared cores: about 12% less CPU, 1.16 -> 1.03 x session5-base).
+LEAN_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
+
+
 @contextlib.contextmanager
-def dask_client(scheduler: str | None = None, workers: int | None = None, library: str | None = None
-                ) -> Iterator[Any]:
+def dask_client(scheduler: str | None = None, workers: int | None = None, library: str | None = None,
+                lean: bool = False) -> Iterator[Any]:
     """A distributed Client: to the cluster at `scheduler` (waiting for `workers` workers when given),
     or to a LocalCluster of `workers` single-threaded worker processes (default: Dask's, one per CPU),
     each started with one USD and one BLAS thread (impress.runtime.WORKER_ENV). Everything else is
-    Dask's own: scheduling, placement, configuration. On a cluster given by address nothing about the
-    workers is changed."""
+    Dask's own: scheduling, placement, configuration, unless `lean` (LocalCluster only) asks for
+    LEAN_CLUSTER_CONFIG. On a cluster given by address nothing about the workers is changed."""
     from distributed import Client
 
+    if scheduler and lean:
+        raise InputError("--lean-cluster is for the LocalCluster impress starts, not a cluster given by address")
     if scheduler:
         try:
             client = Client(scheduler, timeout=CONNECT_TIMEOUT)
@@ -389,7 +404,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
         finally:
             client.close()
         return
-    cluster = local_cluster(workers)
+    cluster = local_cluster(workers, lean=lean)
     try:
         with Client(cluster) as client:
             yield client
@@ -397,7 +412,7 @@ def dask_client(scheduler: str | None = None, workers: int | None = None, librar
         cluster.close()
 
 
-def local_cluster(workers: int | None = None) -> Any:
+def local_cluster(workers: int | None = None, lean: bool = False) -> Any:
     """A LocalCluster of `workers` (default: Dask's choice) single-threaded worker processes whose
     environment holds WORKER_ENV from the start: it goes through Dask's own setting for variables a
     process reads as it starts (distributed.nanny.pre-spawn-environ, added to Dask's defaults there),
@@ -405,12 +420,13 @@ def local_cluster(workers: int | None = None) -> Any:
     program that starts it imports them at its top (the `impress` command does). Like Dask's defaults,
     the variables are also left in this process's environment, where nothing already loaded reads them.
     Worker log lines below CRITICAL are silenced: a task's failure is reported by the library, once,
-    with its traceback in the library's build log."""
+    with its traceback in the library's build log. `lean`: with LEAN_CLUSTER_CONFIG (opt-in)."""
     import dask
     from distributed import LocalCluster
 
     environ = {**dask.config.get("distributed.nanny.pre-spawn-environ", default={}), **WORKER_ENV}
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ}):
+    settings = {"distributed.nanny.pre-spawn-environ": environ, **(LEAN_CLUSTER_CONFIG if lean else {})}
+    with dask.config.set(settings):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                             silence_logs=logging.CRITICAL)
 

@@ -82,6 +82,7 @@ def build_library(
     progress: bool | TextIO = True,
     client: Any = None,
     chunk: int | None = None,
+    lean_cluster: bool = False,
 ) -> Path:
     """Build the library of `spec_path` into `out_dir`; returns the asset root's path.
 
@@ -93,7 +94,9 @@ def build_library(
     features: the kinematic features table (features.csv / .json, impress.analysis) of every variant.
     clip_frames: variants longer than this are value clips of this many frames (default: the spec's
     clip_frames, else never). progress: the progress line and each failure as it happens, on stderr
-    or the given stream (False: nothing printed; the failures are in LibraryIncomplete)."""
+    or the given stream (False: nothing printed; the failures are in LibraryIncomplete).
+    lean_cluster: opt-in, for the LocalCluster this starts: Dask's worker profiler off and its
+    housekeeping calmer (graph.LEAN_CLUSTER_CONFIG: about 12% less CPU for a library of quick blends)."""
     spec = load_spec(spec_path)
     if clip_frames is not None and clip_frames < 2:
         raise InputError(f"--clip-frames {clip_frames}: must be at least 2")
@@ -107,7 +110,7 @@ def build_library(
     stream = progress if not isinstance(progress, bool) else sys.stderr
     show = progress is not False
     t0 = time.perf_counter()
-    with Runner(scheduler, workers, client, out) as runner, library_lock(out):
+    with Runner(scheduler, workers, client, out, lean=lean_cluster) as runner, library_lock(out):
         swept = sweep_temporaries(out)
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
                             chunk=chunk, inputs=inputs)
@@ -317,8 +320,9 @@ class Runner:
     Client, or a Dask cluster connected (or a LocalCluster started) on first use only, so a rerun with
     nothing left to do starts no cluster."""
 
-    def __init__(self, scheduler: str | None, workers: int | None, client: Any, out: Path) -> None:
-        self.scheduler, self.workers, self.client, self.out = scheduler, workers, client, out
+    def __init__(self, scheduler: str | None, workers: int | None, client: Any, out: Path,
+                 lean: bool = False) -> None:
+        self.scheduler, self.workers, self.client, self.out, self.lean = scheduler, workers, client, out, lean
         self._ctx: Any = None
         self._held: list = []  # the futures of every run, released when the build is done
 
@@ -328,7 +332,7 @@ class Runner:
         return self
 
     def _connect(self) -> None:
-        self._ctx = graph.dask_client(self.scheduler, self.workers)
+        self._ctx = graph.dask_client(self.scheduler, self.workers, lean=self.lean)
         self.client = self._ctx.__enter__()
         if self.scheduler:  # workers elsewhere: they must see and write LIBRARY_DIR
             try:
