@@ -1,9 +1,10 @@
 """Benchmark: one impression blend of 3 cycles of a 22-joint walk (Bandai normal vs sad), no file I/O.
 
-    .venv/bin/python tools/bench/blend.py [--repeat N] [--glibc-defaults]
+    .venv/bin/python tools/bench/blend.py [--repeat N]
+    .venv/bin/python tools/bench/blend.py --baseline ../base-old [--rounds 8] [--repeat N]
 
-Runs on one core (affinity pinned, BLAS threads 1), with the allocator as the impress command runs it
-(pipeline/impress/runtime.py; --glibc-defaults to leave glibc's own thresholds), and reports medians of:
+Runs on one core (affinity pinned, BLAS threads 1), as a stock process (impress changes nothing about
+its process), and reports medians of:
 * synthesize        impress.spectral.synthesize on analysed inputs: the per-blend cost of a library
                     (each input is analysed once and blended many times);
 * baseline          the same algorithm written channel by channel (one amplitude/phase blend and one
@@ -12,6 +13,12 @@ Runs on one core (affinity pinned, BLAS threads 1), with the allocator as the im
 * blend             analyze both + synthesize: a blend from scratch;
 * blend()           impress.spectral.blend on the same two motions again (analyses remembered);
 and where the time of analyze and of synthesize goes (their steps timed one by one on the same inputs).
+
+With --baseline PATH (an older checkout, e.g. a worktree of session5-base): synthesize and the blend
+from scratch of both versions side by side, each side in a fresh process per round (alternating which
+goes first), each set up as its `impress` command set up its own process (session5-base tuned glibc
+malloc's thresholds; today nothing is changed): medians, new/old ratios, and the spread over rounds
+(glibc's own heap behaviour differs from one process to the next).
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
+import json  # noqa: E402
+import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -31,13 +40,16 @@ import numpy as np  # noqa: E402
 from scipy.fft import rfft  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import CHECKOUT, as_the_command_ran, git_describe, run_side, sides, use_tree  # noqa: E402
 
-from impress.formats.bvh import read_bvh  # noqa: E402
-from impress.motion import Motion  # noqa: E402
-from impress.runtime import tune_allocator  # noqa: E402
-from impress.sample_data import bvh_file  # noqa: E402
-from impress.spectral import Spectrum, analyze, blend, synthesize, time_shift  # noqa: E402
+M = use_tree(CHECKOUT) if "--side" not in sys.argv else use_tree(sys.argv[sys.argv.index("--side") + 1])
+read_bvh = M("formats.bvh").read_bvh
+Motion = M("motion").Motion
+bvh_file = M("sample_data").bvh_file
+_spectral = M("spectral")
+Spectrum, analyze, blend, synthesize, time_shift = (_spectral.Spectrum, _spectral.analyze, _spectral.blend,
+                                                     _spectral.synthesize, _spectral.time_shift)
 
 
 def baseline_synthesize(std: Spectrum, cmp: Spectrum, w: float) -> Motion:
@@ -101,16 +113,60 @@ def median_ms(fn, repeat: int) -> float:
     return float(np.median(times) * 1e3)
 
 
+def pin_one_core() -> None:
+    if hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+
+
+def side(repeat: int) -> dict:
+    """This side's synthesize and blend from scratch, medians in ms (run in a process of its own)."""
+    setup = as_the_command_ran(M)
+    pin_one_core()
+    normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
+    sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
+    s_std, s_cmp = analyze(normal), analyze(sad)
+    return {"setup": setup,
+            "synthesize": median_ms(lambda: synthesize(s_std, [(s_cmp, 0.5)]), repeat),
+            "scratch": median_ms(lambda: synthesize(analyze(normal), [(analyze(sad), 0.5)]), max(repeat // 4, 10))}
+
+
+def compare(baseline: str, rounds: int, repeat: int) -> int:
+    trees = sides(baseline)
+    print(f"synthesize and blend from scratch, {rounds} rounds (a fresh process per side and round), "
+          f"{repeat} synthesize / {max(repeat // 4, 10)} blends per round, one core")
+    got: dict[str, list[dict]] = {label: [] for label, _ in trees}
+    for r in range(rounds):
+        for label, tree in trees if r % 2 == 0 else trees[::-1]:
+            got[label].append(run_side(Path(__file__), tree, ["--repeat", str(repeat)]))
+    for label, tree in trees:
+        print(f"  {label}: {tree} ({git_describe(tree)}): {got[label][0]['setup']}")
+    print(f"{'':<22}{'old ms':>9}{'new ms':>9}{'new/old':>9}   per round new/old; old ms, new ms (min..max)")
+    for k, title in (("synthesize", "synthesize"), ("scratch", "blend from scratch")):
+        old = [g[k] for g in got["old"]]
+        new = [g[k] for g in got["new"]]
+        ratios = " ".join(f"{b / a:.2f}" for a, b in zip(old, new, strict=True))
+        print(f"{title:<22}{statistics.median(old):9.3f}{statistics.median(new):9.3f}"
+              f"{statistics.median(new) / statistics.median(old):9.3f}   {ratios}; "
+              f"{min(old):.2f}..{max(old):.2f}, {min(new):.2f}..{max(new):.2f}")
+    print(f"  rates, new: {1e3 / statistics.median(g['synthesize'] for g in got['new']):.0f} syntheses/s, "
+          f"{1e3 / statistics.median(g['scratch'] for g in got['new']):.0f} blends from scratch/s")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=200)
-    ap.add_argument("--glibc-defaults", action="store_true",
-                    help="leave glibc's malloc thresholds as they are (impress sets them: pipeline/impress/runtime.py)")
+    ap.add_argument("--baseline", metavar="PATH", help="an older checkout to compare with (e.g. session5-base)")
+    ap.add_argument("--rounds", type=int, default=8, help="with --baseline: rounds, a fresh process per side")
+    ap.add_argument("--side", metavar="PATH", help=argparse.SUPPRESS)  # internal: run one side
     args = ap.parse_args(argv)
-    tuned = False if args.glibc_defaults else tune_allocator()
-    print(f"allocator: {'tuned as the impress command runs it' if tuned else 'glibc defaults'}")
-    if hasattr(os, "sched_setaffinity"):
-        os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
+    if args.side:
+        print(json.dumps(side(args.repeat)))
+        return 0
+    if args.baseline:
+        return compare(args.baseline, args.rounds, args.repeat)
+    print("process: stock (impress changes nothing about it)")
+    pin_one_core()
     normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
     s_std, s_cmp = analyze(normal), analyze(sad)
@@ -142,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
           "content digest)")
 
     # Where synthesize's time goes: its steps, timed one by one on the same inputs.
-    from impress.spectral import synthesis as sy
+    sy = M("spectral.synthesis")
 
     w = np.array([0.5])
     rows = int((s_std.active | s_cmp.active).sum())
@@ -169,10 +225,9 @@ def main(argv: list[str] | None = None) -> int:
 
 def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
     """Where analyze's time goes, on one input: its steps, timed one by one on the same data."""
-    from impress.rotations import qmean
-    from impress.spectral import cycles as cy
-    from impress.spectral.channels import rotation_vectors
-    from impress.spectral.spectra import _grid_size
+    cy = M("spectral.cycles")
+    qmean, rotation_vectors = M("rotations").qmean, M("spectral.channels").rotation_vectors
+    _grid_size = M("spectral.spectra")._grid_size
 
     q, f, j = motion.rotations, motion.num_frames, motion.skeleton.num_joints
     ref = qmean(q, exact=False)

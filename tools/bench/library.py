@@ -1,20 +1,29 @@
-"""Benchmark: variants per second for a 100-variant library of real walks (Bandai normal as the
-standard; sad, happy, angry, tired at 25 weights each), without renders, built serially in this
-process (the baseline: the same task functions, no Dask) and on Dask LocalClusters of 1 and 2 worker
-processes, side by side in one run (one BLAS thread everywhere: the baseline is one core, like one
-single-threaded worker). Each round builds serially, then starts each LocalCluster, builds on it and
-closes it before the next, so that only the cluster measured has processes on the cores. Reports
-medians, the 2-worker/1-worker ratio, and the Dask overhead per task ((t_dask1 - t_serial) / tasks).
-Cluster start-up is timed separately. dask_client binds each worker to a CPU of its own when the
-cluster has one worker per CPU (PinnedWorker: the 2 workers on a 2-CPU machine), not a smaller one;
-so the ratio is also given against a 1-worker cluster bound to one CPU ("dask1 bound").
+"""Benchmark: a 100-variant library of real walks (Bandai normal as the standard; sad, happy, angry,
+tired at 25 weights each, and the standard), without renders or features, built serially (the same
+task functions in one process, no Dask) and on Dask LocalClusters of 1 and 2 worker processes started
+by the library's own dask_client; with --baseline, the same against an older checkout, side by side.
 
-    .venv/bin/python tools/bench/library.py [--repeats 3] [--builds 3] [--workers 1 2] [--no-bound-one]
+Each round runs each side in a fresh process of its own (alternating which goes first): it sets itself
+up as that version's `impress` command does (session5-base tuned the allocator; today nothing), builds
+`--builds` times serially, then for each cluster size starts the cluster, builds once to warm the
+workers up and `--builds` times timed, and closes it before the next (so no idle cluster shares the
+cores with the one measured). Reports medians of wall and CPU time (this process and the workers),
+the new/old ratio of each, round by round for the 2-worker cluster, and cluster start-up times.
+
+    .venv/bin/python tools/bench/library.py [--baseline ../base-old] [--rounds 5] [--builds 3] [--workers 1 2]
+        [--dask-config distributed.worker.profile.enabled=False ...]
+    (git worktree add ../base-old session5-base  makes the baseline's checkout)
+
+--dask-config adds a side: this checkout again, with those Dask settings in its process (what a user can
+set in Dask's own configuration, e.g. DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED=False), to measure
+what a Dask default costs here.
 """
 
 from __future__ import annotations
 
 import argparse
+import ast
+import json
 import os
 import shutil
 import statistics
@@ -23,126 +32,134 @@ import tempfile
 import time
 from pathlib import Path
 
-# One BLAS/OpenMP thread in this process too, as Dask gives each worker: the serial baseline is then
-# one core, like one single-threaded worker (set before numpy is imported).
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
-# And USD on one thread, as in every worker: impress.runtime.ONE_USD_THREAD_ENV, set before pxr loads.
-os.environ.update({"PXR_WORK_THREAD_LIMIT": "1", "TF_ENV_SETTING_ALERTS_ENABLED": "0"})
-sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "pipeline"))
-
-from impress.batch.graph import bound_cpus, dask_client  # noqa: E402
-from impress.batch.library import _auto_chunk, build_library  # noqa: E402
-from impress.batch.worker_setup import PinnedWorker  # noqa: E402
-from impress.runtime import ONE_USD_THREAD_ENV, tune_allocator, usable_cpus  # noqa: E402
-from impress.sample_data import bvh_file  # noqa: E402
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from common import CHECKOUT, ONE_THREAD_ENV, as_the_command_ran, git_describe, run_side, sides, use_tree  # noqa: E402
 
 IMPRESSIONS = ("sad", "happy", "angry", "tired")
 WEIGHTS = [round(-1.0 + 0.1 * i, 2) for i in range(25)]  # -1.0 .. 1.4
+BANDAI = CHECKOUT / "pipeline" / "impress" / "data" / "bvh" / "bandai"
 
 
 def write_spec(folder: Path) -> Path:
-    lines = ['name = "walker"', f'standard = "{bvh_file("bandai/dataset-1_walk_normal_001.bvh")}"',
+    """The benchmark's spec, the same file for both sides (absolute paths to this checkout's walks)."""
+    lines = ['name = "walker"', f'standard = "{BANDAI / "dataset-1_walk_normal_001.bvh"}"',
              f"weights = {WEIGHTS}", "[impressions]"]
-    lines += [f'{i} = "{bvh_file(f"bandai/dataset-1_walk_{i}_001.bvh")}"' for i in IMPRESSIONS]
+    lines += [f'{i} = "{BANDAI / f"dataset-1_walk_{i}_001.bvh"}"' for i in IMPRESSIONS]
     spec = folder / "bench.toml"
     spec.write_text("\n".join(lines) + "\n")
     return spec
 
 
-def bound_note() -> str:
-    """Whether dask_client binds the 2-worker cluster on this machine (graph.bound_cpus)."""
-    return "the 2 workers are bound too, a CPU each" if bound_cpus(2) else \
-        f"the 2 workers are not bound: {len(usable_cpus())} CPUs here"
+# ---- one side, in its own process ----------------------------------------------------------------------
+def side(tree: Path, spec: Path, builds: int, workers: list[int], config: dict) -> dict:
+    module = use_tree(tree)
+    setup = as_the_command_ran(module)
+    if config:
+        import dask
+
+        dask.config.set(config)
+        setup += f"; Dask config {config}"
+    graph, library = module("batch.graph"), module("batch.library")
+    tmp = Path(tempfile.mkdtemp(prefix="impress-bench-library-"))
+
+    def cpu(client) -> float:
+        own = time.process_time()
+        return own + (sum(client.run(time.process_time).values()) if client is not None else 0.0)
+
+    def build(out: Path, **kw) -> tuple[float, float]:
+        shutil.rmtree(out, ignore_errors=True)
+        c, t = cpu(kw.get("client")), time.perf_counter()
+        library.build_library(spec, out, render=False, features=False, progress=False, **kw)
+        return time.perf_counter() - t, cpu(kw.get("client")) - c
+
+    try:
+        runs: dict[str, list[tuple[float, float]]] = {}
+        build(tmp / "warm", scheduler="serial")  # imports, caches
+        runs["serial"] = [build(tmp / "serial", scheduler="serial") for _ in range(builds)]
+        starts = {}
+        for n in workers:
+            t = time.perf_counter()
+            with graph.dask_client(None, n) as client:
+                starts[n] = time.perf_counter() - t
+                build(tmp / f"warm{n}", client=client)  # workers import the stages once
+                runs[f"dask{n}"] = [build(tmp / f"dask{n}", client=client) for _ in range(builds)]
+        return {"setup": setup, "runs": runs, "starts": starts}
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
-def _cpu(client) -> float:
-    """CPU seconds used so far by this process and, with a client, by every worker process."""
-    own = time.process_time()
-    return own + (sum(client.run(time.process_time).values()) if client is not None else 0.0)
-
-
-def timed_build(spec: Path, out: Path, **kw) -> tuple[float, float]:
-    """(wall seconds, CPU seconds of this process and the workers) of one build from scratch."""
-    shutil.rmtree(out, ignore_errors=True)
-    client = kw.get("client")
-    c = _cpu(client)
-    t = time.perf_counter()
-    build_library(spec, out, render=False, features=False, progress=False, **kw)  # blends only (issue 7)
-    wall = time.perf_counter() - t
-    return wall, _cpu(client) - c
-
-
+# ---- the comparison ------------------------------------------------------------------------------------
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--repeats", type=int, default=3, help="rounds (a fresh cluster of each size per round)")
-    ap.add_argument("--builds", type=int, default=3, help="timed builds of each kind per cluster and round")
+    ap.add_argument("--baseline", metavar="PATH", help="an older checkout to compare with (e.g. session5-base)")
+    ap.add_argument("--rounds", type=int, default=5, help="rounds (a fresh process per side and round)")
+    ap.add_argument("--builds", type=int, default=3, help="timed builds of each kind per side and round")
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--no-bound-one", dest="bound_one", action="store_false",
-                    help="skip the 1-worker cluster bound to one CPU (the baseline dask_client would bind on a "
-                    "1-CPU machine; it binds a cluster only when it has a worker per CPU)")
+    ap.add_argument("--dask-config", metavar="KEY=VALUE", action="append", default=[],
+                    help="add a side: this checkout with these Dask settings (repeat the option for several)")
+    ap.add_argument("--side", metavar="PATH", help=argparse.SUPPRESS)  # internal: run one side
+    ap.add_argument("--spec", help=argparse.SUPPRESS)
     a = ap.parse_args()
-    # This process runs the serial baseline as one worker would: the allocator as the impress command
-    # runs it (pipeline/impress/runtime.py).
-    print(f"allocator tuned as the impress command runs (pipeline/impress/runtime.py): {tune_allocator()}")
-    assert all(os.environ.get(k) == v for k, v in ONE_USD_THREAD_ENV.items()), "USD thread settings drifted"
+    config = dict(_setting(kv) for kv in a.dask_config)
+    if a.side:
+        print(json.dumps(side(Path(a.side), Path(a.spec), a.builds, a.workers, config)))
+        return
     tmp = Path(tempfile.mkdtemp(prefix="impress-bench-library-"))
     try:
         spec = write_spec(tmp)
         variants = 1 + len(IMPRESSIONS) * len(WEIGHTS)
-        tasks = variants + 2 * (1 + len(IMPRESSIONS))  # + load and analyze per input
-        print(f"library: {variants} variants (100 blends + the standard), {tasks} tasks, no renders; "
-              f"{os.cpu_count()} CPUs; {a.repeats} rounds of {a.builds} builds, medians")
-        timed_build(spec, tmp / "warm", scheduler="serial")  # imports, caches
-        runs: dict[str, list[float]] = {}
-        starts: dict[int, list[float]] = {}
-        rounds: dict[tuple[str, int], list[float]] = {}  # wall times of each kind in each round
-        # Interleaved repeats: a change in the machine's load hits every configuration alike. Each
-        # round starts each cluster afresh (the LocalCluster build_library itself starts) and closes it
-        # before the next, so no other cluster's processes share the cores with the one measured.
-        for r in range(a.repeats):
-            for _ in range(a.builds):
-                runs.setdefault("serial", []).append(timed_build(spec, tmp / f"serial{r}", scheduler="serial"))
-            for n, bound in [(n, False) for n in a.workers] + ([(1, True)] if a.bound_one else []):
-                t = time.perf_counter()
-                with dask_client(None, n) as client:
-                    if bound:  # the 1-worker cluster bound to a CPU, as dask_client binds a full machine's
-                        client.register_plugin(PinnedWorker(usable_cpus()[:1]))
-                    else:
-                        starts.setdefault(n, []).append(time.perf_counter() - t)
-                    timed_build(spec, tmp / f"warm{n}", client=client)  # workers import the stages once
-                    for _ in range(a.builds):
-                        for chunk, tag in ((None, " bound"),) if bound else ((None, ""), (1, " chunk=1")):
-                            runs.setdefault(f"dask{n}{tag}", []).append(
-                                timed_build(spec, tmp / f"dask{n}_{r}", client=client, chunk=chunk))
-                            rounds.setdefault((f"dask{n}{tag}", r), []).append(runs[f"dask{n}{tag}"][-1][0])
-        for n, v in starts.items():
-            print(f"  (LocalCluster of {n} worker(s) starts in {statistics.median(v):.2f} s, median)")
-        results = {k: statistics.median(w for w, _ in v) for k, v in runs.items()}
-        cpu = {k: statistics.median(c for _, c in v) for k, v in runs.items()}
-        print(f"{'run':<18} {'median s':>9} {'variants/s':>11} {'CPU s':>7} {'CPU ms/variant':>15}")
-        for k, v in results.items():
-            print(f"{k:<18} {v:9.3f} {variants / v:11.1f} {cpu[k]:7.3f} {cpu[k] / variants * 1e3:15.2f}")
-        size = _auto_chunk(100)
-        blend_tasks = tasks - 100 + len(IMPRESSIONS) * -(-len(WEIGHTS) // size)  # the default chunks
-        if "dask1" in results:
-            for label, table in (("wall", results), ("CPU", cpu)):
-                over1 = (table["dask1 chunk=1"] - table["serial"]) / tasks * 1e3
-                over = (table["dask1"] - table["serial"]) / blend_tasks * 1e3
-                print(f"Dask overhead per task ({label}, 1 worker vs serial): {over1:.2f} ms with a task per "
-                      f"blend ({tasks} tasks); {over:.2f} ms with the default chunks ({blend_tasks} tasks)")
-        if "dask1" in results and "dask2" in results:
-            print(f"2 workers / 1 worker speed-up: {results['dask1'] / results['dask2']:.2f}x default chunks, "
-                  f"{results['dask1 chunk=1'] / results['dask2 chunk=1']:.2f}x a task per blend (target >= 1.7x)")
-            per_round = [statistics.median(rounds[("dask1", r)]) / statistics.median(rounds[("dask2", r)])
-                         for r in range(a.repeats)]
-            print("  the same, round by round (default chunks): " + " ".join(f"{x:.2f}" for x in per_round))
-            if "dask1 bound" in results:
-                print(f"  the same against a 1-worker cluster bound to one CPU ({bound_note()}): "
-                      f"{results['dask1 bound'] / results['dask2']:.2f}x")
-        print(f"load average during the run: {os.getloadavg()[0]:.2f} (this machine has {os.cpu_count()} CPUs)")
+        trees = [(label, tree, []) for label, tree in sides(a.baseline)]
+        if a.dask_config:
+            trees.append(("new+cfg", trees[-1][1], [x for kv in a.dask_config for x in ("--dask-config", kv)]))
+        print(f"library: {variants} variants (100 blends + the standard), no renders, no features; "
+              f"{os.cpu_count()} CPUs; {a.rounds} rounds of {a.builds} builds per kind, medians")
+        for label, tree, _ in trees:
+            print(f"  {label}: {tree} ({git_describe(tree)})")
+        got: dict[str, list[dict]] = {label: [] for label, _, _ in trees}
+        for r in range(a.rounds):
+            order = trees if r % 2 == 0 else trees[::-1]
+            for label, tree, extra in order:
+                got[label].append(run_side(Path(__file__), tree, ["--spec", str(spec), "--builds", str(a.builds),
+                                                                  "--workers", *map(str, a.workers), *extra]))
+        report(got, variants, a.rounds)
+        print(f"load average at the end: {os.getloadavg()[0]:.2f} ({os.cpu_count()} CPUs); one BLAS and one USD "
+              f"thread in every process ({', '.join(f'{k}={v}' for k, v in ONE_THREAD_ENV.items())})")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _setting(text: str) -> tuple[str, object]:
+    """'key=value' with the value as Python reads it (False, None, 1.5), else as text ('2s')."""
+    key, _, value = text.partition("=")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        return key, value
+
+
+def report(got: dict[str, list[dict]], variants: int, rounds: int) -> None:
+    kinds = list(got["new"][0]["runs"])
+    wall = {s: {k: statistics.median(w for g in gs for w, _ in g["runs"][k]) for k in kinds} for s, gs in got.items()}
+    cpu = {s: {k: statistics.median(c for g in gs for _, c in g["runs"][k]) for k in kinds} for s, gs in got.items()}
+    for s, gs in got.items():
+        print(f"{s}: {gs[0]['setup']}; LocalCluster start-up " + ", ".join(
+            f"{n} worker(s) {statistics.median(g['starts'][n] for g in gs):.2f} s" for n in gs[0]["starts"]))
+    others = [s for s in got if s != "old"] if "old" in got else []
+    print(f"{'run':<8}" + "".join(f"{s + ' wall s':>15}{s + ' CPU s':>14}" for s in got)
+          + "".join(f"{s + '/old wall':>17}{s + '/old CPU':>16}" for s in others))
+    for k in kinds:
+        print(f"{k:<8}" + "".join(f"{wall[s][k]:15.3f}{cpu[s][k]:14.3f}" for s in got)
+              + "".join(f"{wall[s][k] / wall['old'][k]:17.3f}{cpu[s][k] / cpu['old'][k]:16.3f}" for s in others))
+    for s in others:
+        for k in kinds:
+            if k.startswith("dask"):
+                per_round = [statistics.median(w for w, _ in got[s][r]["runs"][k])
+                             / statistics.median(w for w, _ in got["old"][r]["runs"][k]) for r in range(rounds)]
+                print(f"{s}/old wall, {k}, round by round: " + " ".join(f"{x:.3f}" for x in per_round))
+    for s in got:
+        if "dask1" in wall[s] and "dask2" in wall[s]:
+            print(f"{s}: {variants / wall[s]['dask2']:.1f} variants/s on 2 workers; 2 workers / 1 worker speed-up "
+                  f"{wall[s]['dask1'] / wall[s]['dask2']:.2f}x")
 
 
 if __name__ == "__main__":
