@@ -23,6 +23,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-features", action="store_true", help="skip the kinematic features table (features.csv)")
     p.add_argument("--clip-frames", type=positive_int, metavar="N",
                    help="author variants longer than N frames as value clips of N frames")
+    p.add_argument("--lean-cluster", action="store_true", help="LocalCluster only: Dask's worker profiler off and "
+                   "its housekeeping calmer (measured: about 12%% less CPU for a library of quick blends on 2 "
+                   "cores; tools/bench/library.py --dask-config); off by default")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -34,7 +37,7 @@ def main(a: argparse.Namespace) -> int:
     try:
         root = build_library(a.spec, a.output, scheduler=a.scheduler, workers=a.workers,
                              render=not a.no_render, features=not a.no_features, clip_frames=a.clip_frames,
-                             progress=not a.quiet)
+                             progress=not a.quiet, lean_cluster=a.lean_cluster)
     except LibraryIncomplete as exc:
         report_failures(exc, sys.stderr)
         return 1
