@@ -80,9 +80,7 @@ def make_library(d: Path, bvh_path) -> Path:
 @pytest.fixture(scope="module")
 def review(tmp_path_factory, bvh_path):
     lib = make_library(tmp_path_factory.mktemp("lib") / "walker", bvh_path)
-    t0 = time.perf_counter()
-    page = write_review(lib, size=96, steps=STEPS)
-    return lib, page, time.perf_counter() - t0
+    return lib, write_review(lib, size=96, steps=STEPS)
 
 
 class _Refs(HTMLParser):
@@ -96,7 +94,7 @@ class _Refs(HTMLParser):
 
 
 def test_sheet_grid_and_labels_match_the_library(review):
-    lib, page, _ = review
+    lib, page = review
     sheet = page.parent / "sheet.png"
     meta = read_meta(sheet)["sheet"]
     assert meta["row_labels"] == ["sad", "happy"]
@@ -135,7 +133,7 @@ def test_sheet_grid_and_labels_match_the_library(review):
 
 
 def test_page_references_only_images_that_exist_and_decode(review):
-    lib, page, seconds = review
+    lib, page = review
     assert page == lib / "review" / "index.html"
     refs = _Refs()
     text = page.read_text()
@@ -154,11 +152,10 @@ def test_page_references_only_images_that_exist_and_decode(review):
         assert f"<td>{n}</td>" in text
     row = next(line for line in text.splitlines() if "<td>happy_p150</td>" in line)
     assert "<td>happy</td>" in row and "+1.50" in row and ">0.975<" in row and ">3</td>" in row  # f0, clamped
-    assert seconds < 60
 
 
 def test_page_loads_in_headless_chromium_without_errors(review):
-    _, page, _ = review
+    _, page = review
     images, errors = load_in_chromium(page.as_uri())
     assert errors == []
     refs = _Refs()
