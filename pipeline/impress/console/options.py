@@ -32,25 +32,21 @@ def positive_int(value: str) -> int:
     return n
 
 
-def positive_float(value: str) -> float:
+def _float(value: str, positive: bool) -> float:
     import math
 
     try:
         x = float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
-    if not math.isfinite(x) or x <= 0:
-        raise argparse.ArgumentTypeError(f"{value!r}: must be a positive finite number")
+    if not math.isfinite(x) or (positive and x <= 0):
+        raise argparse.ArgumentTypeError(f"{value!r}: must be a {'positive ' if positive else ''}finite number")
     return x
+
+
+def positive_float(value: str) -> float:
+    return _float(value, positive=True)
 
 
 def finite_float(value: str) -> float:
-    import math
-
-    try:
-        x = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not a number") from None
-    if not math.isfinite(x):
-        raise argparse.ArgumentTypeError(f"{value!r} is not a finite number")
-    return x
+    return _float(value, positive=False)
