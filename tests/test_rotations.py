@@ -274,3 +274,26 @@ def test_turn_matrix_is_the_smallest_rotation_between_two_directions(b):
     np.testing.assert_allclose(m @ m.T, np.eye(3), atol=1e-15)
     angle = Rotation.from_matrix(m).magnitude()
     np.testing.assert_allclose(angle, np.arccos(np.clip(a @ b, -1, 1)), atol=1e-12)
+
+
+def test_plane_layout_is_the_same_algebra():
+    a, b = random_quats(500, 5), random_quats(500, 6)
+    np.testing.assert_allclose(rot.qmul_planes(a.T, b.T).T, rot.qmul(a, b), atol=1e-15)
+    np.testing.assert_array_equal(rot.qconj_planes(a.T).T, rot.qconj(a))
+    v = np.random.default_rng(7).normal(size=(len(a), 3))
+    np.testing.assert_allclose(rot.qrotate_planes(a.T, v.T).T, Rotation.from_quat(a).apply(v), atol=1e-12)
+
+
+def test_qbetween_planes_is_the_smallest_rotation_between_directions():
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(400, 3))
+    b = rng.normal(size=(400, 3))
+    b[:3] = -a[:3]  # opposite directions: a half turn
+    b[3:6] = a[3:6] * 2.0  # the same direction: no turn
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    q = rot.qbetween_planes(a.T, b.T).T
+    np.testing.assert_allclose(Rotation.from_quat(q).apply(a), b, atol=1e-12)
+    expected = np.arccos(np.clip(np.sum(a * b, axis=1), -1, 1))
+    np.testing.assert_allclose(Rotation.from_quat(q).magnitude(), expected, atol=1e-7)
+    np.testing.assert_allclose(q[3:6], np.tile(rot.IDENTITY, (3, 1)), atol=1e-15)

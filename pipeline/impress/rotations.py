@@ -170,6 +170,47 @@ def qmean(quats: np.ndarray, exact: bool = True) -> np.ndarray:
     return mean * np.where(sign == 0, 1.0, sign)[:, None]
 
 
+# ---- component planes ----------------------------------------------------------------------------
+# The same algebra on quaternions laid out component-first ([4, N]: four contiguous rows x, y, z, w) and
+# vectors [3, N]: whole-array arithmetic on rows, no trailing axes of length 3 or 4 and no 3x3 matrix
+# stacks, which numpy multiplies slowly. Retargeting a 30,000-frame take works on these.
+def qmul_planes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """qmul on [4, ...] planes (a after b)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.stack([aw * bx + bw * ax + ay * bz - az * by, aw * by + bw * ay + az * bx - ax * bz,
+                     aw * bz + bw * az + ax * by - ay * bx, aw * bw - ax * bx - ay * by - az * bz])
+
+
+def qconj_planes(q: np.ndarray) -> np.ndarray:
+    return np.stack([-q[0], -q[1], -q[2], q[3]])
+
+
+def qrotate_planes(q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Vectors v [3, ...] rotated by unit quaternions q [4, ...] (broadcasting): v + 2w (u x v) + 2 u x (u x v)."""
+    x, y, z, w = q
+    vx, vy, vz = v
+    cx, cy, cz = y * vz - z * vy, z * vx - x * vz, x * vy - y * vx  # u x v
+    return np.stack([vx + 2.0 * (w * cx + y * cz - z * cy), vy + 2.0 * (w * cy + z * cx - x * cz),
+                     vz + 2.0 * (w * cz + x * cy - y * cx)])
+
+
+def qbetween_planes(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[4, ...] the smallest rotations taking unit vectors a [3, ...] onto unit vectors b (a half turn
+    about an axis square to a where b = -a)."""
+    ax, ay, az = a
+    bx, by, bz = b
+    w = 1.0 + ax * bx + ay * by + az * bz
+    q = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx, w])
+    flip = w < 1e-10
+    if np.any(flip):  # opposite directions: any axis square to a
+        other = np.where(np.abs(ax) < 0.9, 1.0, 0.0), np.where(np.abs(ax) < 0.9, 0.0, 1.0)
+        perp = np.stack([ay * 0.0 - az * other[1], az * other[0], ax * other[1] - ay * other[0]])
+        perp = perp / np.sqrt((perp * perp).sum(axis=0))
+        q = np.where(flip, np.concatenate([perp, np.zeros((1,) + w.shape)]), q)
+    return q / np.sqrt((q * q).sum(axis=0))
+
+
 # ---- Euler angles -----------------------------------------------------------------------------------
 def quat_from_euler(angles: np.ndarray, order: str, degrees: bool = True) -> np.ndarray:
     """[..., k] Euler angles applied in intrinsic `order` (k axis letters: 'ZXY' means Rz @ Rx @ Ry, a

@@ -5,4 +5,5 @@ Dask. impress.cli only dispatches.
 """
 
 # In the order of the data flow, as `impress --help` lists them.
-COMMANDS = ("capture", "calibrate", "ingest", "inspect", "blend", "library", "render", "review", "analyze", "demo")
+COMMANDS = ("capture", "calibrate", "ingest", "inspect", "character", "retarget", "blend", "library", "render",
+            "review", "analyze", "demo")

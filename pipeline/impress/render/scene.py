@@ -209,11 +209,11 @@ class SkeletonScene:
         self.yfov = float(yfov)
         self.scene = scene = pyrender.Scene(bg_color=(*BACKGROUND_RGB, 1.0), ambient_light=(0.22, 0.22, 0.25))
         if skins:  # the layer's skinned meshes, deformed by the motion, instead of the capsules
-            from impress.render.skin import SkinFrames
+            from impress.render.skin import SkinFrames, skin_material
 
             shown = motion if geo.shown is None else motion.with_arrays(motion.translations[geo.shown],
                                                                        motion.rotations[geo.shown])
-            self._instances = tuple(SkinFrames(sk, shown, _material(FIGURE_RGB, 0.55)) for sk in skins)
+            self._instances = tuple(SkinFrames(sk, shown, skin_material(sk, FIGURE_RGB)) for sk in skins)
             self.figure_nodes = tuple(scene.add(f.mesh, name="skin") for f in self._instances)
             self.geo = geo = _fit_to_points(geo, [f.points for f in self._instances])
         else:

@@ -23,7 +23,10 @@ from impress.motion import Motion
 class Skin:
     """One skinned mesh. points [P,3] in skeleton space at bind time (geomBindTransform applied);
     faces [T,3]; joints [P,K] skeleton joint indices and weights [P,K] (normalised per point);
-    inv_bind [J,4,4] inverses of the Skeleton's world bind transforms (column-vector convention)."""
+    inv_bind [J,4,4] inverses of the Skeleton's world bind transforms (column-vector convention).
+    Its look, from the bound UsdPreviewSurface: uvs [P,2] (primvars:st, USD's origin bottom left) or
+    None, color (linear RGBA: the diffuse colour, or the texture's scale), texture (the resolved path of
+    the diffuse colour's UsdUVTexture) or None, metallic, roughness."""
 
     path: str
     points: np.ndarray
@@ -31,6 +34,11 @@ class Skin:
     joints: np.ndarray
     weights: np.ndarray
     inv_bind: np.ndarray
+    uvs: np.ndarray | None = None
+    color: tuple[float, float, float, float] | None = None
+    texture: str | None = None
+    metallic: float = 0.0
+    roughness: float = 0.55
 
 
 def _col(m) -> np.ndarray:
@@ -109,8 +117,58 @@ def read_skins(stage, root_path: str | None = None) -> list[Skin]:
             w = np.where(total > 0, w / np.where(total > 0, total, 1.0), 0.0)
             geom = _col(query.GetGeomBindTransform())
             pts = points @ geom[:3, :3].T + geom[:3, 3]
-            skins.append(Skin(where, pts * mpu, faces, idx, w, inv_bind))
+            look = _look(mesh, len(points), faces)
+            if look.pop("face_varying", False):  # per face-vertex UVs: one point per face corner
+                corners = faces.reshape(-1)
+                pts, idx, w = pts[corners], idx[corners], w[corners]
+                faces = np.arange(len(corners)).reshape(-1, 3)
+            skins.append(Skin(where, pts * mpu, faces, idx, w, inv_bind, **look))
     return skins
+
+
+def _look(mesh, num_points: int, faces: np.ndarray) -> dict:
+    """uvs, color, texture, metallic, roughness of a Mesh from primvars:st and its bound UsdPreviewSurface."""
+    from pxr import UsdGeom, UsdShade
+
+    out: dict = {}
+    st = UsdGeom.PrimvarsAPI(mesh).GetPrimvar("st")
+    if st and st.HasValue():
+        values = np.asarray(st.ComputeFlattened(), dtype=np.float64).reshape(-1, 2)
+        interp = st.GetInterpolation()
+        if interp == UsdGeom.Tokens.vertex and len(values) == num_points:
+            out["uvs"] = values
+        elif interp == UsdGeom.Tokens.faceVarying and len(values) == faces.size:
+            out["uvs"], out["face_varying"] = values, True
+    material, _ = UsdShade.MaterialBindingAPI(mesh.GetPrim()).ComputeBoundMaterial()
+    if not material:
+        return out
+    surface = material.ComputeSurfaceSource()[0]
+    if not surface or surface.GetIdAttr().Get() != "UsdPreviewSurface":
+        return out
+    for key in ("metallic", "roughness"):
+        value = surface.GetInput(key)
+        if value and value.Get() is not None:
+            out[key] = float(value.Get())
+    diffuse = surface.GetInput("diffuseColor")
+    opacity = surface.GetInput("opacity")
+    alpha = float(opacity.Get()) if opacity and opacity.Get() is not None else 1.0
+    if not diffuse:
+        return out
+    if diffuse.HasConnectedSource():
+        source = diffuse.GetConnectedSources()[0][0].source
+        tex = UsdShade.Shader(source.GetPrim())
+        if tex.GetIdAttr().Get() == "UsdUVTexture" and "uvs" in out:
+            file = tex.GetInput("file")
+            asset = file.Get() if file else None
+            path = getattr(asset, "resolvedPath", "") if asset is not None else ""
+            if path:
+                out["texture"] = path
+                scale = tex.GetInput("scale")
+                out["color"] = tuple(float(c) for c in scale.Get()) if scale and scale.Get() is not None else (
+                    1.0, 1.0, 1.0, alpha)
+    elif diffuse.Get() is not None:
+        out["color"] = (*(float(c) for c in diffuse.Get()), alpha)
+    return out
 
 
 def skinned_points(skin: Skin, motion: Motion) -> np.ndarray:
@@ -145,6 +203,27 @@ def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 
+def skin_material(skin: Skin, fallback_rgb: tuple[float, float, float], roughness: float = 0.55):
+    """The pyrender material of a skin: its texture times its colour, else its colour, else `fallback_rgb`
+    (the capsule figure's). pyrender uploads an image bottom row first, so USD's st (t = 0 at the
+    image's bottom) reads it as it is."""
+    import pyrender
+
+    color = skin.color or (*fallback_rgb, 1.0)
+    texture = None
+    if skin.texture is not None and skin.uvs is not None:
+        from impress.render.images import read_image
+
+        pixels, _ = read_image(skin.texture)
+        rgb = pixels[..., :3] if pixels.shape[-1] >= 3 else np.repeat(pixels[..., :1], 3, axis=-1)
+        rgb8 = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+        texture = pyrender.Texture(source=rgb8, source_channels="RGB")
+    return pyrender.MetallicRoughnessMaterial(
+        baseColorFactor=color, baseColorTexture=texture, metallicFactor=skin.metallic if skin.color else 0.0,
+        roughnessFactor=skin.roughness if skin.color else roughness,
+        alphaMode="BLEND" if color[3] < 1.0 else "OPAQUE")
+
+
 class SkinFrames:
     """A skinned mesh as a pyrender Mesh whose vertices follow the motion: every frame's points and
     normals are computed up front; showing frame f rewrites the primitive's vertex buffer (positions
@@ -156,9 +235,13 @@ class SkinFrames:
         self.skin = skin
         self.points = skinned_points(skin, motion)  # [F,P,3]
         normals = vertex_normals(self.points, skin.faces)
-        self.interleaved = np.ascontiguousarray(np.concatenate([self.points, normals], axis=-1), dtype=np.float32)
-        prim = pyrender.Primitive(positions=self.interleaved[0, :, :3], normals=self.interleaved[0, :, 3:],
-                                  indices=skin.faces, material=material)
+        parts = [self.points, normals]
+        if skin.uvs is not None and getattr(material, "baseColorTexture", None) is not None:
+            parts.append(np.broadcast_to(skin.uvs, self.points.shape[:2] + (2,)))
+        self.interleaved = np.ascontiguousarray(np.concatenate(parts, axis=-1), dtype=np.float32)
+        uv = self.interleaved[0, :, 6:8] if len(parts) == 3 else None
+        prim = pyrender.Primitive(positions=self.interleaved[0, :, :3], normals=self.interleaved[0, :, 3:6],
+                                  texcoord_0=uv, indices=skin.faces, material=material)
         self.primitive = prim
         self.mesh = pyrender.Mesh([prim], name=skin.path)
 
@@ -169,7 +252,7 @@ class SkinFrames:
         data = self.interleaved[int(frame)]
         p.positions = data[:, :3]  # bounds, for pyrender's own bookkeeping
         if not p._in_context():
-            p.normals = data[:, 3:]
+            p.normals = data[:, 3:6]
             return
         GL.glBindBuffer(GL.GL_ARRAY_BUFFER, p._buffers[0])
         GL.glBufferSubData(GL.GL_ARRAY_BUFFER, 0, data.nbytes, data)

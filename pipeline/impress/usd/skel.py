@@ -86,15 +86,32 @@ def _matrices(rot: np.ndarray, trans: np.ndarray) -> Vt.Matrix4dArray:
     return Vt.Matrix4dArray.FromNumpy(m)
 
 
-def author_skeleton(stage: Usd.Stage, skeleton: Skeleton, skel_path: str) -> UsdSkel.Skeleton:
-    """Define a Skeleton prim with joints, original names, bind and rest transforms, and source facts."""
+def author_skeleton(stage: Usd.Stage, skeleton: Skeleton, skel_path: str, rest_rotations: np.ndarray | None = None,
+                    bind: np.ndarray | None = None) -> UsdSkel.Skeleton:
+    """Define a Skeleton prim with joints, original names, bind and rest transforms, and source facts.
+
+    rest_rotations [J,4]: local rest rotations (a character's; default identity, a BVH's zero pose);
+    bind [J,4,4]: world bind transforms, column vectors (default: the rest pose's world transforms)."""
+    from impress.rotations import matrix_from_quat
+
     skel = UsdSkel.Skeleton.Define(stage, skel_path)
     paths = joint_paths(skeleton)
     skel.CreateJointsAttr(Vt.TokenArray(paths))
     skel.CreateJointNamesAttr(Vt.TokenArray(list(skeleton.names)))
-    rest_rot = np.broadcast_to(np.eye(3), (skeleton.num_joints, 3, 3))
+    j = skeleton.num_joints
+    rest_rot = np.broadcast_to(np.eye(3), (j, 3, 3)) if rest_rotations is None else matrix_from_quat(rest_rotations)
     skel.CreateRestTransformsAttr(_matrices(rest_rot, skeleton.offsets))
-    skel.CreateBindTransformsAttr(_matrices(rest_rot, skeleton.rest_world_positions()))
+    if bind is None:
+        world_rot, world_pos = np.empty((j, 3, 3)), np.empty((j, 3))
+        for k, p in enumerate(skeleton.parents):
+            if p < 0:
+                world_rot[k], world_pos[k] = rest_rot[k], skeleton.offsets[k]
+            else:
+                world_rot[k] = world_rot[p] @ rest_rot[k]
+                world_pos[k] = world_pos[p] + world_rot[p] @ skeleton.offsets[k]
+        skel.CreateBindTransformsAttr(_matrices(world_rot, world_pos))
+    else:
+        skel.CreateBindTransformsAttr(_matrices(bind[:, :3, :3], bind[:, :3, 3]))
     prim = skel.GetPrim()
     prim.CreateAttribute("impress:channels", Sdf.ValueTypeNames.StringArray, custom=True).Set(
         Vt.StringArray([" ".join(c) for c in skeleton.channels])
@@ -112,10 +129,13 @@ def author_skeleton(stage: Usd.Stage, skeleton: Skeleton, skel_path: str) -> Usd
     return skel
 
 
-def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str) -> UsdSkel.Animation:
-    """Define a SkelAnimation with translations and rotations sampled at 0..F-1 and unit scales."""
+def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str,
+                     joints: list[str] | None = None) -> UsdSkel.Animation:
+    """Define a SkelAnimation with translations and rotations sampled at 0..F-1 and unit scales. `joints`:
+    the joint tokens of the Skeleton it animates, when that Skeleton was not written from these names
+    (default: joint_paths of the motion's skeleton)."""
     anim = UsdSkel.Animation.Define(stage, anim_path)
-    anim.CreateJointsAttr(Vt.TokenArray(joint_paths(motion.skeleton)))
+    anim.CreateJointsAttr(Vt.TokenArray(joints or joint_paths(motion.skeleton)))
     t_attr = anim.CreateTranslationsAttr()
     r_attr = anim.CreateRotationsAttr()
     anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((motion.skeleton.num_joints, 3), dtype=np.float16)))
@@ -240,6 +260,22 @@ def _skeleton_from_usd(skel: UsdSkel.Skeleton, source: str) -> tuple[Skeleton, l
     return sk, joints
 
 
+def rest_rotations(skel: UsdSkel.Skeleton, num_joints: int) -> np.ndarray:
+    """[J,4] the Skeleton's local rest rotations (x, y, z, w) from its restTransforms (identity where it
+    has none: a capture layer's rest is the zero pose)."""
+    from impress.rotations import orthonormalize, quat_from_matrix
+
+    out = np.tile([0.0, 0.0, 0.0, 1.0], (num_joints, 1))
+    rest = skel.GetRestTransformsAttr().Get()
+    if rest is None or len(rest) != num_joints:
+        return out
+    m = np.swapaxes(np.array(rest)[:, :3, :3], 1, 2)  # USD row vectors -> column convention
+    if np.abs(m - np.eye(3)).max() < 1e-12:
+        return out
+    rot, _ = orthonormalize(m)
+    return quat_from_matrix(rot)
+
+
 def _frame_times(stage: Usd.Stage, attrs: list[Usd.Attribute]) -> np.ndarray:
     """Whole time codes of the stage's authored range, else the attributes' own time samples."""
     if stage.HasAuthoredTimeCodeRange():
@@ -273,8 +309,7 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
     times = _frame_times(stage, [t_attr, r_attr])
     f, j = len(times), skeleton.num_joints
     translations = np.broadcast_to(skeleton.offsets, (f, j, 3)).copy()
-    rotations = np.zeros((f, j, 4))
-    rotations[..., 3] = 1.0
+    rotations = np.broadcast_to(rest_rotations(skel, j), (f, j, 4)).copy()  # UsdSkel: unanimated joints rest
     have = mapping >= 0
     if t_attr.HasValue():
         t = np.stack([np.asarray(t_attr.Get(float(tc)), dtype=np.float64) for tc in times])
@@ -339,6 +374,7 @@ __all__ = [
     "joint_paths",
     "open_stage",
     "read_capture_layer",
+    "rest_rotations",
     "set_stage_metadata",
     "usd_world_positions",
     "valid_identifiers",
