@@ -40,6 +40,11 @@ def bvh_file(relpath: str) -> Path:
     return data_file(f"bvh/{relpath}")
 
 
+def character_file(relpath: str = "CesiumMan/CesiumMan.gltf") -> Path:
+    """A real character by its path under data/characters (default Khronos' CesiumMan, CC BY 4.0)."""
+    return data_file(f"characters/{relpath}")
+
+
 def all_bvh_files() -> list[Path]:
     """Every real BVH available (the shared set when present, else the bundled one)."""
     dirs = bvh_dirs()

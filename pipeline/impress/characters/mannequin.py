@@ -141,9 +141,22 @@ def mannequin(motion: Motion, rest_rotations: np.ndarray | None = None, name: st
         if mean < 0.01 * s or float(np.ptp(length)) > 0.02 * mean:
             continue
         segments.append((int(p), c, pos[p], pos[c]))
-    for j, off in sk.end_sites.items():
-        if np.linalg.norm(off) > 0.01 * s:
+    dressed = {seg[1] for seg in segments}
+    ends = {"hand": 0.09, "toes": 0.05, "foot": 0.14, "head": 0.0}
+    for j in range(sk.num_joints):  # leaves: to the end site, else on along their bone, sized to the part
+        if len(sk.children(j)) or j not in dressed:
+            continue
+        off = sk.end_sites.get(j)
+        if off is not None and np.linalg.norm(off) > 0.01 * s:
             segments.append((j, None, pos[j], pos[j] + rot[j] @ off))
+            continue
+        p = int(sk.parents[j])
+        along = pos[j] - pos[p]
+        length = ends.get(roles.get(j, ""), None)
+        length = length * s if length is not None else float(np.clip(0.35 * np.linalg.norm(along), 0.03 * s,
+                                                                           0.1 * s))
+        if length > 0:
+            segments.append((j, None, pos[j], pos[j] + length * along / max(np.linalg.norm(along), 1e-9)))
     if not segments:
         raise ValueError("the skeleton has no bones to dress")
     # Bones leaving a joint: for the blend towards the next bone at a joint.

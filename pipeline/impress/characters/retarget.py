@@ -62,6 +62,7 @@ class Plan:
     primary: dict[int, int]
     secondary: dict[int, list[int]]
     local_vec: np.ndarray  # [B,3] target bone vectors in their joint's frame (reference pose, metres)
+    carried: dict[int, int]  # target joint -> source joint whose translation animation it carries
     align: dict[int, np.ndarray]  # target joint -> A_j [3,3]
     ref_local: np.ndarray  # [J,3,3] target reference pose local rotations
     root: int  # the target joint placed by the source's travelling root
@@ -188,17 +189,20 @@ def plan(source: Motion, target_rest: Motion, mapping: dict[str, str], *, source
     keep = []
     for b, (tj, tc, _sj, _sc) in enumerate(bones):
         mean = float(seg[:, b].mean())
-        ok_s = mean > 1e-3 * scale_s and float(np.ptp(seg[:, b])) <= 0.01 * mean + 1e-9
+        ok_s = mean > 1e-3 * scale_s and float(np.ptp(seg[:, b])) <= 0.25 * mean  # not a travelling translation
         ok_t = np.linalg.norm(rest_tp[tc] - rest_tp[tj]) > 1e-3 * scale_t
         if ok_s and ok_t:
             keep.append(bones[b])
     bones = sorted(keep)
 
-    # Reference poses: the candidate pair whose bone directions agree best after one rotation.
+    # Reference poses: the candidate pair whose bone directions agree best after one rotation. A source
+    # on the target's own skeleton has the target's rest pose.
+    if source_rest is None and ssk.same_topology(tsk) and np.allclose(ssk.offsets, tsk.offsets, atol=1e-9):
+        source_rest = target_rest
     s_cands = _candidates(source, source_rest if source_rest is not None else _zero(ssk), REFERENCE_FRAMES)
     t_cands = _candidates(target_motion, target_rest, REFERENCE_FRAMES)
     s_world = [_fk(ssk, r, t) for _, r, t in s_cands]
-    t_world = [_fk(tsk, r, t) for _, r, t in t_cands]
+    t_world = [_fk(tsk, r, tsk.offsets) for _, r, _ in t_cands]  # the target keeps its own bone lengths
     best = None
     for si, (_, sp) in enumerate(s_world):
         sd = _unit(np.array([sp[sc] - sp[sj] for _, _, sj, sc in bones]).reshape(-1, 3))
@@ -260,7 +264,12 @@ def plan(source: Motion, target_rest: Motion, mapping: dict[str, str], *, source
         root = min(tops)
     ratio = leg_ratio(tsk, t_ref_pos, ssk, s_ref_pos, pairs)
     reference = {"source": s_cands[si][0], "target": t_cands[ti][0], "mean_angle_deg": round(np.degrees(score), 3)}
-    return Plan(dict(mapping), pairs, bones, primary, secondary, local_vec, align, ref_local, root, pairs[root],
+    # Translation animation of joints whose parent maps to the source joint's parent (a shrug, a stretch):
+    # carried over, turned into the target parent's frame and scaled with the legs.
+    carry = {tc: sc for tc, sc in pairs.items() if tc != root and tsk.parents[tc] in pairs
+             and pairs[int(tsk.parents[tc])] == int(ssk.parents[sc])}
+    return Plan(dict(mapping), pairs, bones, primary, secondary, local_vec, carry, align, ref_local, root,
+                pairs[root],
                 ratio, reference)
 
 
@@ -314,8 +323,7 @@ def retarget(source: Motion, target_rest: Motion, mapping: dict[str, str], *, so
     tsk, ssk = target_rest.skeleton, source.skeleton
     f, jt = source.num_frames, tsk.num_joints
     # Source forward kinematics on component planes: quaternions [J,4,F], positions [J,3,F].
-    sq = np.ascontiguousarray(source.rotations.transpose(1, 2, 0))
-    sq /= np.sqrt((sq * sq).sum(axis=1, keepdims=True))
+    sq = np.ascontiguousarray(source.rotations.transpose(1, 2, 0))  # unit quaternions, as every reader gives
     st = np.ascontiguousarray(source.translations.transpose(1, 2, 0))
     swq, swp = np.empty_like(sq), np.empty_like(st)
     for j, p in enumerate(ssk.parents):
@@ -326,7 +334,14 @@ def retarget(source: Motion, target_rest: Motion, mapping: dict[str, str], *, so
             swp[j] = swp[p] + qrotate_planes(swq[p], st[j])
     ref_q = quat_from_matrix(pl.ref_local)[:, :, None]  # [J,4,1]
     align = {j: quat_from_matrix(a)[:, None] for j, a in pl.align.items()}
-    vec = pl.local_vec[:, :, None]  # [B,3,1]
+    # Carried translation animation: (source translation - source offset), in the target parent's frame.
+    delta = {}
+    for tc, sc in pl.carried.items():
+        d = st[sc] - ssk.offsets[sc][:, None]
+        if np.abs(d).max() > 0.0:
+            delta[tc] = pl.leg_ratio * (pl.align[int(tsk.parents[tc])].T @ d)
+    vec = [pl.local_vec[b][:, None] + delta[tc] if tc in delta and tsk.parents[tc] == tj else pl.local_vec[b][:, None]
+           for b, (tj, tc, _, _) in enumerate(pl.bones)]  # [3,F] or [3,1] per bone
     wq = np.empty((jt, 4, f))
     for j, p in enumerate(tsk.parents):
         if j in pl.pairs:
@@ -352,13 +367,14 @@ def retarget(source: Motion, target_rest: Motion, mapping: dict[str, str], *, so
             wq[j] = np.broadcast_to(ref_q[j], (4, f))
         else:
             wq[j] = qmul_planes(wq[p], ref_q[j])
-    lq = wq.copy()
+    lq = np.empty_like(wq)
     for j, p in enumerate(tsk.parents):
-        if p >= 0:
-            lq[j] = qmul_planes(qconj_planes(wq[p]), wq[j])
+        lq[j] = wq[j] if p < 0 else qmul_planes(qconj_planes(wq[p]), wq[j])
     lq *= np.where(lq[:, 3:4] < 0, -1.0, 1.0)  # w >= 0, as capture layers store them
     rotations = np.ascontiguousarray(lq.transpose(2, 0, 1))
     translations = np.broadcast_to(tsk.offsets, (f, jt, 3)).copy()
+    for tc, d in delta.items():
+        translations[:, tc] += d.T
     # Place the travelling joint: the source's world position times the leg ratio, in its parent's frame.
     target_pos = pl.leg_ratio * swp[pl.root_source]
     p = int(tsk.parents[pl.root])
@@ -370,9 +386,9 @@ def retarget(source: Motion, target_rest: Motion, mapping: dict[str, str], *, so
         while k >= 0:
             chain.append(k)
             k = int(tsk.parents[k])
-        pos = np.broadcast_to(tsk.offsets[chain[-1]][:, None], (3, f))
+        pos = translations[:, chain[-1]].T
         for a, b in zip(reversed(chain[1:]), reversed(chain[:-1]), strict=True):
-            pos = pos + qrotate_planes(wq[a], tsk.offsets[b][:, None])
+            pos = pos + qrotate_planes(wq[a], translations[:, b].T)
         translations[:, pl.root] = qrotate_planes(qconj_planes(wq[p]), target_pos - pos).T
     meta = {k: v for k, v in source.metadata.items() if k in ("source", "units", "impression", "animation")}
     meta.update({"retargeted_from": str(source.metadata.get("source", "")), "leg_ratio": round(pl.leg_ratio, 6),

@@ -77,9 +77,14 @@ def retarget_files(motion_path: str | os.PathLike, target_path: str | os.PathLik
     if output.suffix not in (".usda", ".usdc", ".usd"):
         raise InputError(f"output must end in .usdc or .usda, not {output.suffix or 'nothing'!r}", output)
     source = load_motion(motion_path, units=units)
+    source_rest = None
+    if Path(motion_path).suffix.lower() in USD_SUFFIXES:  # a USD skeleton's rest pose is its restTransforms
+        from impress.usd.character import read_rest
+
+        source_rest = read_rest(motion_path)[0]
     target = load_target(target_path, units=target_units or units)
     mapping = joint_map(source, target, map_path, str(motion_path))
-    pl = plan(source, target.rest, mapping, target_motion=target.motion)
+    pl = plan(source, target.rest, mapping, source_rest=source_rest, target_motion=target.motion)
     out = retarget(source, target.rest, mapping, prepared=pl)
     if target.character:
         from impress.usd.character import write_animated
