@@ -17,6 +17,22 @@ def _walk(bvh_path, style: str):
     return bvh_path(f"bandai/dataset-1_walk_{style}_001.bvh")
 
 
+@pytest.fixture(scope="module")
+def legless(tmp_path_factory, bvh_path):
+    """The sad walk on a skeleton without legs: the standard's legs have no match in it."""
+    from impress.motion import Motion, Skeleton
+
+    sad = read_bvh(_walk(bvh_path, "sad"))
+    sk = sad.skeleton
+    keep = [j for j, n in enumerate(sk.names) if "Leg" not in n and "Foot" not in n and "Toes" not in n]
+    index = {j: i for i, j in enumerate(keep)}
+    sub = Skeleton([sk.names[j] for j in keep], [index.get(int(sk.parents[j]), -1) for j in keep], sk.offsets[keep],
+                   [sk.channels[j] for j in keep])
+    path = tmp_path_factory.mktemp("legless") / "legless.usdc"
+    write_capture_layer(Motion(sub, sad.fps, sad.translations[:, keep], sad.rotations[:, keep]), path)
+    return path
+
+
 def test_blend_writes_a_capture_layer_with_impression(run_cli, bvh_path, tmp_path):
     out = tmp_path / "half_sad.usdc"
     rc, stdout, err = run_cli("blend", _walk(bvh_path, "normal"), _walk(bvh_path, "sad"), "-w", "0.5",
@@ -66,7 +82,7 @@ def test_mix_with_usd_input_ranges_and_json(run_cli, bvh_path, tmp_path):
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["{cmu}", "-w", "0.5"], "skeleton differs"),
+        (["{legless}", "-w", "0.5"], "no match in it: UpperLeg_L, LowerLeg_L"),
         (["{sad}"], "needs its weight"),
         (["--mix", "{sad}=half"], "not a number"),
         (["{sad}", "-w", "0.5", "--range", "0:75"], "too few cycles"),
@@ -74,8 +90,8 @@ def test_mix_with_usd_input_ranges_and_json(run_cli, bvh_path, tmp_path):
         ([], "nothing to blend"),
     ],
 )
-def test_user_mistakes_exit_2_and_write_nothing(run_cli, bvh_path, tmp_path, args, message):
-    paths = {"cmu": str(bvh_path("cmu/131_01.bvh")), "sad": str(_walk(bvh_path, "sad"))}
+def test_user_mistakes_exit_2_and_write_nothing(run_cli, bvh_path, tmp_path, legless, args, message):
+    paths = {"legless": str(legless), "sad": str(_walk(bvh_path, "sad"))}
     out = tmp_path / "out.usdc"
     rc, _, err = run_cli("blend", _walk(bvh_path, "normal"), *[a.format(**paths) for a in args], "-o", out)
     assert rc == 2 and message in err and "Traceback" not in err

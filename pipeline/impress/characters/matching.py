@@ -160,8 +160,10 @@ def find_body(skeleton: Skeleton, positions: np.ndarray | None = None) -> Body:
     body.roles["hips"] = hips
     kids = sorted(t.children[hips], key=lambda c: -t.size[c])
     spine_root, legs = kids[0], [c for c in kids[1:] if t.size[c] >= 2][:2]
-    for leg, s in zip(legs, _sides(t, legs), strict=True):
-        _leg(t, body, leg, s, eps)
+    parts = [_leg(t, leg, hips, eps) for leg in legs]
+    left = _left(t, hips, spine_root, parts)
+    for part, s in zip(parts, _sides(t, legs, left), strict=True):
+        body.roles.update({f"{role}_{s}": j for role, j in part.items()})
     # spine: down the main chain to the first joint that branches into three (neck and arms)
     chain = t.main_chain(spine_root)
     chest = next((k for k in chain if len([c for c in t.children[k] if t.size[c] >= 2]) >= 3
@@ -176,7 +178,7 @@ def find_body(skeleton: Skeleton, positions: np.ndarray | None = None) -> Body:
     if len(arms) != 2:
         arms = sorted(t.children[chest], key=lambda c: -t.size[c])[:2]
         rest = [c for c in t.children[chest] if c not in arms]
-    for arm, s in zip(arms, _sides(t, arms), strict=True):
+    for arm, s in zip(arms, _sides(t, arms, left), strict=True):
         _arm(t, body, arm, chest, s, eps)
     if rest:
         neck_root = max(rest, key=lambda c: t.size[c])
@@ -189,7 +191,21 @@ def find_body(skeleton: Skeleton, positions: np.ndarray | None = None) -> Body:
     return body
 
 
-def _sides(t: _Tree, roots: list[int]) -> list[str]:
+def _left(t: _Tree, hips: int, spine_root: int, legs: list[dict[str, int]]) -> np.ndarray | None:
+    """The figure's left in the positions given: up (hips to spine) x forward (heel to toes), or None
+    without feet and toes to tell forward."""
+    fwd = [t.pos[p["toes"]] - t.pos[p["foot"]] for p in legs if "toes" in p and "foot" in p]
+    up = t.pos[t.subtree(spine_root)].mean(axis=0) - t.pos[hips]  # to the upper body's centre
+    if not fwd or np.linalg.norm(up) < 1e-9:
+        return None
+    left = np.cross(up, np.mean(fwd, axis=0))
+    norm = np.linalg.norm(left)
+    return left / norm if norm > 1e-9 else None
+
+
+def _sides(t: _Tree, roots: list[int], left: np.ndarray | None = None) -> list[str]:
+    """Sides of two limbs: from their names; where names say nothing, from where they sit (on the left
+    the feet tell, else +X, the figure's left in glTF, USD and most BVH exports)."""
     sides = [t.side(r) for r in roots]
     if len(roots) == 2 and sides[0] and sides[1] and sides[0] != sides[1]:
         return sides
@@ -197,9 +213,10 @@ def _sides(t: _Tree, roots: list[int]) -> list[str]:
         known = sides[0] or sides[1]
         other = "R" if known == "L" else "L"
         return [known, other] if sides[0] else [other, known]
-    # No names to go by: +X is the figure's left in the conventions of glTF, USD and most BVH exports.
-    order = sorted(range(len(roots)), key=lambda i: -t.pos[roots[i]][0])
-    return [SIDES[order.index(i)] if i < 2 else "L" for i in range(len(roots))]
+    axis = left if left is not None else np.array([1.0, 0.0, 0.0])
+    score = [float(np.dot(t.pos[r], axis)) for r in roots]
+    order = sorted(range(len(roots)), key=lambda i: -score[i])
+    return [SIDES[order.index(i)] if order.index(i) < 2 else "L" for i in range(len(roots))]
 
 
 def _fractions(t: _Tree, start: int, chain: list[int], end: int) -> list[tuple[int, float]]:
@@ -232,22 +249,24 @@ def _arm(t: _Tree, body: Body, root: int, chest: int, s: str, eps: float) -> Non
     _fingers(t, body, hand, s)
 
 
-def _leg(t: _Tree, body: Body, root: int, s: str, eps: float) -> None:
+def _leg(t: _Tree, root: int, hips: int, eps: float) -> dict[str, int]:
+    """upper_leg, lower_leg, foot (and toes) of the leg chain from `root`, {} when it is no leg."""
     chain = t.main_chain(root)
     foot = t.named(chain, "foot", "ankle")
     if foot is None:
         foot = _after_longest_pair(t, chain)
     if foot is None:
-        return
-    lower = t.up(foot, body.roles["hips"], eps)
-    upper = t.up(lower, body.roles["hips"], eps) if lower is not None else None
+        return {}
+    lower = t.up(foot, hips, eps)
+    upper = t.up(lower, hips, eps) if lower is not None else None
     if lower is None or upper is None:
-        return
-    body.roles.update({f"foot_{s}": foot, f"lower_leg_{s}": lower, f"upper_leg_{s}": upper})
+        return {}
+    out = {"foot": foot, "lower_leg": lower, "upper_leg": upper}
     i = chain.index(foot) if foot in chain else -1
     toes = next((k for k in chain[i + 1:] if t.length(foot, k) > eps), None) if i >= 0 else None
     if toes is not None:
-        body.roles[f"toes_{s}"] = toes
+        out["toes"] = toes
+    return out
 
 
 def _after_longest_pair(t: _Tree, chain: list[int]) -> int | None:
@@ -282,7 +301,6 @@ def match_joints(target: Skeleton, source: Skeleton, target_positions: np.ndarra
     body part); positions [J,3] of a natural pose of each (their rest offsets' pose by default)."""
     if target.names == source.names:
         return {n: n for n in target.names}
-    tb, sb = find_body(target, target_positions), find_body(source, source_positions)
     out: dict[int, int] = {}
     used: set[int] = set()
 
@@ -291,17 +309,31 @@ def match_joints(target: Skeleton, source: Skeleton, target_positions: np.ndarra
             out[tj] = sj
             used.add(sj)
 
-    for role, tj in tb.roles.items():
-        if role in sb.roles:
-            pair(tj, sb.roles[role])
-    for tchain, schain in ((tb.spine, sb.spine), (tb.neck, sb.neck)):
-        for tj, sj in _pair_chains(tchain, schain):
-            pair(tj, sj)
-    by_name = {normalised(n): i for i, n in enumerate(source.names)}
-    for i, n in enumerate(target.names):  # what the roles leave out, where the rigs name it alike
-        sj = by_name.get(normalised(n))
-        if sj is not None and i not in out and sj not in used and _consistent(target, source, out, i, sj):
-            pair(i, sj)
+    def by_names() -> None:
+        by_name: dict[str, int] = {}
+        for i, n in enumerate(source.names):
+            by_name.setdefault(normalised(n), i)
+        for i, n in enumerate(target.names):
+            sj = by_name.get(normalised(n))
+            if sj is not None and i not in out and sj not in used and _consistent(target, source, out, i, sj):
+                pair(i, sj)
+
+    def by_roles() -> None:
+        tb, sb = find_body(target, target_positions), find_body(source, source_positions)
+        for role, tj in tb.roles.items():
+            if role in sb.roles and _consistent(target, source, out, tj, sb.roles[role]):
+                pair(tj, sb.roles[role])
+        for tchain, schain in ((tb.spine, sb.spine), (tb.neck, sb.neck)):
+            for tj, sj in _pair_chains(tchain, schain):
+                pair(tj, sj)
+
+    # One naming scheme on both sides (Mixamo and Mixamo, a rig and a part of it): names first, the
+    # body parts fill in; different schemes: the body parts first, names for what they leave out.
+    common = len({normalised(n) for n in target.names} & {normalised(n) for n in source.names})
+    first, then = (by_names, by_roles) if common >= 0.6 * min(target.num_joints, source.num_joints) else (
+        by_roles, by_names)
+    first()
+    then()
     return {target.names[t]: source.names[s] for t, s in sorted(out.items())}
 
 

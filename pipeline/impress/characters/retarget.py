@@ -421,7 +421,8 @@ def moving_joints(motion: Motion, degrees: float = 1.0) -> np.ndarray:
 
 
 def conform(source: Motion, standard: Motion, mapping: dict[str, str] | None = None,
-            standard_rest: Motion | None = None) -> tuple[Motion, dict[str, str], list[str]]:
+            standard_rest: Motion | None = None,
+            source_rest: Motion | None = None) -> tuple[Motion | None, dict[str, str], list[str]]:
     """`source` retargeted onto `standard`'s skeleton (for blending the two): through `mapping`, or the
     automatic match. Returns (motion, the map used, the standard's moving joints the map leaves out);
     the motion is None when any are left out (a blend with them standing still would be wrong)."""
@@ -435,5 +436,5 @@ def conform(source: Motion, standard: Motion, mapping: dict[str, str] | None = N
     if missing:
         return None, mapping, missing
     rest = standard_rest if standard_rest is not None else _zero(standard.skeleton)
-    out = retarget(source, rest, mapping, target_motion=standard)
+    out = retarget(source, rest, mapping, source_rest=source_rest, target_motion=standard)
     return out, mapping, []

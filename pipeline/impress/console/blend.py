@@ -9,7 +9,7 @@ from impress.console.options import add_units, finite_float, positive_float, pos
 HELP = "interpolate/extrapolate motions in the frequency domain -> capture layer"
 DESCRIPTION = ("Blend a standard motion with comparison motions: F = F_std + sum w_i (F_i - F_std) per harmonic "
                "(amplitudes and wrapped phases apart), fundamental frequency too. Inputs are BVH files or USD "
-               "capture layers of the same skeleton.")
+               "capture layers; a comparison on another skeleton is retargeted onto the standard's first.")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -33,6 +33,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fps", type=positive_float, help="output frame rate (default the standard's)")
     p.add_argument("--names", nargs="+", metavar="NAME", help="impression name of each comparison (default: stems)")
     p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
+    p.add_argument("--map", metavar="MAP.toml", help="joint map for comparisons on another skeleton ([joints] "
+                   "\"STANDARD JOINT\" = \"COMPARISON JOINT\" lines; default: matched automatically): they are "
+                   "retargeted onto the standard's skeleton before blending")
     add_units(p)
     p.add_argument("--json", action="store_true", help="print the blend's facts as JSON")
 
@@ -99,6 +102,6 @@ def main(a: argparse.Namespace) -> int:
     rng = parse_range(a.frame_range) if a.frame_range else None
     result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
                          out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
-                         loop=not a.clip, names=a.names, name=a.name)
+                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map)
     print(json.dumps(result.info, indent=1) if a.json else summary(result.info, a.output))
     return 0

@@ -102,7 +102,8 @@ def check_skeleton(standard: Skeleton, other: Skeleton, standard_source: str, so
         raise InputError(
             f"skeleton differs from the standard's ({other.num_joints} joints vs {standard.num_joints}"
             + _first_difference(standard.names, other.names)
-            + f"; standard {standard_source})",
+            + f"; standard {standard_source}); retarget it onto the standard's skeleton first (impress retarget, "
+            "or impress blend --map MAP.toml)",
             source,
         )
 

@@ -1,6 +1,7 @@
 """Blending files: inputs in (BVH or USD capture layers), one blend layer out (what `impress blend` runs).
 
-Reads the standard and each comparison (BVH or USD capture layer), analyses each once, synthesises the
+Reads the standard and each comparison (BVH or USD capture layer; one on another skeleton retargeted
+onto the standard's, impress.usd.retargets.onto_standard), analyses each once, synthesises the
 weighted blend and writes it as a capture layer whose SkelAnimation carries ImpressionAPI (asset paths
 relative to the output's folder, as USD resolves them). Nothing is written when anything fails.
 """
@@ -39,9 +40,13 @@ def blend_files(
     loop: bool = True,
     names: Sequence[str] | None = None,
     name: str | None = None,
+    map_path: str | os.PathLike | None = None,
 ) -> BlendResult:
-    """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`."""
+    """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`. A
+    comparison on another skeleton is retargeted onto the standard's first (through MAP.toml `map_path`,
+    or the automatic joint match), or refused naming the standard's joints it has no match for."""
     from impress.usd.load import load_motion
+    from impress.usd.retargets import onto_standard
 
     output = Path(output)
     if output.suffix not in (".usda", ".usdc", ".usd"):
@@ -51,7 +56,8 @@ def blend_files(
     if names is not None and len(names) != len(comparisons):
         raise InputError(f"--names gives {len(names)} names for {len(comparisons)} comparisons")
     std_motion = load_motion(standard, units=units)
-    motions = [load_motion(path, units=units) for path, _, _ in comparisons]
+    motions = [onto_standard(load_motion(path, units=units), std_motion, str(path), str(standard), map_path,
+                             source_path=path, standard_path=standard) for path, _, _ in comparisons]
     for (path, _, _), m in zip(comparisons, motions, strict=True):  # a wrong skeleton before any analysis
         check_skeleton(std_motion.skeleton, m.skeleton, str(standard), str(path))
     std = analyze(std_motion, cycles=cycles, frame_range=frame_range)

@@ -102,18 +102,33 @@ def retarget_files(motion_path: str | os.PathLike, target_path: str | os.PathLik
             "character": target.character, "unmapped": [n for n in tsk.names if n not in mapping]}
 
 
-def onto_standard(motion: Motion, standard: Motion, source_label: str, standard_label: str,
-                  map_path: str | os.PathLike | None = None) -> Motion:
-    """`motion` as is when it has the standard's skeleton, else retargeted onto it (MAP.toml, or the
-    automatic match); InputError naming `source_label` and the standard joints left unmatched."""
-    if motion.skeleton.same_topology(standard.skeleton):
-        return motion
+def rest_of(path: str | os.PathLike, motion: Motion) -> Motion:
+    """The rest pose of a motion file's skeleton: a USD Skeleton's restTransforms, a BVH's zero pose."""
     from impress.characters.model import rest_pose
 
+    if Path(path).suffix.lower() in USD_SUFFIXES:
+        from impress.usd.character import read_rest
+
+        rest = read_rest(path)[0]
+        if rest.skeleton.same_topology(motion.skeleton):
+            return rest_pose(motion.skeleton, rest.rotations[0], motion.fps)
+    return rest_pose(motion.skeleton, fps=motion.fps)
+
+
+def onto_standard(motion: Motion, standard: Motion, source_label: str, standard_label: str,
+                  map_path: str | os.PathLike | None = None, *, source_path: str | os.PathLike | None = None,
+                  standard_path: str | os.PathLike | None = None) -> Motion:
+    """`motion` as is when it has the standard's skeleton, else retargeted onto it (MAP.toml, or the
+    automatic match); InputError naming `source_label` and the standard joints left unmatched. The paths
+    give the skeletons' rest poses (a USD layer's restTransforms)."""
+    if motion.skeleton.same_topology(standard.skeleton):
+        return motion
     mapping = None
     if map_path is not None:
         mapping = read_map(map_path, standard.skeleton, motion.skeleton, standard_label, source_label)
-    out, _, missing = conform(motion, standard, mapping, rest_pose(standard.skeleton))
+    std_rest = rest_of(standard_path, standard) if standard_path is not None else None
+    src_rest = rest_of(source_path, motion) if source_path is not None else None
+    out, _, missing = conform(motion, standard, mapping, std_rest, src_rest)
     if out is None:
         shown = ", ".join(missing[:8]) + (f" and {len(missing) - 8} more" if len(missing) > 8 else "")
         raise InputError(f"skeleton differs from the standard's ({motion.skeleton.num_joints} joints vs "
@@ -123,4 +138,4 @@ def onto_standard(motion: Motion, standard: Motion, source_label: str, standard_
     return out
 
 
-__all__ = ["Target", "joint_map", "load_target", "onto_standard", "retarget_files"]
+__all__ = ["Target", "joint_map", "load_target", "onto_standard", "rest_of", "retarget_files"]
