@@ -228,13 +228,23 @@ def test_cli_reports_each_failure_once_and_counts_what_was_made(tmp_path, run_cl
 
 def test_inputs_that_cannot_be_blended_are_refused_before_any_work(tmp_path, run_cli):
     """Each input is loaded and analysed by the spec check: a standard with no stable period (the CMU
-    take starts, walks and stops) and an impression whose skeleton differs from the standard's (the
-    sad walk with a joint renamed) are refused in one line naming the spec's key, nothing written."""
-    sad = tmp_path / "sad_renamed.bvh"
-    sad.write_text((DATA / "bvh/bandai/dataset-1_walk_sad_001.bvh").read_text().replace("JOINT Spine", "JOINT Torso"))
+    take starts, walks and stops) and an impression on a skeleton the standard's cannot be matched to
+    (the sad walk without its legs: on another rig it would be retargeted) are refused in one line
+    naming the spec's key, nothing written."""
+    from impress.motion import Motion, Skeleton
+
+    sad_motion = skel.read_capture_layer(_ingested(tmp_path, DATA / "bvh/bandai/dataset-1_walk_sad_001.bvh"))
+    sk = sad_motion.skeleton
+    keep = [j for j, n in enumerate(sk.names) if not any(w in n for w in ("Leg", "Foot", "Toes"))]
+    index = {j: i for i, j in enumerate(keep)}
+    legless = Skeleton([sk.names[j] for j in keep], [index.get(int(sk.parents[j]), -1) for j in keep],
+                       sk.offsets[keep])
+    sad = tmp_path / "inputs" / "sad_legless.usdc"
+    skel.write_capture_layer(Motion(legless, sad_motion.fps, sad_motion.translations[:, keep],
+                                    sad_motion.rotations[:, keep]), sad)
     cases = [
         ("standard", "no stable period", FAILING.replace("bandai/dataset-1_walk_normal_001.bvh", "cmu/131_01.bvh")),
-        ("impressions.sad", "skeleton differs from the standard's",
+        ("impressions.sad", "have no match in it: UpperLeg_L",
          FAILING.replace(f'"{DATA / "bvh/bandai/dataset-1_walk_sad_001.bvh"}"', f'"{sad}"')),
     ]
     for key, words, text in cases:
@@ -245,6 +255,12 @@ def test_inputs_that_cannot_be_blended_are_refused_before_any_work(tmp_path, run
         assert err.startswith(f"impress library: error: {spec}:{key}: ") and words in err, err
         assert "cannot be blended" in err and len(err.strip().splitlines()) == 1 and "Traceback" not in err
         assert not (tmp_path / "lib").exists()
+
+
+def _ingested(tmp_path: Path, bvh: Path) -> Path:
+    from impress.formats.bvh import read_bvh
+
+    return skel.write_capture_layer(read_bvh(bvh), tmp_path / "inputs" / f"{bvh.stem}.usdc")
 
 
 def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_path):

@@ -109,7 +109,8 @@ def test_bundled_specs_parse():
     assert sorted(walker.impressions) == ["angry", "happy", "sad", "tired"]
     assert len(walker.variants) == 1 + 4 * 4 + 2 and walker.render.turntable == 12
     assert all(p.is_file() for p in walker.impressions.values())
-    assert [p.name for p in walker.licenses] == ["LICENSE-dataset-1-CC-BY-NC-4.0.txt"]
+    assert [p.name for p in walker.licenses] == ["LICENSE-dataset-1-CC-BY-NC-4.0.txt", "LICENSE.md"]
+    assert walker.character.asset == DATA.resolve() / "characters" / "CesiumMan" / "CesiumMan.gltf"
     from impress.batch import demo_spec
 
     assert demo_spec() == DATA.resolve() / "library" / "walker.toml"
@@ -122,6 +123,7 @@ def test_demo_spec_copy_works_from_anywhere(tmp_path):
     assert copy == tmp_path / "demo" / "walker.toml"
     a, b = load_spec(demo_spec()), load_spec(copy)
     assert a.standard == b.standard and a.impressions == b.impressions and a.licenses == b.licenses
+    assert a.character == b.character
     assert [v.name for v in a.variants] == [v.name for v in b.variants]
     assert len(load_spec(DATA / "library" / "small.toml").variants) == 8
 

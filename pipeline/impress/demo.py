@@ -5,8 +5,9 @@
                 driven by the bundled normal walk, recorded through the real recorder into take folders
   [3] solve     calibrate the joint centres from the range-of-motion take, ingest the performance
   [4] library   the Bandai walks: normal as the standard, sad / happy / angry / tired as impressions at
-                five weights and one mix, blended on a Dask LocalCluster, with turntables, a contact
-                sheet, the kinematic features and the review page
+                four weights and two mixes, blended on a Dask LocalCluster and retargeted onto the
+                bundled Cesium Man, with skinned turntables, a contact sheet, the kinematic features and
+                the review page
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ def print_licenses() -> None:
         print(f"    {lic.parent.name:8s} {lic}{note}")
     print("  Bandai Namco Research Motion Dataset: CC BY-NC 4.0, Kobayashi et al., arXiv:2306.08861; "
           "the demo library's licenses/ folder holds a copy")
+    print("  the library plays on Cesium Man by Cesium, CC BY 4.0 (Khronos glTF sample; the Cesium logo in its "
+          "texture is a trademark of Cesium)")
 
 
 def step_ingest(out: Path) -> list[Path]:
@@ -79,7 +82,7 @@ def step_solve(out: Path, calib: Path, take: Path) -> Path:
 
 
 def step_library(out: Path, workers: int | None = None) -> Path:
-    """The impression library of the bundled Bandai walks, rendered and reviewed, with features."""
+    """The impression library of the bundled Bandai walks on Cesium Man, rendered and reviewed, with features."""
     from impress.batch import build_demo_library
 
     return build_demo_library(out / "library", workers=workers)
@@ -101,7 +104,7 @@ def run_demo(output: str | Path, workers: int | None = None) -> None:
     calib, take = step_capture(out)
     stage(3, "solve: joint centres from the calibration take, then the performance's joint angles")
     emulated = step_solve(out, calib, take)
-    stage(4, "impression library on Dask: blends, turntables, contact sheet, features, review page")
+    stage(4, "impression library on Dask: blends on Cesium Man, turntables, contact sheet, features, review page")
     root = step_library(out, workers=workers)
     lib = root.parent
     print(f"\ndemo finished in {time.perf_counter() - t0:.1f} s. Where to look:")

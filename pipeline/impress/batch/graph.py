@@ -74,10 +74,25 @@ class VariantJob:
     synth: tuple[tuple[str, Any], ...] = ()  # keyword arguments of impress.spectral.synthesize
     clip_frames: int | None = None
     stale_bundles: bool = False  # variants/ holds clip bundles of this variant (made when it was clipped)
+    character: CharacterJob | None = None  # the library's character: each variant also retargeted onto it
 
     @property
     def layer(self) -> Path:
         return Path(self.library) / "variants" / f"{self.variant.name}.usdc"
+
+    @property
+    def character_layer(self) -> Path:
+        return Path(self.library) / "variants" / f"{self.variant.name}.character.usdc"
+
+
+@dataclass(frozen=True)
+class CharacterJob:
+    """The library's character for a variant task: its asset (absolute path), rest pose and the plan
+    retargeting the standard's skeleton onto it (impress.characters.retarget; made once per build)."""
+
+    asset: str
+    rest: Any
+    plan: Any
 
 
 @dataclass(frozen=True)
@@ -182,6 +197,7 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[s
         if job.stale_bundles:
             clips.remove_stale_bundles(layer)
         files = [layer]
+    character_layer = _write_character_layer(job, motion, info) if job.character is not None else None
     v = job.variant
     lib = Path(job.library)
     record = {
@@ -195,7 +211,25 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[s
         "clipped": clipped,
         "clip_files": [Path(f).relative_to(lib).as_posix() for f in files[:-1]] if clipped else [],
     }
+    if character_layer is not None:
+        record["character_layer"] = character_layer.relative_to(lib).as_posix()
+        files = [character_layer, *files]  # the variant's layer stays last (clip bundles before it)
     return TaskStore(lib).commit(job.key, record, files)
+
+
+def _write_character_layer(job: VariantJob, motion: Any, info: dict[str, Any]) -> Path:
+    """The variant retargeted onto the library's character, as a layer that plays the character (its
+    SkelAnimation at the path the asset root payloads, ImpressionAPI on it as on the variant's layer)."""
+    from impress.characters.retarget import retarget
+    from impress.usd.character import write_animated
+    from impress.usd.impression import apply_impression, impression_fields
+
+    c = job.character
+    moved = retarget(motion, c.rest, c.plan.mapping, prepared=c.plan)
+    fields = impression_fields(info)
+    return write_animated(c.asset, moved, job.character_layer, name=job.asset,
+                          doc=f"{job.variant.name} on the library's character",
+                          annotate=lambda stage, skel, anim: apply_impression(anim, **fields))
 
 
 def _float(v: Any) -> float | None:
@@ -208,7 +242,7 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     import shutil
     import tempfile
 
-    from impress.render.source import load_render_input
+    from impress.render.source import load_render_scene
     from impress.render.turntable import render_turntable
 
     if isinstance(variant_record, list):  # the outcomes of the variant's chunk
@@ -218,12 +252,13 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     lib = Path(job.library)
     renders = lib / "renders"
     renders.mkdir(parents=True, exist_ok=True)
-    motion, meta = load_render_input(lib / variant_record["layer"])
-    meta.update(variant=job.variant, source=variant_record["layer"])
+    layer = variant_record.get("character_layer") or variant_record["layer"]  # on the character, skinned
+    motion, meta, skins = load_render_scene(lib / layer)
+    meta.update(variant=job.variant, source=layer)
     tmp = Path(tempfile.mkdtemp(prefix=f".{job.variant}.", dir=renders))
     try:
         pngs = render_turntable(motion, tmp / "frames", steps=job.turntable, size=job.size, meta=meta,
-                                gif=tmp / "turntable.gif")
+                                gif=tmp / "turntable.gif", skins=skins)
         final = renders / job.variant
         if final.exists():
             shutil.rmtree(final)

@@ -112,8 +112,9 @@ def build_library(
     t0 = time.perf_counter()
     with Runner(scheduler, workers, client, out, lean=lean_cluster) as runner, library_lock(out):
         swept = sweep_temporaries(out)
+        character = _character_asset(spec, out, inputs)
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
-                            chunk=chunk, inputs=inputs)
+                            chunk=chunk, inputs=inputs, character=character)
         review = render and spec.render is not None and spec.render.review
         bar = Progress(len(plan.work) + int(features) + int(review), label=f"library {spec.name}", stream=stream,
                        enabled=show)
@@ -154,7 +155,8 @@ def build_library(
         made = 0
         if plan.variant_keys[STANDARD] in records:  # a root needs the standard's skeleton
             made = sum(plan.variant_keys[v.name] in records for v in spec.variants)
-            lib = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0)
+            lib = _finish(spec, out, plan, records, failures, scheduler, workers, time.perf_counter() - t0,
+                          character=character, inputs=inputs)
             features_key = _library_task(lib, runner, bar, failures, traces, "features", FEATURES_CODE,
                                          graph.library_features) if features else None
             review_key = _library_task(lib, runner, bar, failures, traces, "review", REVIEW_CODE,
@@ -199,8 +201,24 @@ class Plan:
         self.input_hashes: dict[str, str] = {}
 
 
+def _character_asset(spec: LibrarySpec, out: Path, inputs: Inputs) -> Path | None:
+    """The library's character asset: the spec's, where it is; a glTF character imported into
+    LIB/character/ (rewritten byte for byte the same when unchanged)."""
+    if spec.character is None:
+        return None
+    if inputs.character.imported is None:
+        return spec.character.asset
+    from impress.usd.character import write_character
+
+    path, _ = write_character(inputs.character.imported, out / "character" / f"{spec.character.asset.stem}.usda",
+                              animations=False)
+    for p in (path, *(path.parent / "textures").glob("*")):
+        publish(p)
+    return path
+
+
 def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, render: bool,
-                 chunk: int | None = None, inputs: Inputs | None = None) -> Plan:
+                 chunk: int | None = None, inputs: Inputs | None = None, character: Path | None = None) -> Plan:
     """The tasks that make what the store does not hold yet: the standard, blends in chunks of `chunk`
     variants of the same impressions (default: about 16 chunks of falling sizes, the first at most 8
     blends, largest first), and renders, taking the inputs' analyses (`inputs`, from check_inputs;
@@ -224,6 +242,13 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
             plan.data[key] = (inputs.spectra if what == "spectrum" else inputs.motions)[name]
         return Ref(key)
 
+    char_job, char_facts = None, None
+    if character is not None:
+        inputs = inputs if inputs is not None else check_inputs(spec)
+        c = inputs.character
+        char_job = graph.CharacterJob(str(character), c.rest, c.plan)
+        char_facts = {"asset": sha256_file(character), "map": sorted(c.mapping.items())}
+    hashes.update({f"map:{k}": sha256_file(p) for k, p in spec.maps.items()})
     variant_tasks: list[Task] = []
     pending: dict[tuple[str, ...], list[VariantJob]] = {}  # impressions -> blends still to make
     try:  # the variants with clip bundles, listed once (not once per variant, by each variant's task)
@@ -233,7 +258,8 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     for v in spec.variants:
         facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
                      standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
-                     weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames)
+                     weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames,
+                     maps=[hashes.get(f"map:{i}") for i in v.impressions], character=char_facts)
         key = task_key(**facts)
         plan.variant_keys[v.name] = key
         plan.work.append(("variant", v.name, key))
@@ -245,7 +271,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         job = VariantJob(
             library=str(out), asset=spec.name, variant=v, key=key, standard=str(spec.standard),
             comparisons=tuple(str(spec.impressions[i]) for i in v.impressions), synth=synth,
-            clip_frames=clip_frames, stale_bundles=v.name in bundled,
+            clip_frames=clip_frames, stale_bundles=v.name in bundled, character=char_job,
         )
         if v.kind == "standard":
             variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
@@ -363,21 +389,26 @@ class Runner:
 
 # ---- finishing: root, library.json, features, review ----------------------------------------------------
 def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], failures: dict[str, str],
-            scheduler: str | None, workers: int | None, elapsed: float) -> manifest.Library:
-    """The asset root of the variants made (the standard among them) and library.json."""
+            scheduler: str | None, workers: int | None, elapsed: float, character: Path | None = None,
+            inputs: Inputs | None = None) -> manifest.Library:
+    """The asset root of the variants made (the standard among them) and library.json. With a character,
+    the root references it and its variants payload the variants' layers on it."""
     from impress.usd.variants import write_asset_root
 
     made = [(v, records[plan.variant_keys[v.name]]) for v in spec.variants if plan.variant_keys[v.name] in records]
     root = out / f"{spec.name}.usda"
     std = next(r for v, r in made if v.name == STANDARD)
-    write_asset_root(root, spec.name, out / std["layer"], [(v.name, r["layer"]) for v, r in made],
-                     fps=std["fps"], doc=f"impress library {spec.name!r} from {spec.path.name}")
+    layer_of = "character_layer" if character is not None else "layer"
+    write_asset_root(root, spec.name, out / std["layer"], [(v.name, r[layer_of]) for v, r in made],
+                     fps=std["fps"], doc=f"impress library {spec.name!r} from {spec.path.name}", character=character)
     variants = []
     for v, r in made:
         entry = {k: r.get(k) for k in ("name", "kind", "impressions", "weights", "layer", "sha256",
                                        "fundamental_hz", "fundamental_hz_standard", "frames", "fps",
                                        "clamped", "clipped", "clip_files")}
         entry["sha256"] = r["files"][r["layer"]]
+        if character is not None:
+            entry["character_layer"] = r["character_layer"]
         rk = plan.render_keys.get(v.name)
         if rk and rk in records:
             entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
@@ -400,6 +431,7 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
                                                     "size": list(spec.render.size)},
         "variants": variants,
         "licenses": licenses,
+        **({"character": _character_entry(spec, out, character, inputs)} if character is not None else {}),
         "failed": [{"name": k, "error": m} for k, m in failures.items()],
         "run": {"scheduler": scheduler or "LocalCluster", "workers": workers,
                 "elapsed_s": round(elapsed, 3), "reused": sum(1 for _, _, k in plan.work if k in plan.cached)},
@@ -408,6 +440,15 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
     for p in (root, path, *(out / x["path"] for x in licenses)):
         publish(p)
     return manifest.read_library(out)
+
+
+def _character_entry(spec: LibrarySpec, out: Path, character: Path, inputs: Inputs) -> dict[str, Any]:
+    """library.json's "character": the asset (inside the library, or the path of the studio's own),
+    what it was made from, the joint map (character joint -> standard joint) and the leg ratio."""
+    c = inputs.character
+    asset = character.relative_to(out).as_posix() if character.is_relative_to(out) else str(character)
+    return {"asset": asset, "source": str(spec.character.asset), "sha256": sha256_file(character),
+            "map": dict(c.mapping), "leg_ratio": round(float(c.plan.leg_ratio), 6)}
 
 
 def _library_task(lib: manifest.Library, runner: Runner, bar: Progress, failures: dict[str, str],

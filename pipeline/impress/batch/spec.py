@@ -20,6 +20,12 @@ one-line message naming the key, not a half-built library.
     [render]                               # optional: turntables and the review page
     turntable = 12
     size = [256, 256]
+    [character]                            # optional: the library on a character (retargeted)
+    asset = "CesiumMan.usda"               # a character asset, or a .gltf/.glb imported into the library
+    map = "cesium_from_bandai.toml"        # optional: MAP.toml, character joint = standard joint
+
+An impression on another skeleton than the standard's is retargeted onto it (automatically matched, or
+through `{ path = "...", map = "MAP.toml" }`, standard joint = its joint).
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ INPUT_SUFFIXES = (".bvh", ".usd", ".usda", ".usdc")
 STANDARD = "standard"
 
 _TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blend", "render", "clip_frames",
-             "licenses")
+             "licenses", "character")
+CHARACTER_SUFFIXES = (".usd", ".usda", ".usdc", ".gltf", ".glb")
 _MIX_KEYS = ("name", "weights")
 _BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics")
 _RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
@@ -70,6 +77,15 @@ class RenderSpec:
 
 
 @dataclass(frozen=True)
+class CharacterSpec:
+    """The character a library plays on: a character asset (or a glTF file to import) and an optional
+    joint map (character joint = standard joint; default: matched automatically)."""
+
+    asset: Path
+    map: Path | None = None
+
+
+@dataclass(frozen=True)
 class LibrarySpec:
     """A checked library spec. Paths are absolute; `variants` lists the standard first."""
 
@@ -83,6 +99,8 @@ class LibrarySpec:
     render: RenderSpec | None = None
     clip_frames: int | None = None
     licenses: tuple[Path, ...] = ()
+    character: CharacterSpec | None = None
+    maps: dict[str, Path] = field(default_factory=dict)  # impression -> MAP.toml onto the standard's skeleton
 
     def variant(self, name: str) -> VariantSpec:
         for v in self.variants:
@@ -157,19 +175,22 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
     if not isinstance(imps, dict) or not imps:
         raise fail("impressions", "missing: a table of impression = file, e.g. [impressions] sad = \"walk_sad.bvh\"")
     impressions: dict[str, Path] = {}
+    maps: dict[str, Path] = {}
     variants: list[VariantSpec] = [VariantSpec(STANDARD, "standard")]
     for imp, value in imps.items():
         key = f"impressions.{imp}"
         _check_identifier(imp, key, fail)
         own_weights = weights
         if isinstance(value, dict):
-            _known_keys(value, ("path", "weights"), key + ".", fail)
+            _known_keys(value, ("path", "weights", "map"), key + ".", fail)
             if "path" not in value:
                 raise fail(key + ".path", "missing: the impression's file")
             file_value = value["path"]
             key_path = key + ".path"
             if "weights" in value:
                 own_weights = _weights(value["weights"], key + ".weights", fail)
+            if "map" in value:
+                maps[imp] = _file(value["map"], key + ".map", base, fail, (".toml",), "a joint map (MAP.toml)")
         else:
             file_value, key_path = value, key
         impressions[imp] = _input_file(file_value, key_path, base, fail)
@@ -259,10 +280,24 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
     if len({p.name for p in license_paths}) != len(license_paths):
         raise fail("licenses", "two license files have the same name")
 
+    character = None
+    if "character" in data:
+        c = data["character"]
+        if not isinstance(c, dict):
+            raise fail("character", 'must be a table: [character] asset = "CHAR.usda", map = "MAP.toml"')
+        _known_keys(c, ("asset", "map"), "character.", fail)
+        if "asset" not in c:
+            raise fail("character.asset", "missing: the character asset (.usda/.usdc, or a .gltf/.glb to import)")
+        asset = _file(c["asset"], "character.asset", base, fail, CHARACTER_SUFFIXES,
+                      "a character asset (.usda/.usdc) or a glTF character (.gltf/.glb)")
+        cmap = _file(c["map"], "character.map", base, fail, (".toml",), "a joint map (MAP.toml)") if "map" in c \
+            else None
+        character = CharacterSpec(asset, cmap)
+
     return LibrarySpec(
         path=path, name=name, units=units, standard=standard, impressions=impressions,
         variants=tuple(variants), blend=dict(blend), render=render, clip_frames=clip_frames,
-        licenses=tuple(license_paths),
+        licenses=tuple(license_paths), character=character, maps=maps,
     )
 
 
@@ -330,11 +365,15 @@ def _positive_int(value: Any, key: str, fail) -> int:
 
 
 def _input_file(value: Any, key: str, base: Path, fail) -> Path:
+    return _file(value, key, base, fail, INPUT_SUFFIXES, "a BVH file or USD capture layer")
+
+
+def _file(value: Any, key: str, base: Path, fail, suffixes: tuple[str, ...], what: str) -> Path:
     if not isinstance(value, str) or not value:
         raise fail(key, "must be a file path (a string, relative to the spec)")
     p = (base / value).resolve()
-    if p.suffix.lower() not in INPUT_SUFFIXES:
-        raise fail(key, f"{value}: not a BVH file or USD capture layer ({', '.join(INPUT_SUFFIXES)})")
+    if p.suffix.lower() not in suffixes:
+        raise fail(key, f"{value}: not {what} ({', '.join(suffixes)})")
     if not p.is_file():
         raise fail(key, f"no such file {value} (looked in {base})")
     return p

@@ -27,7 +27,8 @@ from impress.errors import InputError
 STATE_DIR = ".impress"
 # Stages whose source decides the content of a library's files: a change to any invalidates records.
 # Layers depend on the blend and USD code; renders and the review page on the render stage as well.
-LAYER_CODE = ("motion.py", "rotations.py", "units.py", "atomic.py", "formats", "spectral", "usd", "batch/graph.py")
+LAYER_CODE = ("motion.py", "rotations.py", "units.py", "atomic.py", "formats", "characters", "spectral", "usd",
+              "batch/graph.py")
 RENDER_CODE = LAYER_CODE + ("render",)
 FEATURES_CODE = LAYER_CODE + ("analysis",)
 REVIEW_CODE = RENDER_CODE + ("analysis",)  # the page plots the features against weight

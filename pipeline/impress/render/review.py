@@ -114,7 +114,8 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         if rendered_gif.is_file() and rendered_still.is_file():
             continue
         meta = {"library": lib.name, "variant": v.name, "impressions": v.impressions, "weights": v.weights}
-        with Turntable(motions[v.name], size=(width, height), steps=steps) as tt:  # the thread's shared renderer
+        shown, skins = _figure(lib, v, motions[v.name])
+        with Turntable(shown, size=(width, height), steps=steps, skins=skins) as tt:  # the thread's shared renderer
             frames = [tt.render(k)[0] for k in range(tt.steps)]
             if not rendered_still.is_file():
                 _write_still(still, frames[0], {**meta, **tt.step_meta(0)})
@@ -129,8 +130,10 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
         cell_h = min(height, 192)
         cell_size = (4 * (cell_h * 4 // 5), cell_h)
         for v in {v.name: v for row in grid for v in row if v is not None}.values():
-            key_pose_strip(motions[v.name], out / "strips" / f"{v.name}.png", size=(cell_size[0] // 4, cell_h),
-                           cycle_s=_cycle(v), meta={"library": lib.name, "variant": v.name, "weights": v.weights})
+            shown, skins = _figure(lib, v, motions[v.name])
+            key_pose_strip(shown, out / "strips" / f"{v.name}.png", size=(cell_size[0] // 4, cell_h),
+                           cycle_s=_cycle(v), meta={"library": lib.name, "variant": v.name, "weights": v.weights},
+                           skins=skins)
     cells = [[(out / cell_dir / f"{v.name}.png", _cell_label(v)) if v is not None else None for v in row]
              for row in grid]
     contact_sheet(cells, out / "sheet.png", row_labels=rows, col_labels=[weight_label(w) for w in cols],
@@ -141,6 +144,18 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     page = out / "index.html"
     write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features))
     return page
+
+
+def _figure(lib: Library, v: Variant, motion: Motion) -> tuple[Motion, list]:
+    """What a variant's pictures show: on a library with a character, the variant retargeted onto it and
+    the character's skinned meshes; else the variant's own motion as capsules."""
+    layer = v.info.get("character_layer")
+    if not layer:
+        return motion, []
+    from impress.render.source import load_render_scene
+
+    shown, _, skins = load_render_scene(lib.dir / layer)
+    return shown, skins
 
 
 def _features_plot(lib: Library, png: Path) -> Path | None:

@@ -331,9 +331,11 @@ def _fit_to_points(geo: FigureGeometry, points: Sequence[np.ndarray]) -> FigureG
     pts = np.concatenate(points, axis=1)
     f = pts.shape[0]
     xz = geo.root_xz if geo.shown is None else geo.root_xz[geo.shown]
-    centre = np.stack([xz[:, 0], np.full(f, geo.mid_height), xz[:, 1]], axis=-1)
-    reach = max(geo.reach, float(np.linalg.norm(pts - centre[:, None], axis=-1).max()))
-    return replace(geo, floor=min(geo.floor, float(pts[..., 1].min())), reach=reach)
+    floor = min(geo.floor, float(pts[..., 1].min()))
+    mid = 0.5 * (floor + float(pts[..., 1].max()))  # a mesh reaches above its top joint (a head over a neck)
+    centre = np.stack([xz[:, 0], np.full(f, mid), xz[:, 1]], axis=-1)
+    reach = float(np.linalg.norm(pts - centre[:, None], axis=-1).max())
+    return replace(geo, floor=floor, reach=reach, mid_height=mid)
 
 
 def _light_offset(yaw_deg: float, pitch_deg: float) -> np.ndarray:

@@ -203,6 +203,26 @@ def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     return n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
 
 
+_TEXTURES: dict[tuple[str, int, int], np.ndarray] = {}  # (path, size, mtime) -> RGB8: a library renders one texture
+
+
+def _texture_pixels(path: str) -> np.ndarray:
+    """[H,W,3] uint8 pixels of a texture file, decoded once per process while the file is unchanged."""
+    import os
+
+    st = os.stat(path)
+    key = (path, st.st_size, st.st_mtime_ns)
+    if key not in _TEXTURES:
+        from impress.render.images import read_image
+
+        pixels, _ = read_image(path)
+        rgb = pixels[..., :3] if pixels.shape[-1] >= 3 else np.repeat(pixels[..., :1], 3, axis=-1)
+        if len(_TEXTURES) > 8:
+            _TEXTURES.clear()
+        _TEXTURES[key] = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
+    return _TEXTURES[key]
+
+
 def skin_material(skin: Skin, fallback_rgb: tuple[float, float, float], roughness: float = 0.55):
     """The pyrender material of a skin: its texture times its colour, else its colour, else `fallback_rgb`
     (the capsule figure's). pyrender uploads an image bottom row first, so USD's st (t = 0 at the
@@ -212,12 +232,7 @@ def skin_material(skin: Skin, fallback_rgb: tuple[float, float, float], roughnes
     color = skin.color or (*fallback_rgb, 1.0)
     texture = None
     if skin.texture is not None and skin.uvs is not None:
-        from impress.render.images import read_image
-
-        pixels, _ = read_image(skin.texture)
-        rgb = pixels[..., :3] if pixels.shape[-1] >= 3 else np.repeat(pixels[..., :1], 3, axis=-1)
-        rgb8 = np.clip(rgb * 255.0 + 0.5, 0, 255).astype(np.uint8)
-        texture = pyrender.Texture(source=rgb8, source_channels="RGB")
+        texture = pyrender.Texture(source=_texture_pixels(skin.texture), source_channels="RGB")
     return pyrender.MetallicRoughnessMaterial(
         baseColorFactor=color, baseColorTexture=texture, metallicFactor=skin.metallic if skin.color else 0.0,
         roughnessFactor=skin.roughness if skin.color else roughness,

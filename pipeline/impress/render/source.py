@@ -36,6 +36,19 @@ def load_render_input(path: str | os.PathLike, variant: str | None = None,
     return motion, meta
 
 
+def load_render_scene(path: str | os.PathLike, variant: str | None = None,
+                      units: str = "cm") -> tuple[Motion, dict[str, Any], list]:
+    """load_render_input, and the skinned meshes the layer binds to its Skeleton (a character's; []
+    for a capture layer or a BVH): what a turntable of `path` draws."""
+    from impress.render.skin import read_skins
+
+    motion, meta, stage, root = _load(path, variant, units)
+    skins = read_skins(stage, root) if stage is not None else []
+    if skins:
+        meta["skinned_meshes"] = [s.path for s in skins]
+    return motion, meta, skins
+
+
 def _load(path: str | os.PathLike, variant: str | None, units: str):
     """load_render_input, plus the composed stage (None for a BVH) and the SkelRoot's path."""
     from impress.usd.load import load_motion
@@ -123,14 +136,10 @@ def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant
     (frame_NNNN.png, .exr with `exr`, and turntable.gif with `gif`); the layer's skinned meshes, when
     it binds any to its Skeleton, are drawn instead of the capsules. Input errors come before any
     file is written. Returns the PNG paths."""
-    from impress.render.skin import read_skins
     from impress.render.turntable import parse_size, render_turntable
 
     dims = parse_size(size)
-    motion, meta, stage, root = _load(path, variant, units)
-    skins = read_skins(stage, root) if stage is not None else []
-    if skins:
-        meta["skinned_meshes"] = [s.path for s in skins]
+    motion, meta, skins = load_render_scene(path, variant, units)
     out_dir = Path(out_dir)
     return render_turntable(motion, out_dir, steps=steps, size=dims, frame=frame, play=frame is None, exr=exr,
                             meta=meta, gif=out_dir / "turntable.gif" if gif else None, skins=skins)

@@ -183,14 +183,15 @@ def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int =
 
 def key_pose_strip(motion: Motion, out_path: str | os.PathLike, *, poses: int = 4, size: Size = (128, 160),
                    cycle_s: float | None = None, azimuth_deg: float = 90.0,
-                   meta: Mapping[str, Any] | None = None) -> Path:
+                   meta: Mapping[str, Any] | None = None, skins: Sequence = ()) -> Path:
     """One PNG of `poses` key poses side by side, each seen from the same side (azimuth_deg; 90 = from
     +x) with the camera following the figure: phases 0, 1/n, ... of the first cycle (cycle_s seconds,
-    1 / fundamental frequency), or of the whole motion when cycle_s is None. A contact sheet cell."""
+    1 / fundamental frequency), or of the whole motion when cycle_s is None; `skins` drawn instead of the
+    capsules. A contact sheet cell."""
     span = motion.duration if not cycle_s else min(float(cycle_s), motion.duration)
     frames = np.minimum(np.round(np.arange(poses) / poses * span * motion.fps).astype(np.int64),
                         motion.num_frames - 1)
-    with Turntable(motion, size=size, frames=frames, start_deg=azimuth_deg, orbit=False) as tt:
+    with Turntable(motion, size=size, frames=frames, start_deg=azimuth_deg, orbit=False, skins=skins) as tt:
         strip = np.concatenate([tt.render(k)[0] for k in range(tt.steps)], axis=1)
     m = {**(meta or {}), "frames": [int(f) for f in frames], "azimuth_deg": azimuth_deg}
     return write_png(out_path, strip, m)

@@ -40,12 +40,17 @@ def write_asset_root(
     fps: float | None = None,
     source_root: str | None = None,
     doc: str | None = None,
+    character: str | os.PathLike | None = None,
 ) -> Path:
     """Write the asset root `path` (.usda): SkelRoot `/<name>` with the Skeleton of `skeleton_layer` (a
     capture layer) and a variant set "impression" whose variants (name, layer path relative to the root)
     payload that layer's SkelAnimation. `source_root` is the SkelRoot path inside the variant layers
-    (default `/<name>`). Written atomically."""
+    (default `/<name>`). With `character` (a character asset), the root references it instead (its
+    Skeleton, meshes and materials) and the variants (layers that play that character, impress.usd.
+    character.write_animated) payload their SkelAnimation onto its Skeleton. Written atomically."""
     path = Path(path)
+    if character is not None:
+        return _write_character_root(path, name, Path(character), variants, default=default, fps=fps, doc=doc)
     names = [v for v, _ in variants]
     if default not in names:
         raise ValueError(f"default variant {default!r} is not among the variants")
@@ -96,6 +101,61 @@ def write_asset_root(
             over_skel = Sdf.PrimSpec(v.primSpec, SKELETON, Sdf.SpecifierOver)
             over_anim = Sdf.PrimSpec(over_skel, ANIMATION, Sdf.SpecifierOver)
             over_anim.payloadList.Prepend(Sdf.Payload(_asset(layer_path), target))
+        root.variantSetNameList.Prepend(VARIANT_SET)
+        root.variantSelections[VARIANT_SET] = default
+    with atomic_path(path) as tmp:
+        if not layer.Export(os.fspath(tmp)):
+            raise RuntimeError(f"cannot write {path}")
+    return path
+
+
+def _write_character_root(path: Path, name: str, character: Path, variants: Sequence[tuple[str, str]], *,
+                          default: str, fps: float | None, doc: str | None) -> Path:
+    """write_asset_root on a character: /<name> references the character's default prim; an over of its
+    Skeleton binds Animation, which each variant payloads from its layer (the same prim path there)."""
+    from impress.usd.character import character_skeleton_path
+
+    names = [v for v, _ in variants]
+    if default not in names:
+        raise ValueError(f"default variant {default!r} is not among the variants")
+    asset = Sdf.Layer.FindOrOpen(os.fspath(character))
+    if asset is None:
+        raise InputError("cannot open the character asset", character)
+    char_root, char_skel, _ = character_skeleton_path(character)
+    rel = Sdf.Path(char_skel).MakeRelativePath(Sdf.Path(char_root))  # e.g. Skeleton
+    root_path = Sdf.Path.absoluteRootPath.AppendChild(name)
+    skel_path = root_path.AppendPath(rel)
+    anim_path = skel_path.AppendChild(ANIMATION)
+    layer = Sdf.Layer.CreateAnonymous(".usda")
+    ref = Path(os.path.relpath(character.resolve(), path.parent.resolve())).as_posix()
+    with Sdf.ChangeBlock():
+        layer.defaultPrim = name
+        layer.comment = doc or f"impress asset root {name!r} on {character.name}: variant set {VARIANT_SET!r}"
+        layer.timeCodesPerSecond = fps or asset.timeCodesPerSecond
+        layer.framesPerSecond = fps or asset.framesPerSecond
+        for key, fallback in (("metersPerUnit", 1.0), ("upAxis", "Y")):
+            layer.pseudoRoot.SetInfo(key, asset.pseudoRoot.GetInfo(key) if asset.pseudoRoot.HasInfo(key) else
+                                     fallback)
+        root = Sdf.PrimSpec(layer, name, Sdf.SpecifierDef, "SkelRoot")
+        root.kind = "component"
+        root.referenceList.Prepend(Sdf.Reference(ref if ref.startswith("../") else "./" + ref))
+
+        def overs(parent: Sdf.PrimSpec, relative: Sdf.Path) -> Sdf.PrimSpec:
+            spec = parent
+            for part in relative.pathString.split("/"):
+                spec = Sdf.PrimSpec(spec, part, Sdf.SpecifierOver)
+            return spec
+
+        skel = overs(root, rel)
+        skel.SetInfo("apiSchemas", Sdf.TokenListOp.Create(prependedItems=["SkelBindingAPI"]))
+        Sdf.PrimSpec(skel, ANIMATION, Sdf.SpecifierDef, "SkelAnimation")
+        rel_spec = Sdf.RelationshipSpec(skel, "skel:animationSource", custom=False)
+        rel_spec.targetPathList.explicitItems[:] = [anim_path]
+        vset = Sdf.VariantSetSpec(root, VARIANT_SET)
+        for vname, layer_path in variants:
+            v = Sdf.VariantSpec(vset, vname)
+            over_anim = Sdf.PrimSpec(overs(v.primSpec, rel), ANIMATION, Sdf.SpecifierOver)
+            over_anim.payloadList.Prepend(Sdf.Payload(_asset(layer_path), anim_path))
         root.variantSetNameList.Prepend(VARIANT_SET)
         root.variantSelections[VARIANT_SET] = default
     with atomic_path(path) as tmp:
