@@ -331,8 +331,8 @@ def test_a_second_run_on_the_same_folder_is_refused(tmp_path):
 
 def test_demo_library(client, tmp_path):
     """The demo's library (impress.batch.build_demo_library): the bundled Bandai walks, normal as the
-    standard, four impressions at four weights and two mixes, with the data's license (renders are
-    exercised by the crash test; here the layers only)."""
+    standard, four impressions at four weights and two mixes, on the bundled Cesium Man, with the data's
+    licenses (renders are exercised by the crash test; here the layers only)."""
     from impress.batch import build_demo_library
 
     out = tmp_path / "demo"
@@ -342,8 +342,11 @@ def test_demo_library(client, tmp_path):
     doc = json.loads((out / "library.json").read_text())
     assert sorted(doc["inputs"]) == ["angry", "happy", "sad", "standard", "tired"]
     assert (out / "licenses" / "LICENSE-dataset-1-CC-BY-NC-4.0.txt").is_file()
-    tired = skel.read_capture_layer(variants.open_root(root, "tired_p100"))
-    assert tired.num_frames > 30 and tired.skeleton.num_joints == 22
+    assert (out / "licenses" / "LICENSE.md").is_file() and doc["character"]["asset"] == "character/CesiumMan.usda"
+    tired = skel.read_capture_layer(variants.open_root(root, "tired_p100"))  # the root plays the character
+    assert tired.num_frames > 30 and tired.skeleton.num_joints == 19
+    blend = skel.read_capture_layer(out / "variants" / "tired_p100.usdc")  # the blend, on the standard's rig
+    assert blend.num_frames == tired.num_frames and blend.skeleton.num_joints == 22
 
 
 def test_a_stale_record_is_not_taken_for_this_runs_outcome(library, client, tmp_path):

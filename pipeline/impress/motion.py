@@ -258,6 +258,20 @@ def slerp_frames(quats: np.ndarray, at: np.ndarray) -> np.ndarray:
     return qslerp(quats[i0], quats[i1], (at - i0)[:, None])
 
 
+def unique_names(names: Sequence[str]) -> list[str]:
+    """The names with repeats made unique by a suffix ('Hips', 'Hips' -> 'Hips', 'Hips_1'): joint names
+    from files that repeat them, prim names made valid."""
+    out: list[str] = []
+    used: set[str] = set()
+    for n in names:
+        cand, k = n, 1
+        while cand in used:
+            cand, k = f"{n}_{k}", k + 1
+        used.add(cand)
+        out.append(cand)
+    return out
+
+
 def skeleton_subset(skeleton: Skeleton, names: Sequence[str]) -> np.ndarray:
     """Indices of `names` in skeleton, KeyError naming the first one missing."""
     return np.array([skeleton.index(n) for n in names], dtype=np.int64)

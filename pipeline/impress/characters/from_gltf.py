@@ -33,7 +33,7 @@ import numpy as np
 from impress.characters.model import Character, CharacterMesh, Material, Texture, vertex_normals
 from impress.errors import InputError
 from impress.formats.gltf import Gltf, read_gltf
-from impress.motion import Motion, Skeleton
+from impress.motion import Motion, Skeleton, unique_names
 from impress.rotations import qslerp, quat_from_matrix
 
 _WRAP = {33071: "clamp", 33648: "mirror", 10497: "repeat"}
@@ -87,7 +87,7 @@ def character_from_gltf(doc: Gltf, fps: float | None = None, name: str = "Charac
         stack.extend(reversed(children.get(n, [])))
     index = {n: i for i, n in enumerate(nodes)}
     parents = np.array([index[jparent[n]] if jparent[n] >= 0 else -1 for n in nodes], dtype=np.int64)
-    names = _unique_names([doc.node_name(n) for n in nodes])
+    names = unique_names([doc.node_name(n) for n in nodes])
 
     rot, pos, scale = _split_scale(world[nodes], doc, nodes)
     rest_rot, rest_t = _locals(rot, pos, parents)
@@ -217,18 +217,6 @@ def _inverse(m: np.ndarray, doc: Gltf, where: str) -> np.ndarray:
     if abs(np.linalg.det(m[:3, :3])) < 1e-12:
         raise doc.error("is not invertible", where)
     return np.linalg.inv(m)
-
-
-def _unique_names(names: list[str]) -> list[str]:
-    out, used = [], set()
-    for n in names:
-        base, k, cand = n, 1, n
-        while cand in used:
-            cand = f"{base}_{k}"
-            k += 1
-        used.add(cand)
-        out.append(cand)
-    return out
 
 
 # ---- meshes -------------------------------------------------------------------------------------------

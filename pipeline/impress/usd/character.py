@@ -32,7 +32,7 @@ from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 from impress.atomic import atomic_path, write_bytes_atomic
 from impress.characters.model import Character, CharacterMesh, Material, rest_pose
 from impress.errors import InputError
-from impress.motion import Motion
+from impress.motion import Motion, unique_names
 from impress.usd.skel import (
     SKELETON,
     _skeleton_from_usd,
@@ -92,13 +92,8 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
         materials = [_author_material(stage, f"{root_path}/{MATERIALS}", m, textures.get(i), folder)
                      for i, m in enumerate(character.materials)]
         UsdGeom.Scope.Define(stage, f"{root_path}/{GEOM}")
-        used: set[str] = set()
-        for mesh in character.meshes:
-            mname = prim_name(mesh.name)
-            base, k = mname, 1
-            while mname in used:
-                mname, k = f"{base}_{k}", k + 1
-            used.add(mname)
+        mesh_names = unique_names([prim_name(m.name) for m in character.meshes])
+        for mesh, mname in zip(character.meshes, mesh_names, strict=True):
             mat = mesh.material
             _author_mesh(stage, f"{root_path}/{GEOM}/{mname}", mesh, skel, None if mat is None else materials[mat],
                          mat is not None and character.materials[mat].double_sided)
@@ -112,24 +107,13 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
 
 def _texture_files(character: Character, folder: Path, stem: str) -> dict[int, tuple[Path, str]]:
     """material index -> (texture file beside the asset, its name), one file per distinct image."""
-    out: dict[int, tuple[Path, str]] = {}
-    by_data: dict[bytes, Path] = {}
-    used: set[str] = set()
-    for i, m in enumerate(character.materials):
-        if m.texture is None:
-            continue
-        if m.texture.data in by_data:
-            out[i] = (by_data[m.texture.data], m.texture.name)
-            continue
-        base = f"{stem}_{m.texture.name}"
-        fname, k = base + m.texture.suffix, 1
-        while fname in used:
-            fname, k = f"{base}_{k}{m.texture.suffix}", k + 1
-        used.add(fname)
-        dest = folder / "textures" / fname
-        by_data[m.texture.data] = dest
-        out[i] = (dest, m.texture.name)
-    return out
+    images: dict[bytes, tuple[str, str]] = {}  # one file per distinct image: data -> (name, suffix)
+    for m in character.materials:
+        if m.texture is not None and m.texture.data not in images:
+            images[m.texture.data] = (f"{stem}_{m.texture.name}", m.texture.suffix)
+    files = dict(zip(images, unique_names([n for n, _ in images.values()]), strict=True))
+    return {i: (folder / "textures" / (files[m.texture.data] + m.texture.suffix), m.texture.name)
+            for i, m in enumerate(character.materials) if m.texture is not None}
 
 
 def _author_material(stage: Usd.Stage, scope: str, m: Material, texture: tuple[Path, str] | None,

@@ -26,7 +26,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import Motion, Skeleton
+from impress.motion import Motion, Skeleton, unique_names
 from impress.rotations import qcanonical
 from impress.usd.load import USD_SUFFIXES
 
@@ -37,18 +37,8 @@ ANIMATION = "Animation"
 # ---- names ----------------------------------------------------------------------------------------
 def valid_identifiers(names: tuple[str, ...] | list[str]) -> list[str]:
     """USD identifiers for joint names ('mixamorig:Hips' -> 'mixamorig_Hips'), unique within the list."""
-    out: list[str] = []
-    used: set[str] = set()
-    for n in names:
-        # A leading digit gets an underscore before it rather than in its place ('1st' -> '_1st').
-        ident = Tf.MakeValidIdentifier("_" + n if n[:1].isdigit() else n)
-        base, k = ident, 1
-        while ident in used:
-            ident = f"{base}_{k}"
-            k += 1
-        used.add(ident)
-        out.append(ident)
-    return out
+    # A leading digit gets an underscore before it rather than in its place ('1st' -> '_1st').
+    return unique_names([Tf.MakeValidIdentifier("_" + n if n[:1].isdigit() else n) for n in names])
 
 
 def joint_paths(skeleton: Skeleton) -> list[str]:
