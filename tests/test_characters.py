@@ -292,7 +292,7 @@ def test_a_mannequin_dresses_every_bone_with_smooth_weights(tmp_path, run_cli):
             mid = 0.5 * (rest[c] + rest[p])
             assert np.linalg.norm(pts - mid, axis=1).min() < 0.12
     # the motion's layer beside it plays the mannequin, and skins it without NaNs
-    layer = tmp_path / "bandai.dataset_1_walk_normal_001.usdc"
+    layer = tmp_path / "bandai.dataset-1_walk_normal_001.usdc"
     anim = Usd.Stage.Open(str(layer))
     assert UsdSkel.BakeSkinning(anim.Traverse(), Gf.Interval(0, 10))
     baked = np.array(mesh_of(anim).GetPointsAttr().Get(10.0))

@@ -25,12 +25,11 @@ How glTF maps onto the character (skeleton space = the glTF scene's world: Y up,
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import numpy as np
 
-from impress.characters.model import Character, CharacterMesh, Material, Texture, vertex_normals
+from impress.characters.model import Character, CharacterMesh, Material, Texture, file_part, vertex_normals
 from impress.errors import InputError
 from impress.formats.gltf import Gltf, read_gltf
 from impress.motion import Motion, Skeleton, unique_names
@@ -324,16 +323,12 @@ def _material(doc: Gltf, index: int) -> Material:
         if "source" in tex:
             img = doc.image(tex["source"], f"textures[{tex_ref.get('index')}].source")
             sampler = doc.item("samplers", tex["sampler"], "sampler") if "sampler" in tex else {}
-            texture = Texture(img.data, img.suffix, _file_stem(img.name),
+            texture = Texture(img.data, img.suffix, file_part(img.name),
                               _WRAP.get(sampler.get("wrapS", 10497), "repeat"),
                               _WRAP.get(sampler.get("wrapT", 10497), "repeat"))
     name = str(spec.get("name") or f"material_{index}")
     return Material(name, color, float(pbr.get("metallicFactor", 1.0)), float(pbr.get("roughnessFactor", 1.0)),
                     texture, bool(spec.get("doubleSided", False)))
-
-
-def _file_stem(name: str) -> str:
-    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "texture"
 
 
 # ---- animations -----------------------------------------------------------------------------------------

@@ -86,6 +86,13 @@ def rest_pose(skeleton: Skeleton, rest_rotations: np.ndarray | None = None, fps:
     return Motion(skeleton, fps, skeleton.offsets[None].copy(), q, metadata=dict(metadata or {}))
 
 
+def file_part(name: str) -> str:
+    """A name as a safe piece of a file name ('Walk Cycle/01' -> 'Walk_Cycle_01', '131_01' as it is)."""
+    import re
+
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", name).strip("._") or "unnamed"
+
+
 def vertex_normals(points: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """[P,3] area-weighted unit vertex normals of a triangle mesh (for meshes that bring none)."""
     a, b, c = (points[faces[:, i]] for i in range(3))

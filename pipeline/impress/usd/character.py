@@ -30,7 +30,7 @@ import numpy as np
 from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
 from impress.atomic import atomic_path, write_bytes_atomic
-from impress.characters.model import Character, CharacterMesh, Material, rest_pose
+from impress.characters.model import Character, CharacterMesh, Material, file_part, rest_pose
 from impress.errors import InputError
 from impress.motion import Motion, unique_names
 from impress.usd.skel import (
@@ -69,10 +69,10 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
     _check_output(path)
     folder = path.parent
     name = prim_name(character.name)
-    anim_paths = [folder / f"{path.stem}.{prim_name(a)}.usdc" for a, _ in character.animations] if animations else []
+    anim_paths = [folder / f"{path.stem}.{file_part(a)}.usdc" for a, _ in character.animations] if animations else []
     if len(set(anim_paths)) != len(anim_paths):
-        raise InputError("two animations have the same name once made valid; rename one", character.metadata.get(
-            "source"))
+        raise InputError("two animations have the same name once made a file name; rename one",
+                         character.metadata.get("source"))
     textures = _texture_files(character, folder, path.stem)
     for mat, (dest, _) in textures.items():
         write_bytes_atomic(dest, character.materials[mat].texture.data)
