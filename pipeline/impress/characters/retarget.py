@@ -183,7 +183,7 @@ def plan(source: Motion, target_rest: Motion, mapping: dict[str, str], *, source
     _, spos_all = _fk(ssk, matrix_from_quat(source.rotations[sub]), source.translations[sub])
     seg = np.stack([np.linalg.norm(spos_all[:, sc] - spos_all[:, sj], axis=-1) for _, _, sj, sc in bones], axis=1) \
         if bones else np.zeros((len(sub), 0))
-    rest_tr, rest_tp = _fk(tsk, matrix_from_quat(target_rest.rotations[0]), target_rest.translations[0])
+    _, rest_tp = _fk(tsk, matrix_from_quat(target_rest.rotations[0]), target_rest.translations[0])
     scale_t = max(float(np.ptp(rest_tp, axis=0).max()), 1e-6)
     scale_s = max(float(np.ptp(spos_all[0], axis=0).max()), 1e-6)
     keep = []
@@ -269,8 +269,7 @@ def plan(source: Motion, target_rest: Motion, mapping: dict[str, str], *, source
     carry = {tc: sc for tc, sc in pairs.items() if tc != root and tsk.parents[tc] in pairs
              and pairs[int(tsk.parents[tc])] == int(ssk.parents[sc])}
     return Plan(dict(mapping), pairs, bones, primary, secondary, local_vec, carry, align, ref_local, root,
-                pairs[root],
-                ratio, reference)
+                pairs[root], ratio, reference)
 
 
 def _zero(skeleton: Skeleton) -> Motion:
