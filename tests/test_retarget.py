@@ -264,3 +264,33 @@ def test_retarget_onto_a_bvh_skeleton_writes_a_capture_layer_of_it(run_cli, tmp_
     motion = load_motion(out)
     assert motion.skeleton.names == bandai().skeleton.names and motion.num_frames == 994
     assert "joint_Root" in (tmp_path / "cmu_on_bandai.map.toml").read_text().split("[joints]")[1]  # left out, listed
+
+
+MIXAMO = {"joint_Root": "mixamorig:Root", "Hips": "mixamorig:Hips", "Spine": "mixamorig:Spine",
+          "Chest": "mixamorig:Spine1", "Neck": "mixamorig:Neck", "Head": "mixamorig:Head",
+          "Shoulder_L": "mixamorig:LeftShoulder", "UpperArm_L": "mixamorig:LeftArm",
+          "LowerArm_L": "mixamorig:LeftForeArm", "Hand_L": "mixamorig:LeftHand",
+          "Shoulder_R": "mixamorig:RightShoulder", "UpperArm_R": "mixamorig:RightArm",
+          "LowerArm_R": "mixamorig:RightForeArm", "Hand_R": "mixamorig:RightHand",
+          "UpperLeg_L": "mixamorig:LeftUpLeg", "LowerLeg_L": "mixamorig:LeftLeg", "Foot_L": "mixamorig:LeftFoot",
+          "Toes_L": "mixamorig:LeftToeBase", "UpperLeg_R": "mixamorig:RightUpLeg", "LowerLeg_R": "mixamorig:RightLeg",
+          "Foot_R": "mixamorig:RightFoot", "Toes_R": "mixamorig:RightToeBase"}
+
+
+def test_mixamo_names_are_matched_to_cmu_and_to_another_mixamo_rig():
+    """Mixamo's scheme (`mixamorig:LeftShoulder` is the collar bone, `LeftArm` the upper arm) on the
+    Bandai hierarchy, matched to CMU's (`LeftCollar`, `LeftShoulder`) by body part and to a rig of
+    another Mixamo namespace by name."""
+    walk = bandai()
+    sk = walk.skeleton
+    mixamo = Skeleton([MIXAMO[n] for n in sk.names], sk.parents, sk.offsets, sk.channels)
+    pos = walk.world_positions()[0]
+    source = cmu()
+    mapping = match_joints(mixamo, source.skeleton, pos, source.world_positions()[0])
+    expect = {"mixamorig:LeftShoulder": "LeftCollar", "mixamorig:LeftArm": "LeftShoulder",
+              "mixamorig:LeftForeArm": "LeftElbow", "mixamorig:LeftHand": "LeftWrist",
+              "mixamorig:RightUpLeg": "RightHip", "mixamorig:RightLeg": "RightKnee",
+              "mixamorig:RightFoot": "RightAnkle", "mixamorig:Hips": "Hips", "mixamorig:Head": "Head"}
+    assert {k: mapping.get(k) for k in expect} == expect
+    other = Skeleton([n.replace("mixamorig:", "mixamorig1:") for n in mixamo.names], sk.parents, sk.offsets)
+    assert match_joints(other, mixamo, pos, pos) == {n.replace("mixamorig:", "mixamorig1:"): n for n in mixamo.names}
