@@ -7,9 +7,10 @@
   its rest pose): plan (joint map, reference poses, alignment) and the per-frame pass apart, medians of
   --rounds; the same pass over a single-frame loop's worth of frames shows what vectorising buys.
 * import: `impress character import CesiumMan.gltf -o X.usda` as a whole process (python start, imports,
-  read, write, textures, the walk's layer), median of --rounds, with byte-code cached as an installed
-  wheel has it; beside it, a process that only loads the same file with pygltflib (the reader DESIGN
-  names), and `impress --version` (the floor of any command).
+  read, write, textures, the walk's layer), median wall and CPU seconds of --rounds, with byte-code
+  cached as an installed wheel has it; beside it, a process that only loads the same file with
+  pygltflib (the reader DESIGN names), one that only imports numpy and USD (the floor of any USD
+  command), and `impress --version`.
 * render: turntable frames of the same walk on CesiumMan at --size, skinned and textured, against the
   capsule figure of the same motion, interleaved round by round in one process (ms per frame, render
   only: pose, aim, draw, read back). The GL renderer string says llvmpipe or a GPU.
@@ -60,6 +61,7 @@ def bench_retarget(frames: int, rounds: int) -> dict:
         t_pass, moved = timed(lambda: retarget(take, rest, mapping, prepared=pl), rounds)  # noqa: B023
         one = take[:1]
         t_one, _ = timed(lambda: retarget(one, rest, mapping, prepared=pl), max(rounds, 20))  # noqa: B023
+        # (what calling it frame by frame would cost: one call's fixed cost times the frames)
         out[label] = {"target_joints": rest.skeleton.num_joints, "mapped": len(mapping),
                       "plan_s": round(t_plan, 4), "retarget_s": round(t_pass, 4),
                       "total_s": round(t_plan + t_pass, 4), "frames_per_s": round(frames / t_pass),
@@ -69,13 +71,20 @@ def bench_retarget(frames: int, rounds: int) -> dict:
     return out
 
 
-def _process(args: list[str], rounds: int, cwd: Path) -> float:
-    times = []
+def _process(args: list[str], rounds: int, cwd: Path) -> dict:
+    """Median wall and CPU (user + system, of the child) seconds of a whole process: on a shared
+    machine the CPU time is the steadier figure (waiting for a core is not in it)."""
+    import resource
+
+    wall, cpu = [], []
     for _ in range(rounds):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t = time.perf_counter()
         subprocess.run(args, cwd=cwd, check=True, capture_output=True)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return {"wall_s": round(statistics.median(wall), 3), "cpu_s": round(statistics.median(cpu), 3)}
 
 
 def bench_import(rounds: int) -> dict:
@@ -94,8 +103,8 @@ def bench_import(rounds: int) -> dict:
                              rounds, tmp)
         numpy_usd = _process([sys.executable, "-c", "import numpy; from pxr import Usd, UsdSkel, UsdShade"], rounds,
                              tmp)
-    return {"impress_character_import_s": round(whole, 3), "impress_version_s": round(version, 3),
-            "numpy_and_usd_import_only_s": round(numpy_usd, 3), "pygltflib_load_only_s": round(pygltflib, 3)}
+    return {"impress_character_import": whole, "impress_version": version, "numpy_and_usd_import_only": numpy_usd,
+            "pygltflib_load_only": pygltflib}
 
 
 def bench_render(size: int, steps: int, rounds: int) -> dict:

@@ -381,7 +381,7 @@ def _animation(doc: Gltf, a: int, nodes: list[int], skeleton: Skeleton, local: n
     t0, t1 = min(float(t[0]) for t in all_t), max(float(t[-1]) for t in all_t)
     if fps is None:
         steps = np.concatenate([np.diff(t) for t in all_t if len(t) > 1] or [np.array([1.0 / 30])])
-        rate = 1.0 / float(np.median(steps))
+        rate = 1.0 / float(np.sort(steps)[len(steps) // 2])  # the median step (np.median imports numpy.ma)
         fps = float(round(rate)) if abs(rate - round(rate)) < 0.02 * rate else round(rate, 3)
         fps = min(max(fps, 1.0), 240.0)
     frames = int(np.floor((t1 - t0) * fps + 0.5)) + 1
