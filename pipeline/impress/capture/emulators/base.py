@@ -10,9 +10,12 @@ instead of losing bytes; a real UART would overrun, a pty or socket does not.
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import select
 import socket
+import struct
+import termios
 import threading
 import time
 import tty
@@ -171,6 +174,7 @@ class LinkEmulator:
             t = self.device_time()
             if (self.faults.disconnect_after is not None and self.stream_t0 is not None
                     and t - self.stream_t0 >= self.faults.disconnect_after):
+                self._drain(deadline=time.monotonic() + 2.0)
                 self.disconnected = True
                 return
             fd = self._active_fd()
@@ -210,6 +214,28 @@ class LinkEmulator:
                         continue
                     raise
                 del self._out[:n]
+
+    def _drain(self, deadline: float) -> None:
+        """Let the host receive what the device has sent before the line drops (a pty's unread input
+        is discarded when its master closes), so "sent" means "on the host's side of the wire"."""
+        fd = self._active_fd()
+        while fd is not None and time.monotonic() < deadline:
+            if self._out:
+                _, w, _ = select.select([], [fd], [], 0.01)
+                if w:
+                    try:
+                        del self._out[:os.write(fd, bytes(self._out[:65536]))]
+                    except (BlockingIOError, InterruptedError):
+                        pass
+                    except OSError:
+                        return
+                continue
+            if self._slave is None or self._conn is not None:
+                return
+            unread = struct.unpack("i", fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0"))[0]
+            if unread == 0:
+                return
+            time.sleep(0.005)
 
     def _active_fd(self) -> int | None:
         if self._conn is not None:
