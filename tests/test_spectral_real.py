@@ -1,5 +1,6 @@
 """Blends of real Bandai walks (normal vs sad, happy, angry, tired): the paper's Figure 6 check
-(weights 0 and 1 give the inputs back), seamless loops, plausible bodies, and clear refusals."""
+(weights 0 and 1 give the inputs back: the spectral stage alone, feet="keep"), seamless loops, plausible
+bodies, and clear refusals."""
 
 from __future__ import annotations
 
@@ -49,7 +50,7 @@ def test_weights_zero_and_one_give_the_inputs_back(walks, spectra, style):
     std, cmp = spectra["normal"], spectra[style]
     for w, name in ((0.0, "normal"), (1.0, style)):
         a, b = spectra[name].frame_range
-        res = synthesize(std, [(cmp, w)], frames=b - a, loop=False)
+        res = synthesize(std, [(cmp, w)], frames=b - a, loop=False, feet="keep")
         orig = walks[name][a:b]
         assert _angle_rms(res.motion.rotations, orig.rotations) < 0.05, (style, w)
         assert np.abs(res.motion.translations - orig.translations).max() < 1e-3  # metres
@@ -124,7 +125,7 @@ def test_heading_is_blended_like_everything_else(walks, spectra):
     st = analyze(turned)
     assert np.degrees(st.heading) == pytest.approx(90 + np.degrees(spectra["normal"].heading), abs=1e-6)
     a, b = st.frame_range
-    back = synthesize(spectra["normal"], [(st, 1.0)], frames=b - a, loop=False).motion
+    back = synthesize(spectra["normal"], [(st, 1.0)], frames=b - a, loop=False, feet="keep").motion
     assert _angle_rms(back.rotations, turned[a:b].rotations) < 0.05
     assert np.abs(back.translations - turned[a:b].translations).max() < 1e-3
     half = synthesize(spectra["normal"], [(st, 0.5)]).motion.translations[:, 1]  # Hips
@@ -163,11 +164,11 @@ def test_mismatched_skeletons_and_short_ranges_are_refused(walks, spectra, bvh_p
 def test_clip_defaults_to_the_selected_frames_and_any_frame_rate(walks, spectra):
     std, sad = spectra["normal"], spectra["sad"]
     a, b = std.frame_range
-    clip = synthesize(std, [(sad, 0.0)], loop=False).motion
+    clip = synthesize(std, [(sad, 0.0)], loop=False, feet="keep").motion
     assert clip.num_frames == b - a
     assert _angle_rms(clip.rotations, walks["normal"][a:b].rotations) < 0.05
     # at 60 fps, every other frame is the 30 fps frame; the ones between are interpolated by the series
-    fast = synthesize(std, [(sad, 0.0)], loop=False, fps=60.0, frames=2 * (b - a) - 1).motion
+    fast = synthesize(std, [(sad, 0.0)], loop=False, fps=60.0, frames=2 * (b - a) - 1, feet="keep").motion
     assert fast.fps == 60.0
     assert _angle_rms(fast.rotations[::2], walks["normal"][a:b].rotations) < 0.05
     mid = walks["normal"].sample((np.arange(a, b - 1) + 0.5) / 30.0)

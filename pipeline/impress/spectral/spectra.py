@@ -35,6 +35,7 @@ from impress.motion import Motion, Skeleton
 from impress.rotations import qmean, qmul, quat_from_axis_angle
 from impress.spectral.channels import UP, heading_of, moving_root, rotation_vectors
 from impress.spectral.cycles import CycleSelection, FrameSpline, select_cycles
+from impress.spectral.feet import PlantTiming, detect_contacts, find_feet, plant_timing
 
 MIN_SAMPLES_PER_CYCLE = 64
 # Grid samples per source frame, at least: the spectrum then holds the data's content up to 1.5x its
@@ -81,6 +82,8 @@ class Spectrum:
     selection: the CycleSelection (start frame, period, cycles, score, periodicity).
     samples_per_cycle: M, the phase grid's samples per cycle (even, >= 64 and >= 1.5 times the frames per
         cycle); name, source, metadata: the impression name, the file and the motion's metadata.
+    feet: the plants of the feet over the selected cycles, in their phase (impress.spectral.feet:
+        detected on the whole take), None for a skeleton without two feet.
     """
 
     skeleton: Skeleton
@@ -98,6 +101,7 @@ class Spectrum:
     name: str = ""
     source: str = ""
     metadata: dict = field(default_factory=dict)
+    feet: PlantTiming | None = None
 
     @property
     def frequency(self) -> float:
@@ -237,6 +241,8 @@ def analyze(
     active = np.zeros(6 * j, dtype=bool)
     active[rows] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
     src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
+    feet = find_feet(motion.skeleton)
+    contacts = detect_contacts(motion, feet) if feet is not None else None
     return Spectrum(
         skeleton=motion.skeleton,
         fps=motion.fps,
@@ -253,6 +259,7 @@ def analyze(
         name=src_name,
         source=source if source != "motion" else "",
         metadata=dict(motion.metadata),
+        feet=None if contacts is None else plant_timing(contacts, feet, sel.start, sel.period, sel.cycles),
     )
 
 

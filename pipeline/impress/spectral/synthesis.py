@@ -50,6 +50,8 @@ from impress.spectral.channels import (
     rotations_from_vectors,
     wrap_angle,
 )
+from impress.spectral.feet import Contacts
+from impress.spectral.feet.blend import blend_contacts, check_mode, feet_of_blend
 from impress.spectral.limits import clamp_to_limits
 from impress.spectral.spectra import Spectrum, analyze, source_label
 
@@ -63,10 +65,12 @@ WEIGHT_LIMIT = 10.0
 @dataclass(frozen=True, eq=False)
 class BlendResult:
     """A synthesised motion and the facts about how it was made (JSON-compatible `info`, whose keys
-    include every ImpressionAPI field: see impress.usd.impression.IMPRESSION_FIELDS)."""
+    include every ImpressionAPI field: see impress.usd.impression.IMPRESSION_FIELDS), and the plants of
+    its feet (impress.spectral.feet.Contacts; None for a skeleton without feet)."""
 
     motion: Motion
     info: dict
+    contacts: Contacts | None = None
 
 
 def check_comparisons(standard: Spectrum, comps: Sequence[tuple[Spectrum, float]]) -> None:
@@ -180,15 +184,18 @@ def synthesize(
     cycles: int | None = None,
     harmonics: int | None = None,
     loop: bool = True,
+    feet: str = "clean",
 ) -> BlendResult:
     """Blend the spectra: standard + sum_i w_i (comparison_i - standard), for any number of
     comparisons and any weights (negative or above 1 extrapolate). See the module docstring for the
     output: `cycles` (a seamless loop of whole cycles, the default), `frames` (that many frames at the
     exact blended tempo) or `loop=False` (a clip that reproduces the inputs' own frames at weights 0
     and 1); `fps` (default the standard's); `harmonics` (keep harmonics 1..H of the fundamental;
-    default all)."""
+    default all); `feet`: 'clean' holds the feet on the blend's plants (impress.spectral.feet), 'keep'
+    leaves the blend exactly as the spectra give it (its plants are still found and returned)."""
     comps = [(s, float(w)) for s, w in comparisons]
     check_comparisons(standard, comps)
+    check_mode(feet)
     fps_out = float(fps or standard.fps)
     if not np.isfinite(fps_out) or fps_out <= 0:
         raise InputError(f"output frame rate must be positive, not {fps}")
@@ -270,7 +277,11 @@ def synthesize(
         speed=float(np.hypot(*stride) * f_used),
         loop_travel=[float(v) for v in stride * out_cycles],
     )
-    return BlendResult(motion=motion, info=info)
+    contacts = blend_contacts(standard, comps, deltas, motion, step=f_used / fps_out, shift=delta_out,
+                              whole_cycles=variation, cyclic=seamless)
+    motion, feet_info = feet_of_blend(standard, motion, contacts, feet, stride * out_cycles if seamless else None)
+    info.update(feet_info)
+    return BlendResult(motion=motion, info=info, contacts=contacts)
 
 
 def _blend_bins(ac: np.ndarray, w: np.ndarray) -> np.ndarray:
