@@ -50,6 +50,17 @@ def test_qmul_is_scipys_composition_and_qconj_its_inverse():
     np.testing.assert_allclose(rot.qmul(a[:1], b), rot.qmul(np.repeat(a[:1], len(b), 0), b), atol=0)
 
 
+def test_qrotate_is_scipys_apply_for_either_sign():
+    q = random_quats(500, 5)
+    v = np.random.default_rng(5).normal(size=(len(q), 3))
+    np.testing.assert_allclose(rot.qrotate(q, v), Rotation.from_quat(q).apply(v), atol=1e-12)
+    np.testing.assert_allclose(rot.qrotate(-q, v), rot.qrotate(q, v), atol=1e-12)
+    # broadcasting: one rotation for many vectors, and [F,J] arrays of each
+    np.testing.assert_allclose(rot.qrotate(q[:1], v), Rotation.from_quat(q[0]).apply(v), atol=1e-12)
+    np.testing.assert_allclose(rot.qrotate(q.reshape(-1, 2, 4)[:10], v.reshape(-1, 2, 3)[:10]).reshape(-1, 3),
+                               Rotation.from_quat(q[:20]).apply(v[:20]), atol=1e-12)
+
+
 def test_qmul_matrix_is_left_multiplication():
     a, p = random_quats(200, 3), random_quats(200, 4)
     np.testing.assert_allclose(np.einsum("nij,nj->ni", rot.qmul_matrix(a), p), rot.qmul(a, p), atol=1e-15)

@@ -63,7 +63,8 @@ def ingest(
 ) -> str:
     """Write `source` (BVH, USD, or a take folder with its calibration) as a capture layer; returns the
     summary line of what was written."""
-    from impress.usd.skel import write_capture_layer  # USD loads when a layer is written, not for inspect
+    from impress.usd.contacts import capture_annotation  # USD loads when a layer is written, not for inspect
+    from impress.usd.skel import write_capture_layer
 
     source, output = Path(source), Path(output)
     if output.suffix not in (".usdc", ".usda"):
@@ -74,14 +75,15 @@ def ingest(
         from impress.solve import take_to_motion  # the solve stage: take + calibration -> Motion
 
         motion = take_to_motion(source, calibration)
-        write_capture_layer(motion, output, name=name or source.name, annotate=_capture_annotation(motion))
+        write_capture_layer(motion, output, name=name or source.name,
+                            annotate=capture_annotation(motion, then=_capture_annotation(motion)))
     else:
         if calibration is not None:
             raise InputError("--calibration applies to a take folder only", source)
         motion = load_motion(source, units=units)
         if source.suffix.lower() == ".bvh":
             check_height(motion, units, source)
-        write_capture_layer(motion, output, name=name or source.stem)
+        write_capture_layer(motion, output, name=name or source.stem, annotate=capture_annotation(motion))
     return f"{output}: " + summary_line(motion)
 
 

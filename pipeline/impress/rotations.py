@@ -28,11 +28,16 @@ IDENTITY = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 # ---- quaternion algebra ---------------------------------------------------------------------------
-def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def qmul(a: np.ndarray, b: np.ndarray, axis: int = -1) -> np.ndarray:
     """Hamilton product of quaternions (x, y, z, w), broadcasting: the rotation a after b (scipy's
-    a * b). Plain numpy: ~10x faster than scipy's Rotation on the few thousand quaternions of a blend."""
-    ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
-    bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    a * b), the components on `axis` (component-major arrays, axis=0, make every term a contiguous
+    plane). Plain numpy: ~10x faster than scipy's Rotation on the few thousand quaternions of a blend."""
+    if axis == -1:
+        ax, ay, az, aw = a[..., 0], a[..., 1], a[..., 2], a[..., 3]
+        bx, by, bz, bw = b[..., 0], b[..., 1], b[..., 2], b[..., 3]
+    else:
+        ax, ay, az, aw = (a[_at(axis % a.ndim, k)] for k in range(4))
+        bx, by, bz, bw = (b[_at(axis % b.ndim, k)] for k in range(4))
     return np.stack(
         [
             aw * bx + bw * ax + ay * bz - az * by,
@@ -40,8 +45,21 @@ def qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
             aw * bz + bw * az + ax * by - ay * bx,
             aw * bw - ax * bx - ay * by - az * bz,
         ],
-        axis=-1,
+        axis=axis,
     )
+
+
+def qrotate(q: np.ndarray, v: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Vectors v turned by unit quaternions q, broadcasting (scipy's Rotation.apply): v + w t + u x t with
+    t = 2 u x v, u the vector part; whole component arrays, no matrices. The components (4 of q, 3 of v)
+    lie on `axis` of both."""
+    ux, uy, uz, w = (q[_at(axis % q.ndim, k)] for k in range(4))
+    vx, vy, vz = (v[_at(axis % v.ndim, k)] for k in range(3))
+    tx = 2.0 * (uy * vz - uz * vy)
+    ty = 2.0 * (uz * vx - ux * vz)
+    tz = 2.0 * (ux * vy - uy * vx)
+    return np.stack([vx + w * tx + (uy * tz - uz * ty), vy + w * ty + (uz * tx - ux * tz),
+                     vz + w * tz + (ux * ty - uy * tx)], axis=axis)
 
 
 def qconj(q: np.ndarray) -> np.ndarray:

@@ -23,7 +23,10 @@ found, no hands in the skeleton, not a walk). Names carry their units, `feature`
   jerk_dimless (RMS jerk x period^3 / world path per cycle, after Hogan and Sternad 2009: the same for
   a movement of any size or tempo, so it compares smoothness alone);
 * per joint (the skeleton's own names): rom_deg (peak-to-peak angle: the largest angle between two
-  poses of the joint's local rotation), ang_speed_dps and ang_speed_peak_dps (local angular speed).
+  poses of the joint's local rotation), ang_speed_dps and ang_speed_peak_dps (local angular speed);
+* feet on the ground (impress.analysis.footskate, from the motion's foot contacts): skate_gmd and
+  skate_humos (the published skating shares), plant_slide_cm and plant_slide_max_cm, floor_penetration_cm,
+  floor_height_m, and per foot (Foot_L, Foot_R) plants_per_cycle and duty_factor.
 
 Means are trapezoidal time averages and peaks are refined below a frame, so a sinusoid sampled 30 times
 a cycle gives its analytic values to about 0.2%. Everything is vectorised over frames and joints.
@@ -37,11 +40,13 @@ import math
 import numpy as np
 from scipy.signal import butter, sosfiltfilt
 
+from impress.analysis.footskate import FOOT_FEATURES, GLOBAL_FEET_FEATURES, empty_feet_features, feet_features
 from impress.analysis.joints import EFFECTORS, BodyMap, body_map
 from impress.analysis.kinematics import angular_velocity, derivative, peak, time_mean
 from impress.analysis.periodicity import measure_periodicity
 from impress.motion import Motion
 from impress.rotations import qangle
+from impress.spectral.feet import Contacts, contacts_from_positions, find_feet
 
 HARMONICS = 6
 JERK_CUTOFF_HZ = 6.0
@@ -92,6 +97,10 @@ def describe(column: str) -> str:
     base = column.split(":", 1)[0]
     if column in GLOBAL_FEATURES:
         return GLOBAL_FEATURES[column]
+    if column in GLOBAL_FEET_FEATURES:
+        return GLOBAL_FEET_FEATURES[column]
+    if base in FOOT_FEATURES and ":" in column:
+        return f"{FOOT_FEATURES[base]} ({column.split(':', 1)[1]})"
     if base in EFFECTOR_FEATURES and ":" in column:
         return f"{EFFECTOR_FEATURES[base]} ({column.split(':', 1)[1]})"
     if base in JOINT_FEATURES and ":" in column:
@@ -99,12 +108,15 @@ def describe(column: str) -> str:
     return ""
 
 
-def features_of(motion: Motion, fundamental_hz: float | None = None) -> dict[str, float]:
+def features_of(
+    motion: Motion, fundamental_hz: float | None = None, contacts: Contacts | None = None
+) -> dict[str, float]:
     """Every feature of `motion` (see the module docstring), as an ordered {column: value} dict.
 
     fundamental_hz: a recorded fundamental (e.g. ImpressionAPI's impression:frequency) used for the
     per-cycle features only when none can be measured (a motion shorter than two cycles). The measured
-    value is always what `fundamental_hz` reports.
+    value is always what `fundamental_hz` reports. contacts: the motion's foot contacts (a blend layer
+    records its own); detected on the motion when not given.
     """
     sk = motion.skeleton
     f, j = motion.num_frames, sk.num_joints
@@ -205,6 +217,15 @@ def features_of(motion: Motion, fundamental_hz: float | None = None) -> dict[str
     for name, values in (("rom_deg", rom), ("ang_speed_dps", ang_mean), ("ang_speed_peak_dps", ang_peak)):
         for jj in range(j):
             out[f"{name}:{sk.names[jj]}"] = float(values[jj])
+
+    # ---- feet on the ground --------------------------------------------------------------------------------
+    feet = find_feet(sk)
+    if feet is None or f < 2:
+        out.update(empty_feet_features())
+    else:
+        if contacts is None or contacts.planted.shape != (f, len(feet.contact_joints)):
+            contacts = contacts_from_positions(sk.names, feet, pos[:, list(feet.contact_joints)], motion.fps)
+        out.update(feet_features(pos, motion.fps, feet, contacts, cyc_hz))
     return out
 
 

@@ -41,10 +41,12 @@ def blend_files(
     names: Sequence[str] | None = None,
     name: str | None = None,
     map_path: str | os.PathLike | None = None,
+    feet: str = "clean",
 ) -> BlendResult:
     """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`. A
     comparison on another skeleton is retargeted onto the standard's first (through MAP.toml `map_path`,
-    or the automatic joint match), or refused naming the standard's joints it has no match for."""
+    or the automatic joint match), or refused naming the standard's joints it has no match for. The
+    blend's feet are cleaned of footskate unless feet='keep'; its plants are recorded on it either way."""
     from impress.usd.load import load_motion
     from impress.usd.retargets import onto_standard
 
@@ -65,10 +67,11 @@ def blend_files(
     for i, ((_, w, rng), m) in enumerate(zip(comparisons, motions, strict=True)):
         spec = analyze(m, cycles=cycles, frame_range=rng, name=names[i] if names is not None else None)
         specs.append((spec, w))
-    result = synthesize(std, specs, fps=fps, frames=frames, cycles=out_cycles, harmonics=harmonics, loop=loop)
+    result = synthesize(std, specs, fps=fps, frames=frames, cycles=out_cycles, harmonics=harmonics, loop=loop,
+                        feet=feet)
     info = dict(result.info)
     folder = output.parent
     info["standard"] = _relative(standard, folder)
     info["comparisons"] = [_relative(p, folder) for p, _, _ in comparisons]
-    write_blend_layer(result.motion, info, output, name=name)
-    return BlendResult(result.motion, info)
+    write_blend_layer(result.motion, info, output, name=name, contacts=result.contacts)
+    return BlendResult(result.motion, info, result.contacts)

@@ -194,16 +194,20 @@ def impression_fields(info: Mapping[str, Any]) -> dict[str, Any]:
 
 
 def write_blend_layer(
-    motion: Any, info: Mapping[str, Any], path: str | os.PathLike, name: str | None = None
+    motion: Any, info: Mapping[str, Any], path: str | os.PathLike, name: str | None = None, contacts: Any = None
 ) -> Path:
     """Write a blend's output as a capture layer (impress.usd.skel) whose SkelAnimation carries
-    ImpressionAPI filled from `info` (written in the layer's one save). Atomic: nothing is left under
-    `path` on failure."""
+    ImpressionAPI filled from `info` and, given the blend's `contacts` (impress.spectral.feet), ContactsAPI
+    (what was done with them: info's 'feet', or 'capture' for a variant that is a recording), written in
+    the layer's one save. Atomic: nothing is left under `path` on failure."""
     from impress.usd import skel
+    from impress.usd.contacts import author_contacts
 
     fields = impression_fields(info)
 
     def annotate(stage: Any, skel_prim: Any, anim_prim: Any) -> None:
         apply_impression(anim_prim, **fields)
+        if contacts is not None:
+            author_contacts(stage, anim_prim, contacts, str(info.get("feet") or "capture"))
 
     return skel.write_capture_layer(motion, path, name=name, annotate=annotate)

@@ -17,6 +17,7 @@ above y = 0 when planted, its ankles 11.7 cm; heights "above the floor" are meas
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -77,63 +78,81 @@ def runs(mask: np.ndarray, cyclic: bool = False) -> tuple[np.ndarray, np.ndarray
 
 def fill_runs(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
     """The bool mask of length n with True on [starts, ends) (ends past n wrap round)."""
-    d = np.zeros(n + 1, dtype=np.int64)
-    s, e = np.asarray(starts, dtype=np.int64), np.asarray(ends, dtype=np.int64)
+    s, e = np.asarray(starts, dtype=np.intp), np.asarray(ends, dtype=np.intp)
     over = e > n
-    np.add.at(d, s, 1)
-    np.add.at(d, np.minimum(e, n), -1)
+    d = np.bincount(s, minlength=n + 1)[: n + 1] - np.bincount(np.minimum(e, n), minlength=n + 1)[: n + 1]
     if over.any():
-        np.add.at(d, np.zeros(int(over.sum()), dtype=np.int64), 1)
-        np.add.at(d, e[over] - n, -1)
+        d[0] += int(over.sum())
+        d -= np.bincount(e[over] - n, minlength=n + 1)[: n + 1]
     return np.cumsum(d[:n]) > 0
 
 
-def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int]) -> tuple[np.ndarray, np.ndarray, list[int]]:
+def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int], leaf_rotations: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Forward kinematics of `joints` and their ancestors only (the legs, not the whole body): world
     rotation matrices [F,n,3,3] and positions [F,n,3] of the chain joints, and the chain's joint indices
-    (parents first)."""
-    parents = motion.skeleton.parents
+    (parents first). The joints of one depth (the left and right leg's) are done together, as one
+    batched product each (a handful of numpy calls a depth: what a few hundred frames cost most).
+    Without `leaf_rotations` the deepest joints' rotations are left unset (positions only need theirs
+    parents')."""
+    chain, levels = _chain_levels(tuple(int(p) for p in motion.skeleton.parents), tuple(int(j) for j in joints),
+                                  leaf_rotations)
+    local = matrix_from_quat(motion.rotations[:, chain])
+    offs = motion.translations[:, chain, :, None]
+    f, n = local.shape[:2]
+    rot = np.empty((f, n, 3, 3))
+    pos = np.empty((f, n, 3, 1))
+    for idx, par, inner in levels:
+        if par is None:  # roots
+            rot[:, idx] = local[:, idx]
+            pos[:, idx] = offs[:, idx]
+        else:
+            rp = rot[:, par]
+            if inner:  # a leaf's own rotation is not needed for any position
+                rot[:, idx] = rp @ local[:, idx]
+            pos[:, idx] = pos[:, par] + rp @ offs[:, idx]
+    return rot, pos[..., 0], list(chain)
+
+
+@lru_cache(maxsize=64)
+def _chain_levels(parents: tuple[int, ...], joints: tuple[int, ...], rotations_of_leaves: bool = True):
+    """The chain of `joints` and their ancestors (sorted, parents first) and, per depth, the chain
+    positions of its joints and of their parents (None for the roots), and whether their world rotations
+    are wanted (not for the deepest level's, unless `rotations_of_leaves`)."""
     need: set[int] = set()
     for j in joints:
         while j >= 0 and j not in need:
-            need.add(int(j))
-            j = int(parents[j])
+            need.add(j)
+            j = parents[j]
     chain = sorted(need)
     at = {j: i for i, j in enumerate(chain)}
-    local = matrix_from_quat(motion.rotations[:, chain])
-    f = motion.num_frames
-    rot = np.empty((f, len(chain), 3, 3))
-    pos = np.empty((f, len(chain), 3))
-    t = motion.translations
-    for i, j in enumerate(chain):
-        p = int(parents[j])
-        if p < 0:
-            rot[:, i] = local[:, i]
-            pos[:, i] = t[:, j]
-        else:
-            q = at[p]
-            np.matmul(rot[:, q], local[:, i], out=rot[:, i])
-            pos[:, i] = pos[:, q] + np.einsum("fab,fb->fa", rot[:, q], t[:, j])
-    return rot, pos, chain
+    depth = {}
+    for j in chain:
+        depth[j] = 0 if parents[j] < 0 else depth[parents[j]] + 1
+    levels = []
+    for d in range(max(depth.values()) + 1):
+        members = [j for j in chain if depth[j] == d]
+        idx = np.array([at[j] for j in members])
+        par = None if d == 0 else np.array([at[parents[j]] for j in members])
+        levels.append((idx, par, d < max(depth.values()) or not rotations_of_leaves))
+    return tuple(chain), tuple(levels)
 
 
 def contact_positions(motion: Motion, feet: Feet) -> np.ndarray:
     """[F,K,3] world positions of the contact joints (heel_L, toe_L, heel_R, toe_R), metres."""
     joints = feet.contact_joints
-    _, pos, chain = chain_positions(motion, joints)
+    _, pos, chain = chain_positions(motion, joints, leaf_rotations=False)
     return pos[:, [chain.index(j) for j in joints]]
 
 
-def ground_heights(pos: np.ndarray, fps: float) -> np.ndarray:
+def ground_heights(pos: np.ndarray, fps: float, speed: np.ndarray | None = None) -> np.ndarray:
     """[K] the height each contact joint rests at: the median height of its slow frames within
     GROUND_BAND_M of its lowest (its lowest height when it is never slow)."""
     y = pos[..., 1]
     low = y.min(axis=0)
-    slow = (speeds(pos, fps) < PLANT_SPEED_MPS) & (y < low + GROUND_BAND_M)
-    masked = np.where(slow, y, np.nan)
-    with np.errstate(all="ignore"):
-        g = np.nanmedian(masked, axis=0) if slow.any() else low
-    return np.where(np.isfinite(g), g, low)
+    speed = speeds(pos, fps) if speed is None else speed
+    slow = (speed < PLANT_SPEED_MPS) & (y < low + GROUND_BAND_M)
+    return np.array([np.median(y[slow[:, k], k]) if slow[:, k].any() else low[k] for k in range(y.shape[1])])
 
 
 def speeds(pos: np.ndarray, fps: float, cyclic: bool = False) -> np.ndarray:
@@ -153,35 +172,67 @@ def detect_plants(height: np.ndarray, speed: np.ndarray, fps: float, cyclic: boo
     With `cyclic` the frames are a loop (a plant may run over its seam)."""
     strict = (height < PLANT_HEIGHT_M) & (speed < PLANT_SPEED_MPS)
     loose = (height < RELEASE_HEIGHT_M) & (speed < RELEASE_SPEED_MPS)
-    f = height.shape[0]
-    held = np.zeros_like(loose)
-    for c in range(height.shape[1]):  # per contact joint (four), each a whole-array pass
-        s, e = runs(loose[:, c], cyclic=cyclic)
-        counts = np.concatenate([[0], np.cumsum(np.concatenate([strict[:, c], strict[:, c]]))])
-        keep = counts[e] - counts[s] > 0
-        held[:, c] = fill_runs(f, s[keep], e[keep])
-    return tidy_plants(held, fps, cyclic)
+    if cyclic:  # a loop: three times round, the middle kept
+        f = height.shape[0]
+        return detect_plants(np.tile(height, (3, 1)), np.tile(speed, (3, 1)), fps)[f : 2 * f]
+    flat_loose, shape = _columns(loose)
+    s, e = _flat_runs(flat_loose)
+    counts = np.concatenate([[0], np.cumsum(_columns(strict)[0])])
+    keep = counts[e] - counts[s] > 0  # a run of loose frames holding a strict one
+    return _tidy(_fill_flat(flat_loose.size, s[keep], e[keep]), shape, fps)
 
 
 def tidy_plants(planted: np.ndarray, fps: float, cyclic: bool = False) -> np.ndarray:
     """[F,K] plants with the gaps shorter than MIN_GAP_S closed and the plants shorter than MIN_PLANT_S
     dropped (also for plants sampled from a blend's timing: a plant of a frame or two is no plant)."""
-    f = planted.shape[0]
+    if cyclic:
+        f = planted.shape[0]
+        return tidy_plants(np.tile(planted, (3, 1)), fps)[f : 2 * f]
+    flat, shape = _columns(planted)
+    return _tidy(flat, shape, fps)
+
+
+def plant_runs(planted: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every plant of [F,K] masks at once: (first frames, end frames (exclusive), contact joint)."""
+    flat, (f, _) = _columns(planted)
+    s, e = _flat_runs(flat)
+    k = s // (f + 1)
+    return s - k * (f + 1), e - k * (f + 1), k
+
+
+def _columns(mask: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
+    """[F,K] -> the K columns end to end, each followed by one False frame (so runs never join across
+    columns), and (F, K) to undo it."""
+    f, k = mask.shape
+    out = np.zeros((k, f + 1), dtype=mask.dtype)
+    out[:, :f] = mask.T
+    return out.reshape(-1), (f, k)
+
+
+def _flat_runs(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    d = np.diff(flat.view(np.int8), prepend=0)
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def _fill_flat(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+    d = np.bincount(starts, minlength=n + 1)[: n + 1] - np.bincount(ends, minlength=n + 1)[: n + 1]
+    return np.cumsum(d[:n]) > 0
+
+
+def _tidy(flat: np.ndarray, shape: tuple[int, int], fps: float) -> np.ndarray:
+    """Close the short gaps and drop the short plants of column-laid masks (see _columns) -> [F,K]."""
+    f, k = shape
     min_len = max(2, int(round(MIN_PLANT_S * fps)))
     min_gap = max(1, int(round(MIN_GAP_S * fps)))
-    out = np.zeros_like(planted)
-    for k in range(planted.shape[1]):
-        s, e = runs(planted[:, k], cyclic=cyclic)
-        if s.size:
-            nxt = np.concatenate([s[1:], s[:1] + f]) if cyclic else s[1:]
-            ends = e if cyclic else e[:-1]
-            close = nxt - ends < min_gap
-            if close.any():  # the short gaps filled in, and the runs read again
-                s, e = runs(fill_runs(f, np.concatenate([s, ends[close]]), np.concatenate([e, nxt[close]])),
-                            cyclic=cyclic)
-        long = e - s >= min_len
-        out[:, k] = fill_runs(f, s[long], e[long])
-    return out
+    s, e = _flat_runs(flat)
+    if s.size > 1:
+        same = s[1:] // (f + 1) == (e[:-1] - 1) // (f + 1)
+        close = same & (s[1:] - e[:-1] < min_gap)
+        if close.any():  # the short gaps filled in, and the runs read again
+            s, e = _flat_runs(_fill_flat(flat.size, np.concatenate([s, e[:-1][close]]),
+                                         np.concatenate([e, s[1:][close]])))
+    long = e - s >= min_len
+    return _fill_flat(flat.size, s[long], e[long]).reshape(k, f + 1)[:, :f].T
 
 
 def detect_contacts(
@@ -203,6 +254,7 @@ def contacts_from_positions(
     names, feet: Feet, pos: np.ndarray, fps: float, ground: np.ndarray | None = None, cyclic: bool = False
 ) -> Contacts:
     """detect_contacts on contact positions already computed ([F,K,3])."""
-    g = ground_heights(pos, fps) if ground is None else np.asarray(ground, dtype=np.float64)
-    planted = detect_plants(pos[..., 1] - g, speeds(pos, fps, cyclic=cyclic), fps, cyclic=cyclic)
+    speed = speeds(pos, fps, cyclic=cyclic)
+    g = ground_heights(pos, fps, speed) if ground is None else np.asarray(ground, dtype=np.float64)
+    planted = detect_plants(pos[..., 1] - g, speed, fps, cyclic=cyclic)
     return Contacts(joints=tuple(names[j] for j in feet.contact_joints), planted=planted, ground=g)

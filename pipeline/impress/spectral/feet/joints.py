@@ -13,6 +13,9 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
 
 from impress.errors import InputError
 from impress.motion import Skeleton
@@ -97,6 +100,17 @@ def find_feet(skeleton: Skeleton, names: Mapping[str, Sequence[str]] | None = No
     """The skeleton's feet by name (or `names`: {'L': [heel, toe], 'R': [heel, toe]}, toe optional); None
     when it has no two legs of heel, knee and hip (a hand, a prop, a quadruped's extra legs are left
     alone). InputError when `names` names a joint the skeleton lacks or one that is no leg."""
+    if names:
+        return _find_feet(skeleton, names)
+    return _feet_by_name(skeleton.names, tuple(int(p) for p in skeleton.parents))
+
+
+@lru_cache(maxsize=64)
+def _feet_by_name(names: tuple[str, ...], parents: tuple[int, ...]) -> Feet | None:
+    return _find_feet(Skeleton(names=names, parents=np.array(parents), offsets=np.zeros((len(names), 3))), None)
+
+
+def _find_feet(skeleton: Skeleton, names: Mapping[str, Sequence[str]] | None) -> Feet | None:
     parents = skeleton.parents
     found: dict[str, tuple[int, int]] = {}
     if names:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from impress.spectral.feet.contacts import Contacts
+from impress.spectral.feet.contacts import Contacts, plant_runs
 from impress.spectral.feet.joints import Feet
 
 
@@ -48,36 +48,42 @@ class PlantTiming:
         return out
 
 
-def plant_timing(contacts: Contacts, feet: Feet, start: float, period: float, cycles: int) -> PlantTiming:
-    """The plants of `contacts` (over the whole take) in the phase of the window of `cycles` cycles of
-    `period` frames from frame `start`. A plant covers its frames' time, [a - 1/2, b - 1/2) for frames
-    [a, b); those that start in the window are kept, and one running into the window from before it
-    stands for the window's last when the take ends before that one does. Plants cut by the take's ends
-    take at least the median length of the joint's whole plants."""
+def plant_timing(contacts: Contacts, feet: Feet, start: float, period: float, cycles: int,
+                 first: int = 0) -> PlantTiming:
+    """The plants of `contacts` (over the take, or frames first.. of it) in the phase of the window of
+    `cycles` cycles of `period` frames from frame `start`. A plant covers its frames' time, [a - 1/2,
+    b - 1/2) for frames [a, b); those that start in the window are kept, and one running into the window
+    from before it stands for the window's last when the take ends before that one does. Plants cut by
+    the frames' ends take at least the median length of the joint's whole plants. (A handful of plants
+    a joint: plain Python on them, after one numpy pass over the frames.)"""
     f = contacts.num_frames
+    a_all, b_all, k_all = plant_runs(contacts.planted)
     starts, lengths = [], []
     for k in range(len(contacts.joints)):
-        a, b = contacts.plants(k)
-        s = (a - 0.5 - start) / period
-        e = (b - 0.5 - start) / period
-        cut = (a == 0) | (b == f)
-        n = e - s
-        if (~cut).any():
-            n = np.where(cut, np.maximum(n, np.median(n[~cut])), n)
-        inside = (s >= 0) & (s < cycles)
-        ks, kn = s[inside], n[inside]
-        before = (s < 0) & (e > 0)
-        if before.any():
-            s0, n0 = float(s[before][-1] + cycles), float(n[before][-1])
-            last_cut = inside.any() and bool(cut[inside][-1])
-            if not (ks.size and np.any(np.abs(ks - s0) < 0.25)):
-                ks, kn = np.append(ks, s0), np.append(kn, n0)
-            elif last_cut:
-                i = int(np.argmin(np.abs(ks - s0)))
+        a, b = a_all[k_all == k].tolist(), b_all[k_all == k].tolist()
+        s = [(x - 0.5 + first - start) / period for x in a]
+        e = [(x - 0.5 + first - start) / period for x in b]
+        cut = [x == 0 or y == f for x, y in zip(a, b, strict=True)]
+        n = [y - x for x, y in zip(s, e, strict=True)]
+        whole = sorted(m for m, c in zip(n, cut, strict=True) if not c)
+        if whole:
+            med = float(np.median(whole))
+            n = [max(m, med) if c else m for m, c in zip(n, cut, strict=True)]
+        inside = [i for i, x in enumerate(s) if 0 <= x < cycles]
+        ks, kn = [s[i] for i in inside], [n[i] for i in inside]
+        before = [i for i in range(len(s)) if s[i] < 0 < e[i]]
+        if before:
+            s0, n0 = s[before[-1]] + cycles, n[before[-1]]
+            near = [i for i, x in enumerate(ks) if abs(x - s0) < 0.25]
+            if not near:
+                ks.append(s0)
+                kn.append(n0)
+            elif inside and cut[inside[-1]]:
+                i = min(near, key=lambda i: abs(ks[i] - s0))
                 kn[i] = max(kn[i], n0)
-        order = np.argsort(ks)
-        starts.append(ks[order])
-        lengths.append(kn[order])
+        order = sorted(range(len(ks)), key=ks.__getitem__)
+        starts.append(np.array([ks[i] for i in order], dtype=np.float64))
+        lengths.append(np.array([kn[i] for i in order], dtype=np.float64))
     return PlantTiming(feet=feet, joints=contacts.joints, starts=tuple(starts), lengths=tuple(lengths),
                        ground=np.asarray(contacts.ground, dtype=np.float64).copy(), cycles=int(cycles))
 
