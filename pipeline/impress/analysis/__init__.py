@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 from impress.analysis.features import features_of
-from impress.analysis.plots import DEFAULT_FEATURES, plot_features_vs_weight
+from impress.analysis.plots import DEFAULT_FEATURES, FEET_FEATURES, plot_features_vs_weight
 from impress.analysis.sources import analyze_asset_root, analyze_library, analyze_path, analyze_paths, make_row
 from impress.analysis.table import read_table, write_table
 
@@ -36,6 +36,7 @@ def write_library_features(
 
 __all__ = [
     "DEFAULT_FEATURES",
+    "FEET_FEATURES",
     "analyze_asset_root",
     "analyze_library",
     "analyze_path",

@@ -30,6 +30,15 @@ DEFAULT_FEATURES = (
     "root_bob_m",
     "jerk_rms_mps3:Hand_R",
 )
+# Feet on the ground (impress.analysis.footskate): what footskate cleanup changes, against weight.
+FEET_FEATURES = (
+    "skate_gmd",
+    "skate_humos",
+    "plant_slide_cm",
+    "floor_penetration_cm",
+    "duty_factor:Foot_L",
+    "plants_per_cycle:Foot_L",
+)
 
 
 def _value(row: Mapping[str, Any], feature: str) -> float:

@@ -34,8 +34,10 @@ def make_row(
     impressions: Iterable[str] = (),
     weights: Iterable[float] = (),
     recorded_hz: float | None = None,
+    contacts: Any = None,
 ) -> dict[str, Any]:
-    """One table row: identity columns, weight:<impression> columns, then features_of(motion)."""
+    """One table row: identity columns, weight:<impression> columns, then features_of(motion) (with the
+    foot contacts its layer records, when given; else detected on it)."""
     names = [str(n) for n in impressions]
     ws = [float(w) for w in weights]
     if len(names) != len(ws):
@@ -56,7 +58,7 @@ def make_row(
     }
     for n, w in zip(names, ws, strict=True):
         row[f"weight:{n}"] = w
-    row.update(features_of(motion, fundamental_hz=rec if math.isfinite(rec) else None))
+    row.update(features_of(motion, fundamental_hz=rec if math.isfinite(rec) else None, contacts=contacts))
     return row
 
 
@@ -105,7 +107,7 @@ def analyze_path(path: str | os.PathLike, units: str = "cm") -> list[dict[str, A
         return analyze_asset_root(path, stage=stage)
     motion = skel.read_capture_layer(stage)
     info = _impression_info(stage)
-    return [_row_from_info(motion, str(path), "", info)]
+    return [_row_from_info(motion, str(path), "", info, _contacts(stage, motion))]
 
 
 # ---- asset roots and libraries --------------------------------------------------------------------------
@@ -138,7 +140,7 @@ def analyze_asset_root(
                 "kind": rec.get("kind"),
                 "frequency": info.get("frequency", rec.get("fundamental_hz")),
             }
-        rows.append(_row_from_info(motion, str(root), name, info))
+        rows.append(_row_from_info(motion, str(root), name, info, _contacts(stage, motion)))
     return rows
 
 
@@ -211,7 +213,15 @@ def _impression_info(stage: Any) -> dict[str, Any]:
     return read_impression(anim)
 
 
-def _row_from_info(motion: Motion, input: str, variant: str, info: Mapping[str, Any]) -> dict[str, Any]:
+def _contacts(stage: Any, motion: Motion) -> Any:
+    """The foot contacts the stage's SkelAnimation records (ContactsAPI), None where it has none."""
+    from impress.usd.contacts import stage_contacts
+
+    return stage_contacts(stage, motion.num_frames)
+
+
+def _row_from_info(motion: Motion, input: str, variant: str, info: Mapping[str, Any], contacts: Any = None
+                   ) -> dict[str, Any]:
     freq = info.get("frequency")
     kind = info.get("kind")
     if kind is None and info and not info.get("names"):
@@ -224,4 +234,5 @@ def _row_from_info(motion: Motion, input: str, variant: str, info: Mapping[str, 
         impressions=info.get("names") or [],
         weights=info.get("weights") or [],
         recorded_hz=float(freq) if freq is not None else None,
+        contacts=contacts,
     )

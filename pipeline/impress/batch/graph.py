@@ -112,7 +112,7 @@ def make_variant(job: VariantJob, std_spectrum: Any, *spectra: Any) -> dict[str,
     result = synthesize(std_spectrum, list(zip(spectra, job.variant.weights, strict=True)), **dict(job.synth))
     info = dict(result.info)
     info.update(names=list(job.variant.impressions), weights=list(job.variant.weights))
-    return _write_variant(job, result.motion, info)
+    return _write_variant(job, result.motion, info, result.contacts)
 
 
 def make_variants(jobs: tuple[VariantJob, ...], std_spectrum: Any, *spectra: Any) -> list[Outcome]:
@@ -170,10 +170,12 @@ def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dic
         selection = getattr(std_spectrum, "selection", None)
         if selection is not None and getattr(selection, "periodicity_deg", None) is not None:
             info["periodicity"] = [float(selection.periodicity_deg)]
-    return _write_variant(job, motion, info)
+    from impress.spectral.feet import detect_contacts
+
+    return _write_variant(job, motion, info, detect_contacts(motion))
 
 
-def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[str, Any]:
+def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts: Any = None) -> dict[str, Any]:
     from impress.usd import clips
     from impress.usd.impression import write_blend_layer
 
@@ -187,13 +189,13 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any]) -> dict[s
     if clipped:
         mono = layer.parent / f".{layer.stem}.mono-{job.key[:12]}{layer.suffix}"
         try:
-            write_blend_layer(motion, info, mono, name=job.asset)
+            write_blend_layer(motion, info, mono, name=job.asset, contacts=contacts)
             files = clips.write_clipped(mono, layer, anim, job.clip_frames, tag=job.key[:12])
         finally:
             with contextlib.suppress(FileNotFoundError):
                 mono.unlink()
     else:
-        write_blend_layer(motion, info, layer, name=job.asset)
+        write_blend_layer(motion, info, layer, name=job.asset, contacts=contacts)
         if job.stale_bundles:
             clips.remove_stale_bundles(layer)
         files = [layer]

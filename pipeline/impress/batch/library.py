@@ -230,7 +230,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     plan.input_hashes = hashes
     cycles = spec.blend.get("cycles")
     # [blend] keys -> synthesize() keywords (cycles is the analysis window, output_cycles the loop's)
-    rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics"}
+    rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics", "feet": "feet"}
     synth = tuple(sorted((rename[k], v) for k, v in spec.blend.items() if k in rename))
 
     def data(name: str, what: str) -> Ref:

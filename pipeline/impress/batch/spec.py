@@ -17,6 +17,7 @@ one-line message naming the key, not a half-built library.
     cycles = 3                             # cycles analysed in each input (default 3)
     output_cycles = 3                      # cycles in each synthesised loop (or frames = N)
     harmonics = 8                          # keep harmonics 1..8 (default all)
+    feet = "keep"                          # the blends' feet as synthesised (default "clean": no footskate)
     [render]                               # optional: turntables and the review page
     turntable = 12
     size = [256, 256]
@@ -48,7 +49,7 @@ _TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blen
              "licenses", "character")
 CHARACTER_SUFFIXES = (".usd", ".usda", ".usdc", ".gltf", ".glb")
 _MIX_KEYS = ("name", "weights")
-_BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics")
+_BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics", "feet")
 _RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
 # A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only, and
 # short enough for the longest file name made of it (a clipped layer's temporary adds 24 characters).
@@ -236,8 +237,10 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
         raise fail("blend", "must be a table")
     _known_keys(blend, _BLEND_KEYS, "blend.", fail)
     for k in _BLEND_KEYS:
-        if k in blend:
+        if k in blend and k != "feet":
             _positive_int(blend[k], f"blend.{k}", fail)
+    if blend.get("feet", "clean") not in ("clean", "keep"):
+        raise fail("blend.feet", f"must be \"clean\" (footskate cleanup, the default) or \"keep\", not {blend['feet']!r}")
     if "frames" in blend and "output_cycles" in blend:
         raise fail("blend.frames", "give frames or output_cycles, not both")
 

@@ -30,6 +30,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--clip", action="store_true", help="no loop: the exact blended tempo and each window's own "
                    "drift (reproduces the inputs' frames at weight 0 or 1)")
     p.add_argument("--harmonics", type=positive_int, help="keep harmonics 1..H of the fundamental (default all)")
+    p.add_argument("--feet", choices=("clean", "keep"), default="clean",
+                   help="clean: hold the feet on the plants blended from the inputs (footskate cleanup, the "
+                   "default); keep: the blend exactly as synthesised (its plants still recorded)")
     p.add_argument("--fps", type=positive_float, help="output frame rate (default the standard's)")
     p.add_argument("--names", nargs="+", metavar="NAME", help="impression name of each comparison (default: stems)")
     p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
@@ -83,7 +86,16 @@ def summary(info: dict, output: str) -> str:
         f"{info['harmonics']} harmonics, {info['clamped_samples']} samples clamped, "
         f"periodicity {', '.join(f'{p:.2f}' for p in info['periodicity'])} deg"
         + ("" if info["seamless"] else ", not a seamless loop")
+        + _feet_summary(info)
     )
+
+
+def _feet_summary(info: dict) -> str:
+    done = info.get("feet_cleanup")
+    if info.get("feet") == "keep" or not done:
+        return ", feet as synthesised" if info.get("contacts") else ""
+    return (f", feet held on {done['plants']} plants ({info['contacts']} timing, root lowered up to "
+            f"{100 * done['root_lowered_m']:.1f} cm)")
 
 
 def main(a: argparse.Namespace) -> int:
@@ -102,6 +114,6 @@ def main(a: argparse.Namespace) -> int:
     rng = parse_range(a.frame_range) if a.frame_range else None
     result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
                          out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
-                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map)
+                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map, feet=a.feet)
     print(json.dumps(result.info, indent=1) if a.json else summary(result.info, a.output))
     return 0

@@ -141,8 +141,9 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
 
     plots = _plots(lib, motions, out / "plots", joints, busiest_joints, plot_joint_angles)
     features = _features_plot(lib, out / "plots" / "features.png")
+    feet = _features_plot(lib, out / "plots" / "feet.png", feet=True)
     page = out / "index.html"
-    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features))
+    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features, feet))
     return page
 
 
@@ -158,15 +159,22 @@ def _figure(lib: Library, v: Variant, motion: Motion) -> tuple[Motion, list]:
     return shown, skins
 
 
-def _features_plot(lib: Library, png: Path) -> Path | None:
+def _features_plot(lib: Library, png: Path, feet: bool = False) -> Path | None:
     """The library's kinematic features (LIBRARY_DIR/features.json, impress.analysis) against weight, one
-    line per impression with the standard and the originals marked; None when the table is not there."""
+    line per impression with the standard and the originals marked (with `feet`, those of its feet on the
+    ground: skating, plant slide, floor penetration, duty factor); None when the table is not there."""
     table = lib.dir / "features.json"
     if not table.is_file():
         return None
-    from impress.analysis import plot_features_vs_weight, read_table
+    from impress.analysis import FEET_FEATURES, plot_features_vs_weight, read_table
 
-    return plot_features_vs_weight(read_table(table), None, png, title=f"{lib.name}: features against weight")
+    rows = read_table(table)
+    if feet:
+        wanted = [f for f in FEET_FEATURES if any(f in r for r in rows)]
+        if not wanted:
+            return None
+        return plot_features_vs_weight(rows, wanted, png, title=f"{lib.name}: feet on the ground against weight")
+    return plot_features_vs_weight(rows, None, png, title=f"{lib.name}: features against weight")
 
 
 def _copy(src: Path, dest: Path) -> None:
@@ -248,7 +256,8 @@ td.n{text-align:right;font-variant-numeric:tabular-nums} a{color:#8ab4f8}
 """
 
 
-def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features: Path | None = None) -> str:
+def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features: Path | None = None,
+          feet: Path | None = None) -> str:
     e = html.escape
 
     def rel(p: Path) -> str:
@@ -286,6 +295,10 @@ def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features
                   f'<p class="facts">from {e(rel(lib.dir / "features.csv"))}: how far each impression moves a '
                   "feature, and how far extrapolation takes it beyond the originals</p>",
                   f'<img id="features" src="{rel(features)}" alt="kinematic features against weight">']
+    if feet is not None:
+        parts += [f'<p class="facts">feet on the ground: skating (GMD- and HUMOS-style shares), how far the '
+                  "plants slide, how deep the feet sink below the floor, and how each impression steps</p>",
+                  f'<img id="feet" src="{rel(feet)}" alt="skating, plant slide and floor penetration against weight">']
     parts += ["<h2>Variants</h2>", "<table><thead><tr>"]
     heads = ["variant", "kind", "impression", "weight", "fundamental (Hz)", "standard (Hz)", "frames", "fps",
              "clamped", "layer"]

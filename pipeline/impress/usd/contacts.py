@@ -86,3 +86,16 @@ def read_contacts(anim_prim: Any, times: np.ndarray, meters_per_unit: float = 1.
     timing = str(anim_prim.GetAttribute(TIMING).Get() or "detected")
     feet = str(anim_prim.GetAttribute(FEET).Get() or "capture")
     return Contacts(joints=joints, planted=planted, ground=ground, timing=timing), feet
+
+
+def stage_contacts(stage: Any, num_frames: int) -> Contacts | None:
+    """The contacts of the SkelAnimation bound to the stage's Skeleton (composed: an asset root with a
+    variant selected reads its variant's), over its first `num_frames` frames; None where it has none."""
+    from pxr import UsdGeom, UsdSkel
+
+    from impress.usd import skel
+
+    anim = UsdSkel.BindingAPI(skel.find_skeleton(stage).GetPrim()).GetInheritedAnimationSource()
+    start = stage.GetStartTimeCode() if stage.HasAuthoredTimeCodeRange() else 0.0
+    got = read_contacts(anim, start + np.arange(num_frames), UsdGeom.GetStageMetersPerUnit(stage))
+    return None if got is None else got[0]

@@ -52,7 +52,7 @@ LIFT_S = 0.1  # the height's correction lets go sooner: the foot lifts off and l
 CLEARANCE_M = 0.05  # a free foot moving faster than SKIM_SPEED_MPS keeps its toe this far above the floor
 SKIM_SPEED_MPS = 0.5
 REACH = 0.995  # a leg reaches at most this share of its straight length (or what the blend itself reaches)
-FLOOR_SOFTNESS_M = 0.005  # a free foot within this of the floor is lifted smoothly clear of it
+FLOOR_SOFTNESS_M = 0.004  # a foot reaching the floor is eased onto it, at most half this into it
 UP = np.array([0.0, 1.0, 0.0])
 _STRAIGHT = 0.05  # near |sin(knee angle)| this small the knee's plane leans on its hinge axis
 
@@ -140,7 +140,7 @@ def clean_feet(
     if toes:
         bt, at_ = _pull(mt_u, a_t, ease)
         held = mh_u | mt_u
-        inside, u = _foot(ph, pt, bh, bt, ah, at_)
+        inside, u = _foot(ph, pt, bh, bt, ah, at_, gh[:, None], gt[:, None])
         turn = _turn(_unit(pt[:, mid] - ph[:, mid]), u[:, mid])
     else:
         held, inside, turn = mh_u, ah, None
@@ -381,14 +381,15 @@ def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarra
     return np.where(held[..., None], d_in, out)
 
 
-def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor):
+def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor, gh, gt):
     """The corrected foot as one rigid piece: its heel (ankle) target [L,T,3] and direction u [L,T,3]
     (heel to toe). While heel and toe are both down the foot lies along its anchors; around that, the
     turn that flattens it there eases in and out with the smaller of the two pulls (so the foot keeps the
     blend's own pitch as it comes down heel first or peels off onto its toe). The foot hangs from its
     heel (pulled by bh) or from its toe (pulled by bt), whichever is held harder: exactly the heel while
-    only the heel is planted, exactly the toe while only the toe is, and smoothly in between."""
-    length = _norm(pt - ph, axis=-1)[..., None]
+    only the heel is planted, exactly the toe while only the toe is, and smoothly in between; hanging
+    from one, it is pitched (smoothly) so that the other stays above its ground height gh / gt [L,1]."""
+    length = _norm(pt - ph, keepdims=True)
     own = (pt - ph) / np.maximum(length, 1e-12)
     flat = (bh >= 1.0) & (bt >= 1.0)
     turn_vec = np.zeros_like(own)
@@ -397,17 +398,32 @@ def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor):
         a = _gather(own, near)
         b = _unit(_gather(toe_anchor - heel_anchor, near))
         axis = _cross(a, b)
-        sin = _norm(axis, axis=-1, keepdims=True)
+        sin = _norm(axis, keepdims=True)
         angle = np.arctan2(sin, (a * b).sum(-1, keepdims=True))
         weight = np.where(flat.any(axis=-1, keepdims=True), np.minimum(bh, bt), 0.0)[..., None]
         turn_vec = axis / np.maximum(sin, 1e-12) * angle * weight
     u = _rotate(own, turn_vec)
-    from_toe = toe_anchor - length * u
+    l = length[..., 0]
+    # hung from the heel, the toe kept out of the floor; hung from the toe, the heel
+    low_toe = heel_anchor[..., 1] + l * u[..., 1]
+    u_h = _pitch(u, u[..., 1] + _lift(low_toe, gt) / np.maximum(l, 1e-12))
+    low_heel = toe_anchor[..., 1] - l * u[..., 1]
+    u_t = _pitch(u, u[..., 1] - _lift(low_heel, gh) / np.maximum(l, 1e-12))
     a = bh * (1.0 - bt)
     b = bt * (1.0 - bh)
     total = a + b
     sigma = np.where(total > 1e-12, a / np.maximum(total, 1e-12), 0.5)[..., None]
-    return sigma * heel_anchor + (1.0 - sigma) * from_toe, u
+    target = sigma * heel_anchor + (1.0 - sigma) * (toe_anchor - length * u_t)
+    return target, _unit(sigma * u_h + (1.0 - sigma) * u_t)
+
+
+def _pitch(u: np.ndarray, rise: np.ndarray) -> np.ndarray:
+    """Unit directions u [...,3] with their vertical component set to `rise` [...] (clipped to [-1, 1]),
+    the horizontal direction kept."""
+    rise = np.clip(rise, -1.0, 1.0)
+    horiz = np.hypot(u[..., 0], u[..., 2])
+    scale = np.sqrt(1.0 - rise * rise) / np.maximum(horiz, 1e-12)
+    return np.stack([u[..., 0] * scale, rise, u[..., 2] * scale], axis=-1)
 
 
 def _nearest(mask: np.ndarray) -> np.ndarray:
@@ -437,11 +453,12 @@ def _clear(tip: np.ndarray, ground: np.ndarray, clearance: float, fps: float, ha
 
 
 def _lift(y: np.ndarray, ground: np.ndarray) -> np.ndarray:
-    """How far a free foot point at height y is lifted to stay clear of the floor: 0 from FLOOR_SOFTNESS_M
-    above the ground up, and a smooth (C1) lift below, to at least the ground."""
+    """How far a foot point at height y is lifted to stay out of the floor: nothing at or above the
+    ground, (g - y)^2 / 2m within FLOOR_SOFTNESS_M (m) below it, then all but m/2 of the depth: smooth
+    (C1), so a foot that reaches the floor is eased onto it, never more than m/2 into it."""
     m = FLOOR_SOFTNESS_M
-    z = (y - ground) / m
-    return np.where(z < 1.0, ground + m * np.exp(np.minimum(z, 1.0) - 1.0) - y, 0.0)
+    depth = np.maximum(ground - y, 0.0)
+    return np.where(depth < m, depth * depth / (2.0 * m), depth - 0.5 * m)
 
 
 def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
