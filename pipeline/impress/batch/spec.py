@@ -240,7 +240,8 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
         if k in blend and k != "feet":
             _positive_int(blend[k], f"blend.{k}", fail)
     if blend.get("feet", "clean") not in ("clean", "keep"):
-        raise fail("blend.feet", f"must be \"clean\" (footskate cleanup, the default) or \"keep\", not {blend['feet']!r}")
+        raise fail("blend.feet", f"must be \"clean\" (footskate cleanup, the default) or \"keep\", "
+                   f"not {blend['feet']!r}")
     if "frames" in blend and "output_cycles" in blend:
         raise fail("blend.frames", "give frames or output_cycles, not both")
 

@@ -296,7 +296,7 @@ def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features
                   "feature, and how far extrapolation takes it beyond the originals</p>",
                   f'<img id="features" src="{rel(features)}" alt="kinematic features against weight">']
     if feet is not None:
-        parts += [f'<p class="facts">feet on the ground: skating (GMD- and HUMOS-style shares), how far the '
+        parts += ['<p class="facts">feet on the ground: skating (GMD- and HUMOS-style shares), how far the '
                   "plants slide, how deep the feet sink below the floor, and how each impression steps</p>",
                   f'<img id="feet" src="{rel(feet)}" alt="skating, plant slide and floor penetration against weight">']
     parts += ["<h2>Variants</h2>", "<table><thead><tr>"]
