@@ -12,17 +12,18 @@ and out.
    plant, the spot that needs the least correction; the other joint is held where the rigid foot puts it
    when it comes down (the blend's foot direction at that frame, the foot's length kept).
 3. The held foot. While heel and toe are both down the foot lies flat along its anchors; around that,
-   the turn that flattens it eases in and out with smootherstep weights over EASE_S (so the foot comes
-   down heel first and peels off onto its toe with the blend's own pitch). The foot hangs from its
-   planted heel, or its planted toe: exactly the heel while only the heel is down, exactly the toe
-   while only the toe is.
+   it turns between that and the blend's own direction with smootherstep weights over EASE_S (so it
+   leaves and reaches its flat stance at rest, and otherwise pitches as the blend's foot does). The
+   foot hangs from its planted heel, or its planted toe: exactly the heel while only the heel is down,
+   exactly the toe while only the toe is, the other kept out of the floor.
 4. Between holds. The correction leaves a hold and reaches the next along quintic Hermite curves, over
    EASE_S on the ground (LIFT_S for the height, so the foot lifts off and lands as the blend's does),
    with the slope and curvature that carry on the held foot's own velocity and acceleration: position,
    velocity and acceleration stay continuous, and the foot comes to rest gently.
 5. Root. Where a hip is farther from its ankle target than the leg reaches (REACH of the straight leg,
-   or as straight as the blend's own leg at that frame), the root is lowered just enough, spread
-   smoothly over EASE_S either side (a max filter, then a raised-cosine window: never less than needed).
+   or as straight as the blend's own leg at that frame), the root is lowered enough and KNEE_MARGIN_M
+   more (so no knee snaps straight at the limit and back), spread smoothly over EASE_S either side (a
+   max filter, then a raised-cosine window: never less than needed).
 6. Legs. Two-bone IK per leg and frame, analytic and vectorised: the knee angle from the law of
    cosines, the knee kept in its plane (the hip-knee-ankle plane of the blend, turned only as much as
    the new hip-ankle line needs, the knee bending forwards even where the blend overextends it), the
@@ -52,6 +53,7 @@ LIFT_S = 0.1  # the height's correction lets go sooner: the foot lifts off and l
 CLEARANCE_M = 0.05  # a free foot moving faster than SKIM_SPEED_MPS keeps its toe this far above the floor
 SKIM_SPEED_MPS = 0.5
 REACH = 0.995  # a leg reaches at most this share of its straight length (or what the blend itself reaches)
+KNEE_MARGIN_M = 0.005  # where the root must come down, 5 mm more: no knee snaps straight at the limit
 FLOOR_SOFTNESS_M = 0.004  # a foot reaching the floor is eased onto it, at most half this into it
 UP = np.array([0.0, 1.0, 0.0])
 _STRAIGHT = 0.05  # near |sin(knee angle)| this small the knee's plane leans on its hinge axis
@@ -154,7 +156,9 @@ def clean_feet(
     reach = np.minimum(np.maximum(REACH * (l1 + l2), _norm(ankles - hips, axis=-1)), (l1 + l2) * (1 - 1e-6))
     r_hip, r_knee, r_heel = (np.swapaxes(rot[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3,3]
     hinge = _hinge_axis(r_hip, knees - hips, ankles - knees)  # [L,3]
-    drop = _spread(_lowering_needed(hips, target, reach), int(round(ease)), cyclic)  # [F]
+    need = _lowering_needed(hips, target, reach)
+    need = np.where(need > 0, need + KNEE_MARGIN_M, 0.0)  # ... and a little more, so the knee stays bent
+    drop = _spread(need, int(round(ease)), cyclic)  # [F]
     lowered = drop.max(initial=0.0) > 0
     if lowered:
         moved |= (drop > 0)[None]
@@ -392,17 +396,16 @@ def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor, gh, gt):
     length = _norm(pt - ph, keepdims=True)
     own = (pt - ph) / np.maximum(length, 1e-12)
     flat = (bh >= 1.0) & (bt >= 1.0)
-    turn_vec = np.zeros_like(own)
+    u = own
     if flat.any():
-        near = _nearest(flat)
-        a = _gather(own, near)
-        b = _unit(_gather(toe_anchor - heel_anchor, near))
-        axis = _cross(a, b)
+        # from the planted span of the nearest flat stance towards the blend's own direction, by the
+        # smaller pull: at rest where the foot leaves (or reaches) its flat stance, whatever the blend does
+        lay = _unit(_gather(toe_anchor - heel_anchor, _nearest(flat)))
+        axis = _cross(lay, own)
         sin = _norm(axis, keepdims=True)
-        angle = np.arctan2(sin, (a * b).sum(-1, keepdims=True))
+        angle = np.arctan2(sin, (lay * own).sum(-1, keepdims=True))
         weight = np.where(flat.any(axis=-1, keepdims=True), np.minimum(bh, bt), 0.0)[..., None]
-        turn_vec = axis / np.maximum(sin, 1e-12) * angle * weight
-    u = _rotate(own, turn_vec)
+        u = _rotate(lay, axis / np.maximum(sin, 1e-12) * angle * (1.0 - weight))
     l = length[..., 0]
     # hung from the heel, the toe kept out of the floor; hung from the toe, the heel
     low_toe = heel_anchor[..., 1] + l * u[..., 1]
