@@ -141,7 +141,7 @@ def test_page_references_only_images_that_exist_and_decode(review):
     names = [v["name"] for v in json.loads((lib / "library.json").read_text())["variants"]]
     assert refs.images[0] == "sheet.png"
     assert [f"turntables/{n}.gif" for n in names] == [s for s in refs.images if s.startswith("turntables/")]
-    assert {"plots/sad.png", "plots/happy.png"} <= set(refs.images)
+    assert {"plots/sad.png", "plots/happy.png", "plots/features.png", "plots/feet.png"} <= set(refs.images)
     for src in refs.images:
         path = page.parent / src
         assert path.is_file(), src
