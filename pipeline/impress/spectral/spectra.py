@@ -35,7 +35,7 @@ from impress.motion import Motion, Skeleton
 from impress.rotations import qmean, qmul, quat_from_axis_angle
 from impress.spectral.channels import UP, heading_of, moving_root, rotation_vectors
 from impress.spectral.cycles import CycleSelection, FrameSpline, select_cycles
-from impress.spectral.feet import PlantTiming, detect_contacts, find_feet, plant_timing
+from impress.spectral.feet import PlantTiming, find_feet, window_timing
 
 MIN_SAMPLES_PER_CYCLE = 64
 # Grid samples per source frame, at least: the spectrum then holds the data's content up to 1.5x its
@@ -242,7 +242,6 @@ def analyze(
     active[rows] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
     src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
     feet = find_feet(motion.skeleton)
-    contacts = detect_contacts(motion, feet) if feet is not None else None
     return Spectrum(
         skeleton=motion.skeleton,
         fps=motion.fps,
@@ -259,7 +258,7 @@ def analyze(
         name=src_name,
         source=source if source != "motion" else "",
         metadata=dict(motion.metadata),
-        feet=None if contacts is None else plant_timing(contacts, feet, sel.start, sel.period, sel.cycles),
+        feet=None if feet is None else window_timing(motion, feet, sel.start, sel.period, sel.cycles),
     )
 
 

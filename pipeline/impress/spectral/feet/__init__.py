@@ -13,7 +13,7 @@ blended), cleanup (anchors, eases, root lowering, two-bone IK).
 from impress.spectral.feet.cleanup import CleanupReport, clean_feet
 from impress.spectral.feet.contacts import Contacts, contact_positions, contacts_from_positions, detect_contacts, runs
 from impress.spectral.feet.joints import Feet, find_feet, side_and_base
-from impress.spectral.feet.timing import PlantTiming, blend_timing, mean_cycle, plant_timing
+from impress.spectral.feet.timing import PlantTiming, blend_timing, mean_cycle, plant_timing, window_timing
 
 __all__ = [
     "CleanupReport",
@@ -30,4 +30,5 @@ __all__ = [
     "plant_timing",
     "runs",
     "side_and_base",
+    "window_timing",
 ]

@@ -138,13 +138,15 @@ def clean_feet(
     pt = pt + lift[..., None] * UP
     # 2-4. anchors, the held foot, and the curves between holds
     a_h, a_t = _anchors(ph, pt if toes else None, mh_u, mt_u, gh, gt)
-    bh, ah = _pull(mh_u, a_h, ease)
-    if toes:
-        bt, at_ = _pull(mt_u, a_t, ease)
+    if toes:  # heels and toes pulled in one pass: [2L,T]
+        b, anchor = _pull(np.concatenate([mh_u, mt_u]), np.concatenate([a_h, a_t]), ease)
+        legs = len(mh_u)
+        bh, bt, ah, at_ = b[:legs], b[legs:], anchor[:legs], anchor[legs:]
         held = mh_u | mt_u
         inside, u = _foot(ph, pt, bh, bt, ah, at_, gh[:, None], gt[:, None])
         turn = _turn(_unit(pt[:, mid] - ph[:, mid]), u[:, mid])
     else:
+        bh, ah = _pull(mh_u, a_h, ease)
         held, inside, turn = mh_u, ah, None
     target = (ph + _bridge(held, inside - ph, ph, inside, window))[:, mid]  # [L,F,3] ankle targets
     corr = _norm(target - ankles, axis=-1)
@@ -351,22 +353,26 @@ def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarra
     two windows one curve joins the two holds' corrections."""
     legs, n = held.shape
     idx = np.arange(n)
-    vel = np.gradient(p, axis=1)  # per frame
-    acc = np.gradient(vel, axis=1)
+    vel = _slope(p)  # per frame
+    acc = _slope(vel)
     prev = np.maximum.accumulate(np.where(held, idx, -1), axis=-1)
     nxt = np.minimum.accumulate(np.where(held, idx, n)[..., ::-1], axis=-1)[..., ::-1]
     has_prev, has_next = (prev >= 0)[..., None], (nxt < n)[..., None]
     pe, ns = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
     pe1, ns1 = np.clip(pe - 1, 0, n - 1), np.clip(ns + 1, 0, n - 1)
-    # the held position's own velocity, from inside the hold (a hold of a single frame has none)
-    back = np.where(_gather(held, pe1)[..., None], _gather(target, pe) - _gather(target, pe1), 0.0)
-    fwd = np.where(_gather(held, ns1)[..., None], _gather(target, ns1) - _gather(target, ns), 0.0)
-    d0 = np.where(has_prev, _gather(d_in, pe), 0.0)
-    m0 = np.where(has_prev, back - _gather(vel, pe), 0.0)
-    c0 = np.where(has_prev, -_gather(acc, pe), 0.0)
-    d1 = np.where(has_next, _gather(d_in, ns), 0.0)
-    m1 = np.where(has_next, fwd - _gather(vel, ns), 0.0)
-    c1 = np.where(has_next, -_gather(acc, ns), 0.0)
+    # everything read at the holds' ends, gathered together: the correction, the blend's velocity and
+    # acceleration, the held position (for its own velocity, from inside the hold), whether held
+    both = np.concatenate([d_in, vel, acc, target, held[..., None].astype(np.float64)], axis=-1)  # [L,T,13]
+    at_end, before_end = _gather(both, pe), _gather(both, pe1)
+    at_start, after_start = _gather(both, ns), _gather(both, ns1)
+    back = np.where(before_end[..., 12:] > 0.5, at_end[..., 9:12] - before_end[..., 9:12], 0.0)
+    fwd = np.where(after_start[..., 12:] > 0.5, after_start[..., 9:12] - at_start[..., 9:12], 0.0)
+    d0 = np.where(has_prev, at_end[..., 0:3], 0.0)
+    m0 = np.where(has_prev, back - at_end[..., 3:6], 0.0)
+    c0 = np.where(has_prev, -at_end[..., 6:9], 0.0)
+    d1 = np.where(has_next, at_start[..., 0:3], 0.0)
+    m1 = np.where(has_next, fwd - at_start[..., 3:6], 0.0)
+    c1 = np.where(has_next, -at_start[..., 6:9], 0.0)
     w = np.asarray(window, dtype=np.float64)
     joined = has_prev & has_next & ((nxt - prev)[..., None] <= 2 * w)
     use_prev = has_prev & (~has_next | ((idx - prev) <= (nxt - idx))[..., None])
@@ -450,7 +456,8 @@ def _clear(tip: np.ndarray, ground: np.ndarray, clearance: float, fps: float, ha
     """[L,T] how far a swinging foot is lifted so that its toe (tip [L,T,3]) keeps `clearance` above the
     floor while it moves faster than SKIM_SPEED_MPS over the ground: the shortfall, spread smoothly (never
     less than needed) over `half` frames either side."""
-    speed = np.hypot(*np.gradient(tip[..., [0, 2]], axis=1).transpose(2, 0, 1)) * fps
+    step = _slope(tip)
+    speed = np.hypot(step[..., 0], step[..., 2]) * fps
     need = np.where(speed > SKIM_SPEED_MPS, np.maximum(ground[:, None] + clearance - tip[..., 1], 0.0), 0.0)
     return _spread(need, half, False)
 
@@ -514,6 +521,16 @@ def _hinge_axis(r_hip: np.ndarray, thigh: np.ndarray, shin: np.ndarray) -> np.nd
     local = np.einsum("lfba,lfb->la", r_hip, _cross(thigh, shin))  # sum over frames of R^T n
     norm = _norm(local, axis=-1, keepdims=True)
     return np.where(norm > 1e-12, local / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))
+
+
+def _slope(x: np.ndarray) -> np.ndarray:
+    """d/dframe of x [L,T,...] along its frames: central differences, one-sided at the ends (np.gradient's
+    values, without its generality)."""
+    out = np.empty_like(x)
+    out[:, 1:-1] = (x[:, 2:] - x[:, :-2]) * 0.5
+    out[:, 0] = x[:, 1] - x[:, 0]
+    out[:, -1] = x[:, -1] - x[:, -2]
+    return out
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

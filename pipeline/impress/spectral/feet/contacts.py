@@ -102,15 +102,23 @@ def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int], leaf_ro
     f, n = local.shape[:2]
     rot = np.empty((f, n, 3, 3))
     pos = np.empty((f, n, 3, 1))
+    prev = None
     for idx, par, inner in levels:
         if par is None:  # roots
             rot[:, idx] = local[:, idx]
             pos[:, idx] = offs[:, idx]
+            prev = (idx, rot[:, idx], pos[:, idx])
+            continue
+        if prev is not None and np.array_equal(par, prev[0]):  # the depth above, in order: no gather
+            rp, pp = prev[1], prev[2]
         else:
-            rp = rot[:, par]
-            if inner:  # a leaf's own rotation is not needed for any position
-                rot[:, idx] = rp @ local[:, idx]
-            pos[:, idx] = pos[:, par] + rp @ offs[:, idx]
+            rp, pp = rot[:, par], pos[:, par]
+        r = rp @ local[:, idx] if inner else None  # a leaf's own rotation is needed for no position
+        p = pp + rp @ offs[:, idx]
+        if r is not None:
+            rot[:, idx] = r
+        pos[:, idx] = p
+        prev = (idx, r, p)
     return rot, pos[..., 0], list(chain)
 
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from impress.spectral.feet.contacts import Contacts, plant_runs
+from impress.motion import Motion
+from impress.spectral.feet.contacts import Contacts, detect_contacts, plant_runs
 from impress.spectral.feet.joints import Feet
 
 
@@ -86,6 +87,15 @@ def plant_timing(contacts: Contacts, feet: Feet, start: float, period: float, cy
         lengths.append(np.array([kn[i] for i in order], dtype=np.float64))
     return PlantTiming(feet=feet, joints=contacts.joints, starts=tuple(starts), lengths=tuple(lengths),
                        ground=np.asarray(contacts.ground, dtype=np.float64).copy(), cycles=int(cycles))
+
+
+def window_timing(motion: Motion, feet: Feet, start: float, period: float, cycles: int) -> PlantTiming:
+    """The plant timing of an analysed window (see plant_timing), the plants detected over the window and
+    a cycle either side of it (all the plants that start in it, and one running into it)."""
+    f = motion.num_frames
+    a = max(int(start - np.ceil(period)) - 2, 0)
+    b = min(int(np.ceil(start + (cycles + 1) * period)) + 2, f)
+    return plant_timing(detect_contacts(motion[a:b], feet), feet, start, period, cycles, first=a)
 
 
 def _match(std: np.ndarray, other: np.ndarray, cycles: int) -> tuple[np.ndarray, np.ndarray] | None:
