@@ -2,8 +2,9 @@
 
 `blend_contacts` samples the blended plant timing (timing.blend_timing) at the blend's frames: frame n
 is at phase n * step - shift of the aligned inputs' window (the blend's tempo and its weighted time
-shift, as synthesis evaluates the spectra). A blend that keeps only whole harmonics (the mean cycle)
-takes the mean cycle's plants. Where the inputs' plants cannot be blended, the blend's own plants are
+shift, as synthesis evaluates the spectra). A seamless loop, and a blend that keeps only whole
+harmonics (the mean cycle), take the mean cycle's plants: the same in every cycle, so that the cleaned
+legs repeat as the loop does (the window's cycles differ by a frame or two in their plants). Where the inputs' plants cannot be blended, the blend's own plants are
 detected on it, against the blended ground heights. `feet_of_blend` then cleans the feet (cleanup.py)
 unless `feet="keep"`.
 """
@@ -45,13 +46,13 @@ def blend_contacts(
     """The blend's plants (Contacts over its frames), None when the inputs have no feet. `standard` and
     `comparisons` are Spectra (their `feet` PlantTiming), `shifts` each comparison's time shift
     (cycles), `step` the blend's cycles per frame, `shift` its own time shift, `whole_cycles` False
-    for a blend of the mean cycle, `cyclic` for a seamless loop."""
+    for a blend of the mean cycle, `cyclic` for a seamless loop (both take the mean cycle's plants)."""
     timing = standard.feet
     if timing is None or any(s.feet is None for s, _ in comparisons):
         return None
     blended = blend_timing(timing, [(s.feet, w, d) for (s, w), d in zip(comparisons, shifts, strict=True)])
     period = None
-    if blended is not None and not whole_cycles:
+    if blended is not None and (not whole_cycles or cyclic):
         blended = mean_cycle(blended)
         period = 1.0
     if blended is None:  # the plants do not match: the blend's own, against the blended ground
