@@ -38,7 +38,7 @@ def test_blend_layers_record_their_plants(run_cli, bvh_path, tmp_path, feet):
     args = ["blend", _walk(bvh_path, "normal"), _walk(bvh_path, "happy"), "-w", "1.5", "-o", out]
     rc, stdout, err = run_cli(*args, *(["--feet", "keep"] if feet == "keep" else []))
     assert rc == 0, err
-    assert ("feet held on 11 plants" in stdout) == (feet == "clean"), stdout  # (two toe plants run together)
+    assert ("feet held on 12 plants" in stdout) == (feet == "clean"), stdout  # heel and toe, 3 cycles
     normal, happy = (analyze(read_bvh(_walk(bvh_path, s))) for s in ("normal", "happy"))
     want = synthesize(normal, [(happy, 1.5)], feet=feet)
     stage = Usd.Stage.Open(str(out))

@@ -160,9 +160,9 @@ def test_page_loads_in_headless_chromium_without_errors(review):
     assert errors == []
     refs = _Refs()
     refs.feed(page.read_text())
-    # sheet, 7 turntables, 2 joint-angle plots, the features against weight
-    assert [im["src"] for im in images] == refs.images and len(images) == 1 + 7 + 2 + 1
-    assert refs.images[-1] == "plots/features.png"
+    # sheet, 7 turntables, 2 joint-angle plots, the features and the feet against weight
+    assert [im["src"] for im in images] == refs.images and len(images) == 1 + 7 + 2 + 2
+    assert refs.images[-2:] == ["plots/features.png", "plots/feet.png"]
     bad = [im for im in images if not im["ok"]]
     assert bad == []
     assert all(im["width"] > 0 for im in images)

@@ -47,7 +47,7 @@ def test_plug_info_type_names_differ_from_aliases():
     info = json.loads("\n".join(ln for ln in (SCHEMAS / "plugInfo.json").read_text().splitlines()
                                 if not ln.lstrip().startswith("#")))
     types = info["Plugins"][0]["Info"]["Types"]
-    assert set(types) == {"ImpressImpressionAPI", "ImpressCaptureAPI"}
+    assert set(types) == {"ImpressImpressionAPI", "ImpressCaptureAPI", "ImpressContactsAPI"}
     for type_name, t in types.items():
         assert t["alias"]["UsdSchemaBase"] != type_name
         assert t["schemaKind"] == "singleApplyAPI"
