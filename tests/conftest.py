@@ -17,6 +17,23 @@ if os.environ.get("CI"):
 
 
 @pytest.fixture(scope="session")
+def walks(bvh_path):
+    """The real Bandai walks by style (normal, sad, happy, angry, tired), parsed once a session."""
+    from impress.formats.bvh import read_bvh
+
+    return {s: read_bvh(bvh_path(f"bandai/dataset-1_walk_{s}_001.bvh"))
+            for s in ("normal", "sad", "happy", "angry", "tired")}
+
+
+@pytest.fixture(scope="session")
+def spectra(walks):
+    """The walks analysed (impress.spectral.analyze, 3 cycles), once a session."""
+    from impress.spectral import analyze
+
+    return {s: analyze(m) for s, m in walks.items()}
+
+
+@pytest.fixture(scope="session")
 def bvh_path():
     """Return the path of a real BVH by its path under data/bvh."""
     return sample_data.bvh_file

@@ -8,21 +8,11 @@ import pytest
 from impress.errors import InputError
 from impress.formats.bvh import read_bvh
 from impress.motion import Skeleton
-from impress.spectral import analyze, synthesize, time_shift
+from impress.spectral import synthesize, time_shift
 from impress.spectral.feet import blend_timing, contact_positions, detect_contacts, find_feet, runs
 from impress.spectral.feet.contacts import detect_plants, tidy_plants
 
 STYLES = ("sad", "happy", "angry", "tired")
-
-
-@pytest.fixture(scope="module")
-def walks(bvh_path):
-    return {s: read_bvh(bvh_path(f"bandai/dataset-1_walk_{s}_001.bvh")) for s in ("normal",) + STYLES}
-
-
-@pytest.fixture(scope="module")
-def spectra(walks):
-    return {s: analyze(m) for s, m in walks.items()}
 
 
 def _skeleton(names, parents):

@@ -18,16 +18,6 @@ STYLES = ("sad", "happy", "angry", "tired")
 FEET = ("Foot_L", "Foot_R", "Toes_L", "Toes_R")
 
 
-@pytest.fixture(scope="module")
-def walks(bvh_path):
-    return {s: read_bvh(bvh_path(f"bandai/dataset-1_walk_{s}_001.bvh")) for s in ("normal",) + STYLES}
-
-
-@pytest.fixture(scope="module")
-def spectra(walks):
-    return {s: analyze(m) for s, m in walks.items()}
-
-
 def _angle_rms(a: np.ndarray, b: np.ndarray) -> float:
     """RMS over frames and joints of the angle between two sets of local rotations, degrees."""
     d = Rotation.from_quat(a.reshape(-1, 4)).inv() * Rotation.from_quat(b.reshape(-1, 4))

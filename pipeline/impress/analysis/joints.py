@@ -1,6 +1,7 @@
 """Which joint is which, by name: the pelvis, the end effectors (hands, feet, head), the hips and the
 left/right pairs, for Bandai (Hand_L, Foot_R, Toes_L, Head), CMU (LeftHand, lhand, RightAnkle, Head),
-Mixamo (mixamorig:LeftHand) and similar skeletons.
+Mixamo (mixamorig:LeftHand) and similar skeletons (names split into side and base by
+impress.spectral.feet.joints.side_and_base, which the feet's contacts use as well).
 
 End effectors get canonical labels (Hand_L, Hand_R, Foot_L, Foot_R, Head) so that their feature columns
 line up across skeletons that spell them differently; per-joint columns keep the source's joint names.
@@ -8,10 +9,10 @@ line up across skeletons that spell them differently; per-joint columns keep the
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 from impress.motion import Skeleton
+from impress.spectral.feet.joints import side_and_base  # the name parsing the feet need too (spectral stage)
 
 # Canonical effector label -> (side, candidate base names, best first).
 EFFECTORS: dict[str, tuple[str | None, tuple[str, ...]]] = {
@@ -23,41 +24,6 @@ EFFECTORS: dict[str, tuple[str | None, tuple[str, ...]]] = {
 }
 PELVIS_BASES = ("hips", "pelvis", "hip", "root")
 HIP_BASES = ("upperleg", "upleg", "thigh", "hip", "leftupleg")
-# Body words that may follow a bare l/r prefix (CMU's 'lhand', 'LHipJoint', 'RThumb').
-_BODY_WORDS = {
-    "hand", "foot", "hip", "hipjoint", "thumb", "fingers", "finger", "collar", "shoulder", "elbow", "wrist",
-    "knee", "ankle", "toe", "toes", "toebase", "upleg", "leg", "arm", "forearm", "upperarm", "lowerarm",
-    "upperleg", "lowerleg", "clavicle", "thigh", "shin", "calf", "eye", "index", "middle", "ring", "pinky",
-}
-
-
-def _strip_namespace(name: str) -> str:
-    name = name.rsplit(":", 1)[-1]
-    return re.sub(r"^mixamorig_?", "", name, flags=re.IGNORECASE)
-
-
-def side_and_base(name: str) -> tuple[str | None, str]:
-    """('L' | 'R' | None, base) for a joint name: 'Hand_L' -> ('L', 'hand'), 'RightFoot' -> ('R', 'foot'),
-    'lhand' -> ('L', 'hand'), 'LHipJoint' -> ('L', 'hipjoint'), 'Head' -> (None, 'head')."""
-    raw = _strip_namespace(name)
-    low = raw.lower()
-    m = re.fullmatch(r"(left|right)[_.\- ]?(.+)", low)
-    if m:
-        return m.group(1)[0].upper(), re.sub(r"[^a-z0-9]", "", m.group(2))
-    m = re.fullmatch(r"(.+?)[_.\- ]?(left|right)", low)
-    if m:
-        return m.group(2)[0].upper(), re.sub(r"[^a-z0-9]", "", m.group(1))
-    m = re.fullmatch(r"(.+?)[_.\- ](l|r)", low)
-    if m:
-        return m.group(2).upper(), re.sub(r"[^a-z0-9]", "", m.group(1))
-    m = re.fullmatch(r"(l|r)[_.\- ](.+)", low)
-    if m:
-        return m.group(1).upper(), re.sub(r"[^a-z0-9]", "", m.group(2))
-    if len(low) > 1 and low[0] in "lr" and re.sub(r"[^a-z0-9]", "", low[1:]) in _BODY_WORDS:
-        return low[0].upper(), re.sub(r"[^a-z0-9]", "", low[1:])
-    return None, re.sub(r"[^a-z0-9]", "", low)
-
-
 @dataclass(frozen=True)
 class BodyMap:
     """Joint indices of the body parts the features need; absent parts are missing from the dicts."""

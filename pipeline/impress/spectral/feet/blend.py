@@ -4,9 +4,9 @@
 is at phase n * step - shift of the aligned inputs' window (the blend's tempo and its weighted time
 shift, as synthesis evaluates the spectra). A seamless loop, and a blend that keeps only whole
 harmonics (the mean cycle), take the mean cycle's plants: the same in every cycle, so that the cleaned
-legs repeat as the loop does (the window's cycles differ by a frame or two in their plants). Where the inputs' plants cannot be blended, the blend's own plants are
-detected on it, against the blended ground heights. `feet_of_blend` then cleans the feet (cleanup.py)
-unless `feet="keep"`.
+legs repeat as the loop does (the window's cycles differ by a frame or two in their plants). Where the
+inputs' plants cannot be blended, the blend's own plants are detected on it, against the blended ground
+heights. `feet_of_blend` then cleans the feet (cleanup.py) unless `feet="keep"`.
 """
 
 from __future__ import annotations
