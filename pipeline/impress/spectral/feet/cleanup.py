@@ -56,6 +56,7 @@ REACH = 0.995  # a leg reaches at most this share of its straight length (or wha
 KNEE_MARGIN_M = 0.005  # where the root must come down, 5 mm more: no knee snaps straight at the limit
 FLOOR_SOFTNESS_M = 0.004  # a foot reaching the floor is eased onto it, at most half this into it
 UP = np.array([0.0, 1.0, 0.0])
+_BIG = np.iinfo(np.intp).max
 _STRAIGHT = 0.05  # near |sin(knee angle)| this small the knee's plane leans on its hinge axis
 
 
@@ -78,7 +79,7 @@ class CleanupReport:
 
 def smootherstep(x: np.ndarray) -> np.ndarray:
     """6x^5 - 15x^4 + 10x^3 on [0, 1] (0 below, 1 above): zero first and second derivatives at both ends."""
-    x = np.clip(x, 0.0, 1.0)
+    x = _clip(x, 0.0, 1.0)
     return x * x * x * (x * (6.0 * x - 15.0) + 10.0)
 
 
@@ -105,11 +106,11 @@ def clean_feet(
     hip_j, knee_j, heel_j = (np.array(x) for x in (feet.hip, feet.knee, feet.heel))
     toes = all(t >= 0 for t in feet.toe)
     toe_j = np.array(feet.toe) if toes else heel_j
-    rot, pos, chain = chain_positions(motion, [*feet.hip, *feet.knee, *feet.heel, *toe_j.tolist(), root])
+    rot, pos, chain = chain_positions(motion, (*feet.hip, *feet.knee, *feet.heel, *toe_j.tolist(), root))
     at = np.full(sk.num_joints, -1)
     at[chain] = np.arange(len(chain))
-    hips, knees, ankles = (np.swapaxes(pos[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3]
-    tips = np.swapaxes(pos[:, at[toe_j]], 0, 1)
+    hips, knees, ankles = (_swap(pos[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3]
+    tips = _swap(pos[:, at[toe_j]], 0, 1)
     heel_k, toe_k = _contact_columns(feet)
     mh = contacts.planted[:, heel_k].T  # [L,F]
     mt = contacts.planted[:, toe_k].T if toes else np.zeros_like(mh)
@@ -156,7 +157,7 @@ def clean_feet(
     l1 = _norm(knees - hips, axis=-1)  # [L,F]
     l2 = _norm(ankles - knees, axis=-1)
     reach = np.minimum(np.maximum(REACH * (l1 + l2), _norm(ankles - hips, axis=-1)), (l1 + l2) * (1 - 1e-6))
-    r_hip, r_knee, r_heel = (np.swapaxes(rot[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3,3]
+    r_hip, r_knee, r_heel = (_swap(rot[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3,3]
     hinge = _hinge_axis(r_hip, knees - hips, ankles - knees)  # [L,3]
     need = _lowering_needed(hips, target, reach)
     need = np.where(need > 0, need + KNEE_MARGIN_M, 0.0)  # ... and a little more, so the knee stays bent
@@ -170,17 +171,17 @@ def clean_feet(
     r1, r2, reached = _two_bone(hips - down, knees - down, ankles - down, target, r_hip, r_knee, reach, hinge)
     r3 = r_heel if turn is None else turn @ r_heel
     parents = sk.parents[hip_j]
-    rp = np.where((parents >= 0)[:, None, None, None], np.swapaxes(rot[:, at[np.maximum(parents, 0)]], 0, 1),
+    rp = np.where((parents >= 0)[:, None, None, None], _swap(rot[:, at[np.maximum(parents, 0)]], 0, 1),
                   np.eye(3))
-    local = np.stack([np.swapaxes(rp, -1, -2) @ r1, np.swapaxes(r1, -1, -2) @ r2, np.swapaxes(r2, -1, -2) @ r3],
+    local = np.stack([_swap(rp, -1, -2) @ r1, _swap(r1, -1, -2) @ r2, _swap(r2, -1, -2) @ r3],
                      axis=2)  # [L,F,3 joints,3,3]
     q = quat_from_matrix(local)
     joints = np.stack([hip_j, knee_j, heel_j], axis=1)  # [L,3]
     quats = motion.rotations.copy()
-    old = np.swapaxes(quats[:, joints], 0, 1)  # [L,F,3,4]
-    q *= np.where((q * old).sum(-1, keepdims=True) < 0, -1.0, 1.0)  # the original's hemisphere
+    old = _swap(quats[:, joints], 0, 1)  # [L,F,3,4]
+    q *= np.where(np.add.reduce(q * old, axis=-1, keepdims=True) < 0, -1.0, 1.0)  # the original's hemisphere
     q = np.where(moved[..., None, None], q, old)
-    quats[:, joints] = np.swapaxes(q, 0, 1)
+    quats[:, joints] = _swap(q, 0, 1)
     trans = motion.translations
     if lowered:
         trans = trans.copy()
@@ -234,7 +235,7 @@ def _count_plants(mask: np.ndarray, cyclic: bool) -> int:
 def _runs_flat(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Runs of True in a 1-D bool array whose rows are separated by False: (starts, ends)."""
     d = np.diff(mask.view(np.int8), prepend=0, append=0)
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return (d == 1).nonzero()[0], (d == -1).nonzero()[0]
 
 
 def _anchors(ph: np.ndarray, pt: np.ndarray | None, mh: np.ndarray, mt: np.ndarray, gh: np.ndarray,
@@ -260,7 +261,7 @@ def _anchors(ph: np.ndarray, pt: np.ndarray | None, mh: np.ndarray, mt: np.ndarr
     us, _ = _runs_flat(fh | fth)
     label = np.cumsum(np.bincount(us, minlength=legs * width)[: legs * width]) - 1  # plant of the foot, per frame
     count = us.size
-    big = np.iinfo(np.intp).max
+    big = _BIG
     first_h = np.full(count, big)
     first_t = np.full(count, big)
     lh, ih = np.unique(label[hs], return_index=True)
@@ -337,7 +338,7 @@ def _pull(mask: np.ndarray, anchor: np.ndarray, ease: float) -> tuple[np.ndarray
     weight = np.where(ramp + 1.0 <= dist, 0.0, smootherstep(1.0 - dist / np.maximum(ramp + 1.0, 1.0)))
     weight[dist == 0] = 1.0
     weight[~mask.any(axis=-1)] = 0.0
-    src = np.clip(np.where(near_prev, prev, nxt), 0, n - 1)
+    src = _clip(np.where(near_prev, prev, nxt), 0, n - 1)
     return weight, np.nan_to_num(_gather(anchor, src))
 
 
@@ -358,8 +359,8 @@ def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarra
     prev = np.maximum.accumulate(np.where(held, idx, -1), axis=-1)
     nxt = np.minimum.accumulate(np.where(held, idx, n)[..., ::-1], axis=-1)[..., ::-1]
     has_prev, has_next = (prev >= 0)[..., None], (nxt < n)[..., None]
-    pe, ns = np.clip(prev, 0, n - 1), np.clip(nxt, 0, n - 1)
-    pe1, ns1 = np.clip(pe - 1, 0, n - 1), np.clip(ns + 1, 0, n - 1)
+    pe, ns = _clip(prev, 0, n - 1), _clip(nxt, 0, n - 1)
+    pe1, ns1 = _clip(pe - 1, 0, n - 1), _clip(ns + 1, 0, n - 1)
     # everything read at the holds' ends, gathered together: the correction, the blend's velocity and
     # acceleration, the held position (for its own velocity, from inside the hold), whether held
     both = np.concatenate([d_in, vel, acc, target, held[..., None].astype(np.float64)], axis=-1)  # [L,T,13]
@@ -381,7 +382,7 @@ def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarra
     t0 = np.where(first, prev[..., None], nxt[..., None] - w)
     t1 = np.where(second, nxt[..., None], prev[..., None] + w)
     g = np.maximum(t1 - t0, 1e-9)
-    s = np.clip((idx[:, None] - t0) / g, 0.0, 1.0)
+    s = _clip((idx[:, None] - t0) / g, 0.0, 1.0)
     s3 = s * s * s
     s4, s5 = s3 * s, s3 * s * s
     out = (np.where(first, (1 - 10 * s3 + 15 * s4 - 6 * s5) * d0 + (s - 6 * s3 + 8 * s4 - 3 * s5) * g * m0
@@ -409,7 +410,7 @@ def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor, gh, gt):
         lay = _unit(_gather(toe_anchor - heel_anchor, _nearest(flat)))
         axis = _cross(lay, own)
         sin = _norm(axis, keepdims=True)
-        angle = np.arctan2(sin, (lay * own).sum(-1, keepdims=True))
+        angle = np.arctan2(sin, np.add.reduce(lay * own, axis=-1, keepdims=True))
         weight = np.where(flat.any(axis=-1, keepdims=True), np.minimum(bh, bt), 0.0)[..., None]
         u = _rotate(lay, axis / np.maximum(sin, 1e-12) * angle * (1.0 - weight))
     l = length[..., 0]
@@ -429,7 +430,7 @@ def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor, gh, gt):
 def _pitch(u: np.ndarray, rise: np.ndarray) -> np.ndarray:
     """Unit directions u [...,3] with their vertical component set to `rise` [...] (clipped to [-1, 1]),
     the horizontal direction kept."""
-    rise = np.clip(rise, -1.0, 1.0)
+    rise = _clip(rise, -1.0, 1.0)
     horiz = np.hypot(u[..., 0], u[..., 2])
     scale = np.sqrt(1.0 - rise * rise) / np.maximum(horiz, 1e-12)
     return np.stack([u[..., 0] * scale, rise, u[..., 2] * scale], axis=-1)
@@ -441,7 +442,7 @@ def _nearest(mask: np.ndarray) -> np.ndarray:
     idx = np.arange(n)
     prev = np.maximum.accumulate(np.where(mask, idx, -(10 * n)), axis=-1)
     nxt = np.minimum.accumulate(np.where(mask, idx, 11 * n)[..., ::-1], axis=-1)[..., ::-1]
-    return np.clip(np.where(idx - prev <= nxt - idx, prev, nxt), 0, n - 1)
+    return _clip(np.where(idx - prev <= nxt - idx, prev, nxt), 0, n - 1)
 
 
 def _rotate(v: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -449,7 +450,7 @@ def _rotate(v: np.ndarray, r: np.ndarray) -> np.ndarray:
     angle = _norm(r, axis=-1, keepdims=True)
     k = r / np.maximum(angle, 1e-12)
     c, s = np.cos(angle), np.sin(angle)
-    return v * c + _cross(k, v) * s + k * (k * v).sum(-1, keepdims=True) * (1.0 - c)
+    return v * c + _cross(k, v) * s + k * np.add.reduce(k * v, axis=-1, keepdims=True) * (1.0 - c)
 
 
 def _clear(tip: np.ndarray, ground: np.ndarray, clearance: float, fps: float, half: int) -> np.ndarray:
@@ -475,7 +476,7 @@ def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[...,3,3] the smallest rotations taking unit vectors a [...,3] onto b (Rodrigues, vectorised; the
     identity where they agree)."""
     v = _cross(a, b)
-    c = (a * b).sum(-1)
+    c = np.add.reduce(a * b, axis=-1)
     k = np.zeros(a.shape + (3,))
     k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
     k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
@@ -537,7 +538,7 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b over the last axis (np.cross, without its axis juggling: a few microseconds a call here)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a1 * b2 - a2 * b1
     out[..., 1] = a2 * b0 - a0 * b2
     out[..., 2] = a0 * b1 - a1 * b0
@@ -546,7 +547,16 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _norm(v: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
     """Euclidean length over the last axis (np.linalg.norm's arithmetic, without its dispatch)."""
-    return np.sqrt((v * v).sum(axis=axis, keepdims=keepdims))
+    return np.sqrt(np.add.reduce(v * v, axis=axis, keepdims=keepdims))
+
+
+def _clip(x, lo, hi):
+    """np.clip as two ufuncs (no Python-level wrapper: these run a few hundred times a cleanup)."""
+    return np.minimum(np.maximum(x, lo), hi)
+
+
+def _swap(x: np.ndarray, a: int, b: int) -> np.ndarray:
+    return x.swapaxes(a, b)
 
 
 def _frame(a: np.ndarray, n: np.ndarray) -> np.ndarray:
@@ -571,20 +581,20 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     # The plane's normal, taken the way the knee bends (a blend may overextend a knee: the solved knee
     # still bends forwards), leaning on the hinge axis as the leg straightens (where the plane has no
     # normal of its own), smoothly.
-    side = np.where((cross * hinge).sum(-1, keepdims=True) < 0, -1.0, 1.0)
+    side = np.where(np.add.reduce(cross * hinge, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     n0 = _unit(side * cross + _STRAIGHT * hinge)
-    n1 = _unit(n0 - (n0 * a1).sum(-1, keepdims=True) * a1)
-    n2 = _unit(n0 - (n0 * a2).sum(-1, keepdims=True) * a2)
+    n1 = _unit(n0 - np.add.reduce(n0 * a1, axis=-1, keepdims=True) * a1)
+    n2 = _unit(n0 - np.add.reduce(n0 * a2, axis=-1, keepdims=True) * a2)
     d_vec = target - hip
     d = _norm(d_vec, axis=-1, keepdims=True)
     u = d_vec / np.maximum(d, 1e-12)
     reached = d[..., 0] <= reach * (1 + 1e-9)
-    d = np.clip(d, np.abs(l1 - l2) + 1e-6, reach[..., None])
-    n_new = _unit(n0 - (n0 * u).sum(-1, keepdims=True) * u)
+    d = _clip(d, np.abs(l1 - l2) + 1e-6, reach[..., None])
+    n_new = _unit(n0 - np.add.reduce(n0 * u, axis=-1, keepdims=True) * u)
     v = _cross(u, n_new)
-    cos_a = np.clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
+    cos_a = _clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
     b1 = cos_a * u + np.sqrt(1.0 - cos_a * cos_a) * v  # the new thigh direction
     b2 = _unit(d * u - l1 * b1)  # the new shin direction
-    q1 = _frame(b1, n_new) @ np.swapaxes(_frame(a1, n1), -1, -2)
-    q2 = _frame(b2, n_new) @ np.swapaxes(_frame(a2, n2), -1, -2)
+    q1 = _frame(b1, n_new) @ _swap(_frame(a1, n1), -1, -2)
+    q2 = _frame(b2, n_new) @ _swap(_frame(a2, n2), -1, -2)
     return q1 @ r_hip, q2 @ r_knee, reached

@@ -95,8 +95,7 @@ def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int], leaf_ro
     batched product each (a handful of numpy calls a depth: what a few hundred frames cost most).
     Without `leaf_rotations` the deepest joints' rotations are left unset (positions only need theirs
     parents')."""
-    chain, levels = _chain_levels(tuple(int(p) for p in motion.skeleton.parents), tuple(int(j) for j in joints),
-                                  leaf_rotations)
+    chain, levels = _levels_of(motion.skeleton, tuple(joints), leaf_rotations)
     local = matrix_from_quat(motion.rotations[:, chain])
     offs = motion.translations[:, chain, :, None]
     f, n = local.shape[:2]
@@ -120,6 +119,13 @@ def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int], leaf_ro
         pos[:, idx] = p
         prev = (idx, r, p)
     return rot, pos[..., 0], list(chain)
+
+
+@lru_cache(maxsize=64)
+def _levels_of(skeleton, joints: tuple, leaf_rotations: bool):
+    """_chain_levels of a skeleton (remembered by the skeleton object: a blend's skeleton is its
+    standard's, the same object blend after blend)."""
+    return _chain_levels(tuple(int(p) for p in skeleton.parents), tuple(int(j) for j in joints), leaf_rotations)
 
 
 @lru_cache(maxsize=64)
@@ -219,7 +225,7 @@ def _columns(mask: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
 
 def _flat_runs(flat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d = np.diff(flat.view(np.int8), prepend=0)
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    return (d == 1).nonzero()[0], (d == -1).nonzero()[0]
 
 
 def _fill_flat(n: int, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
