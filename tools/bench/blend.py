@@ -12,7 +12,13 @@ its process), and reports medians of:
 * analyze           impress.spectral.analyze of one walk (cycles, channels, spectra);
 * blend             analyze both + synthesize: a blend from scratch;
 * blend()           impress.spectral.blend on the same two motions again (analyses remembered);
-and where the time of analyze and of synthesize goes (their steps timed one by one on the same inputs).
+and where the time of analyze and of synthesize goes (their steps timed one by one on the same inputs);
+then the feet (impress.spectral.feet), side by side with a blend from scratch without its footskate
+cleanup (feet="keep"), in --feet-rounds interleaved rounds (medians, and the median of the rounds'
+ratios; CPU time of this process, which a shared machine's load disturbs less than wall time):
+* cleanup           clean_feet on the blend's plants: what feet="clean" adds to every blend;
+* plants            the blend's plants from the inputs' plant timing (feet="keep" finds them too);
+* detection         the plants of both inputs and their timing (inside analyze, once per input).
 
 With --baseline PATH (an older checkout, e.g. a worktree of session5-base): synthesize and the blend
 from scratch of both versions side by side, each side in a fresh process per round (alternating which
@@ -159,6 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--baseline", metavar="PATH", help="an older checkout to compare with (e.g. session5-base)")
     ap.add_argument("--rounds", type=int, default=8, help="with --baseline: rounds, a fresh process per side")
     ap.add_argument("--side", metavar="PATH", help=argparse.SUPPRESS)  # internal: run one side
+    ap.add_argument("--feet-rounds", type=int, default=15, help="interleaved rounds of the feet's timing")
     args = ap.parse_args(argv)
     if args.side:
         print(json.dumps(side(args.repeat)))
@@ -220,7 +227,62 @@ def main(argv: list[str] | None = None) -> int:
     print_steps("where synthesize's time goes (each step alone, median):", steps, t_syn, r,
                 "the rest (padding, drift, means, info)")
     analyze_steps(sad, t_an_cmp, max(r // 4, 10))
+    feet_costs(normal, sad, s_std, s_cmp, max(r // 10, 10), args.feet_rounds)
     return 0
+
+
+def cpu_ms(fn, repeat: int) -> float:
+    """Median CPU time of this process per call of fn (ms), after a warm-up."""
+    for _ in range(3):
+        fn()
+    times = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        times.append(time.process_time() - t0)
+    return float(np.median(times) * 1e3)
+
+
+def feet_costs(normal: Motion, sad: Motion, s_std: Spectrum, s_cmp: Spectrum, repeat: int, rounds: int) -> None:
+    """The feet beside a blend from scratch without its cleanup (feet="keep"), in interleaved rounds."""
+    feet_mod = M("spectral.feet")
+    clean_feet, find_feet, window_timing = feet_mod.clean_feet, feet_mod.find_feet, feet_mod.window_timing
+    blend_contacts = M("spectral.feet.blend").blend_contacts
+    keep = synthesize(s_std, [(s_cmp, 0.5)], feet="keep")
+    info = keep.info
+    travel = np.array(info["loop_travel"])
+    feet = find_feet(normal.skeleton)
+    shift = time_shift(s_std, s_cmp)
+
+    def detection() -> None:
+        for m, s in ((normal, s_std), (sad, s_cmp)):  # as analyze does it
+            window_timing(m, feet, s.selection.start, s.selection.period, s.cycles)
+
+    def plants() -> None:
+        blend_contacts(s_std, [(s_cmp, 0.5)], [shift], keep.motion, step=info["frequency"] / info["fps"],
+                       shift=0.5 * shift, whole_cycles=True, cyclic=True)
+
+    def cleanup() -> None:
+        clean_feet(keep.motion, keep.contacts, feet, s_std.root, loop_travel=travel)
+
+    def scratch() -> None:
+        synthesize(analyze(normal), [(analyze(sad), 0.5)], feet="keep")
+
+    report = clean_feet(keep.motion, keep.contacts, feet, s_std.root, loop_travel=travel)[1]
+    t = np.array([[cpu_ms(fn, repeat) for fn in (scratch, cleanup, plants, detection)] for _ in range(rounds)])
+    med = np.median(t, axis=0)
+    ratio = np.median(t[:, 1:] / t[:, :1], axis=0)
+    no_feet = np.median(t[:, 0] - t[:, 3])  # the blend from scratch less the detection in its analyses
+    print(f"\nfeet (footskate cleanup) beside a blend from scratch, {rounds} interleaved rounds of {repeat} "
+          f"(CPU ms, medians; % = median of the rounds' ratios); the blend: {keep.motion.num_frames} frames, "
+          f"{report.plants} plants held, root lowered up to {100 * report.root_lowered_m:.1f} cm")
+    print(f"  {'blend from scratch, feet=keep':<46}{med[0]:7.3f} ms  (its analyses detect the inputs' plants)")
+    print(f"  {'  the same less that detection':<46}{no_feet:7.3f} ms  (the blend from scratch before the feet)")
+    labels = ("cleanup (clean_feet: what feet=clean adds)", "plants from the inputs' timing (both modes)",
+              "detection + timing of both inputs (analyze)")
+    for label, ms, q in zip(labels, med[1:], ratio, strict=True):
+        print(f"  {label:<46}{ms:7.3f} ms  {100 * q:5.1f}% of the blend from scratch, "
+              f"{100 * ms / no_feet:5.1f}% of it before the feet")
 
 
 def analyze_steps(motion: Motion, total: float, repeat: int) -> None:
