@@ -191,3 +191,20 @@ def test_keep_is_the_blend_the_spectral_stage_gives(blends):
     assert {k: clean.info[k] for k in same} == same
     assert keep.info["feet"] == "keep" and "feet_cleanup" not in keep.info
     np.testing.assert_array_equal(keep.contacts.planted, clean.contacts.planted)  # the same plants either way
+
+
+def test_feet_without_toes_are_held_by_their_heels(walks, spectra):
+    """A skeleton whose feet end at the ankle (the solve stage's 15-joint model): plants of the heels
+    alone, held as firmly."""
+    keep = synthesize(spectra["normal"], [(spectra["sad"], 1.5)], feet="keep")
+    heels = find_feet(walks["normal"].skeleton, {"L": ["Foot_L"], "R": ["Foot_R"]})
+    from impress.spectral.feet import clean_feet, detect_contacts
+
+    contacts = detect_contacts(keep.motion, heels, cyclic=True)
+    cleaned, report = clean_feet(keep.motion, contacts, heels, spectra["normal"].root,
+                                 loop_travel=np.array(keep.info["loop_travel"]))
+    pos = contact_positions(cleaned, heels)
+    assert report.plants >= 6 and report.unreachable_frames == 0
+    for k in range(2):
+        for s, e in zip(*runs(contacts.planted[:, k]), strict=True):
+            assert np.ptp(pos[s:e, k], axis=0).max() < 1e-6
