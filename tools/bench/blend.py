@@ -5,8 +5,9 @@
 
 Runs on one core (affinity pinned, BLAS threads 1), as a stock process (impress changes nothing about
 its process), and reports medians of:
-* synthesize        impress.spectral.synthesize on analysed inputs: the per-blend cost of a library
-                    (each input is analysed once and blended many times);
+* synthesize        impress.spectral.synthesize on analysed inputs, feet="keep" (the spectral blend, as
+                    the baseline does it) and by default (with the footskate cleanup): the per-blend
+                    cost of a library (each input is analysed once and blended many times);
 * baseline          the same algorithm written channel by channel (one amplitude/phase blend and one
                     series evaluation per channel, scipy Rotation per joint), in this process;
 * analyze           impress.spectral.analyze of one walk (cycles, channels, spectra);
@@ -177,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     normal = read_bvh(bvh_file("bandai/dataset-1_walk_normal_001.bvh"))
     sad = read_bvh(bvh_file("bandai/dataset-1_walk_sad_001.bvh"))
     s_std, s_cmp = analyze(normal), analyze(sad)
-    res = synthesize(s_std, [(s_cmp, 0.5)])
+    res = synthesize(s_std, [(s_cmp, 0.5)], feet="keep")  # the spectral blend alone: what the baseline does
     base = baseline_synthesize(s_std, s_cmp, 0.5)
     assert base.num_frames == res.motion.num_frames
     dev = np.degrees((Rotation.from_quat(base.rotations.reshape(-1, 4)).inv()
@@ -189,13 +190,16 @@ def main(argv: list[str] | None = None) -> int:
           f"{max(s_std.coeffs.shape[1], s_cmp.coeffs.shape[1])} bins")
     print(f"baseline agrees with synthesize to {dev:.1e} deg and {dev_t:.1e} m (max over joints and frames)")
     r = args.repeat
-    t_syn = median_ms(lambda: synthesize(s_std, [(s_cmp, 0.5)]), r)
+    t_syn = median_ms(lambda: synthesize(s_std, [(s_cmp, 0.5)], feet="keep"), r)
+    t_syn_clean = median_ms(lambda: synthesize(s_std, [(s_cmp, 0.5)]), r)
     t_base = median_ms(lambda: baseline_synthesize(s_std, s_cmp, 0.5), max(r // 4, 10))
     t_an_std = median_ms(lambda: analyze(normal), max(r // 4, 10))
     t_an_cmp = median_ms(lambda: analyze(sad), max(r // 4, 10))
     t_full = median_ms(lambda: synthesize(analyze(normal), [(analyze(sad), 0.5)]), max(r // 4, 10))
     t_blend = median_ms(lambda: blend(normal, [(sad, 0.5)]), r)
-    print(f"{'synthesize':<22}{t_syn:8.3f} ms  {1e3 / t_syn:8.0f} blends/s")
+    print(f"{'synthesize feet=keep':<22}{t_syn:8.3f} ms  {1e3 / t_syn:8.0f} blends/s")
+    print(f"{'synthesize (clean)':<22}{t_syn_clean:8.3f} ms  {1e3 / t_syn_clean:8.0f} blends/s (the default: footskate "
+          "cleanup)")
     print(f"{'baseline (per channel)':<22}{t_base:8.3f} ms  {1e3 / t_base:8.0f} blends/s   "
           f"synthesize is {t_base / t_syn:.1f}x faster")
     print(f"{'analyze normal':<22}{t_an_std:8.3f} ms")
