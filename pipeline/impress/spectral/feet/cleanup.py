@@ -149,7 +149,7 @@ def clean_feet(
     else:
         bh, ah = _pull(mh_u, a_h, ease)
         held, inside, turn = mh_u, ah, None
-    target = (ph + _bridge(held, inside - ph, ph, inside, window))[:, mid]  # [L,F,3] ankle targets
+    target = ph[:, mid] + _bridge(held, inside - ph, ph, inside, window, mid)  # [L,F,3] ankle targets
     corr = _norm(target - ankles, axis=-1)
     moved = corr > 1e-12
 
@@ -342,22 +342,24 @@ def _pull(mask: np.ndarray, anchor: np.ndarray, ease: float) -> tuple[np.ndarray
     return weight, np.nan_to_num(_gather(anchor, src))
 
 
-def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarray, window: np.ndarray
-            ) -> np.ndarray:
-    """[L,T,3] the correction of the foot at p [L,T,3]: d_in where the foot is held (`held` [L,T]: a
+def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarray, window: np.ndarray,
+            frames: slice) -> np.ndarray:
+    """[L,F,3] the correction of the foot at p [L,T,3] over `frames` (of T): d_in where the foot is held (`held` [L,T]: a
     heel or toe planted), and after a hold ends (before the next begins) a quintic Hermite curve from the
     correction there to none `window` frames later (earlier), per axis ([3] frames: the height lets go
     sooner than the ground-plane position), whose slope and curvature carry on the held foot's own
     velocity and acceleration (those of `target`, the held position): position, velocity and
     acceleration stay continuous, and the foot comes to rest gently (the last frame before a plant
     covers an eighth of the blend's step, not a third as a cubic's would). Where a gap is shorter than
-    two windows one curve joins the two holds' corrections."""
+    two windows one curve joins the two holds' corrections. The holds are found over the whole T
+    frames; the curves are evaluated over `frames` only."""
     legs, n = held.shape
     idx = np.arange(n)
     vel = _slope(p)  # per frame
     acc = _slope(vel)
-    prev = np.maximum.accumulate(np.where(held, idx, -1), axis=-1)
-    nxt = np.minimum.accumulate(np.where(held, idx, n)[..., ::-1], axis=-1)[..., ::-1]
+    prev = np.maximum.accumulate(np.where(held, idx, -1), axis=-1)[:, frames]
+    nxt = np.minimum.accumulate(np.where(held, idx, n)[..., ::-1], axis=-1)[..., ::-1][:, frames]
+    idx = idx[frames]
     has_prev, has_next = (prev >= 0)[..., None], (nxt < n)[..., None]
     pe, ns = _clip(prev, 0, n - 1), _clip(nxt, 0, n - 1)
     pe1, ns1 = _clip(pe - 1, 0, n - 1), _clip(ns + 1, 0, n - 1)
@@ -389,7 +391,7 @@ def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarra
                     + 0.5 * (s * s - 3 * s3 + 3 * s4 - s5) * g * g * c0, 0.0)
            + np.where(second, (10 * s3 - 15 * s4 + 6 * s5) * d1 + (-4 * s3 + 7 * s4 - 3 * s5) * g * m1
                       + 0.5 * (s3 - 2 * s4 + s5) * g * g * c1, 0.0))
-    return np.where(held[..., None], d_in, out)
+    return np.where(held[:, frames, None], d_in[:, frames], out)
 
 
 def _foot(ph, pt, bh, bt, heel_anchor, toe_anchor, gh, gt):
