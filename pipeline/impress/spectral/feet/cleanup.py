@@ -173,8 +173,9 @@ def clean_feet(
     parents = sk.parents[hip_j]
     rp = np.where((parents >= 0)[:, None, None, None], _swap(rot[:, at[np.maximum(parents, 0)]], 0, 1),
                   np.eye(3))
-    local = np.stack([_swap(rp, -1, -2) @ r1, _swap(r1, -1, -2) @ r2, _swap(r2, -1, -2) @ r3],
-                     axis=2)  # [L,F,3 joints,3,3]
+    local = np.empty(r1.shape[:2] + (3, 3, 3))  # [L,F,3 joints,3,3]
+    local[:, :, 0], local[:, :, 1] = _swap(rp, -1, -2) @ r1, _swap(r1, -1, -2) @ r2
+    local[:, :, 2] = _swap(r2, -1, -2) @ r3
     q = quat_from_matrix(local)
     joints = np.stack([hip_j, knee_j, heel_j], axis=1)  # [L,3]
     quats = motion.rotations.copy()
@@ -216,20 +217,26 @@ def _contact_columns(feet: Feet) -> tuple[list[int], list[int]]:
 
 def _step_length(mask: np.ndarray) -> int:
     """The longest plant plus the longest gap between plants of any row of a loop's [L,F] mask (frames)."""
-    longest = 0
-    for value in (True, False):
-        m = np.concatenate([mask, mask], axis=1) == value  # twice round: a run over the seam is whole
-        d = np.diff(np.pad(m, ((0, 0), (1, 1))).view(np.int8), axis=1)
-        starts, ends = np.nonzero(d == 1), np.nonzero(d == -1)
-        longest += int((ends[1] - starts[1]).max(initial=0).clip(max=mask.shape[1]))
-    return longest
+    longest = [0, 0]  # gaps, plants
+    for row in mask:
+        edges = np.flatnonzero(row != np.concatenate((row[-1:], row[:-1])))  # where a run begins, round the loop
+        if not edges.size:
+            longest[int(row[0])] = max(longest[int(row[0])], row.size)
+            continue
+        lengths = np.diff(edges, append=edges[0] + row.size)  # round the loop: the last run joins the first
+        first = int(row[edges[0]])  # the value of the run that begins at edges[0]; they alternate
+        longest[first] = max(longest[first], int(lengths[0::2].max()))
+        if lengths.size > 1:
+            longest[1 - first] = max(longest[1 - first], int(lengths[1::2].max()))
+    return longest[0] + longest[1]
 
 
 def _count_plants(mask: np.ndarray, cyclic: bool) -> int:
     """Plants in [L,F] masks (a plant over a loop's seam counted once)."""
-    starts = mask & ~np.roll(mask, 1, axis=-1) if cyclic else mask & ~np.pad(mask, ((0, 0), (1, 0)))[:, :-1]
+    starts = np.add.reduce(mask[:, 1:] & ~mask[:, :-1], axis=None)
+    first = mask[:, 0] & ~mask[:, -1] if cyclic else mask[:, 0]
     full = cyclic & mask.all(axis=-1)
-    return int(starts.sum() + full.sum())
+    return int(starts + np.add.reduce(first) + np.add.reduce(full))
 
 
 def _runs_flat(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -344,15 +351,15 @@ def _pull(mask: np.ndarray, anchor: np.ndarray, ease: float) -> tuple[np.ndarray
 
 def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarray, window: np.ndarray,
             frames: slice) -> np.ndarray:
-    """[L,F,3] the correction of the foot at p [L,T,3] over `frames` (of T): d_in where the foot is held (`held` [L,T]: a
-    heel or toe planted), and after a hold ends (before the next begins) a quintic Hermite curve from the
-    correction there to none `window` frames later (earlier), per axis ([3] frames: the height lets go
-    sooner than the ground-plane position), whose slope and curvature carry on the held foot's own
-    velocity and acceleration (those of `target`, the held position): position, velocity and
-    acceleration stay continuous, and the foot comes to rest gently (the last frame before a plant
-    covers an eighth of the blend's step, not a third as a cubic's would). Where a gap is shorter than
-    two windows one curve joins the two holds' corrections. The holds are found over the whole T
-    frames; the curves are evaluated over `frames` only."""
+    """[L,F,3] the correction of the foot at p [L,T,3] over `frames` (of T): d_in where the foot is held
+    (`held` [L,T]: a heel or toe planted), and after a hold ends (before the next begins) a quintic
+    Hermite curve from the correction there to none `window` frames later (earlier), per axis ([3]
+    frames: the height lets go sooner than the ground-plane position), whose slope and curvature carry
+    on the held foot's own velocity and acceleration (those of `target`, the held position): position,
+    velocity and acceleration stay continuous, and the foot comes to rest gently (the last frame before
+    a plant covers an eighth of the blend's step, not a third as a cubic's would). Where a gap is
+    shorter than two windows one curve joins the two holds' corrections. The holds are found over the
+    whole T frames; the curves are evaluated over `frames` only."""
     legs, n = held.shape
     idx = np.arange(n)
     vel = _slope(p)  # per frame
@@ -502,20 +509,28 @@ def _spread(need: np.ndarray, half: int, cyclic: bool) -> np.ndarray:
     frame)."""
     if not need.any() or half < 1:
         return need.copy()
-    from numpy.lib.stride_tricks import sliding_window_view
-
     n = need.shape[-1]
+    width = 2 * half + 1
 
     def padded(x):
         if cyclic:
             return np.concatenate([x[..., n - half :], x, x[..., :half]], axis=-1)
-        edge = np.zeros(x.shape[:-1] + (half,))
-        return np.concatenate([edge, x, edge], axis=-1)
+        out = np.zeros(x.shape[:-1] + (n + 2 * half,))
+        out[..., half : half + n] = x
+        return out
 
-    peak = sliding_window_view(padded(need), 2 * half + 1, axis=-1).max(axis=-1)
-    w = 0.5 - 0.5 * np.cos(2 * np.pi * (np.arange(2 * half + 1) + 1) / (2 * half + 2))
-    out = sliding_window_view(padded(peak), 2 * half + 1, axis=-1) @ (w / w.sum())
-    return np.maximum(out[..., :n], need)
+    # the max filter by doubling spans (max over [i, i + span) from two of half the span): log2 steps
+    peak, span = padded(need), 1
+    while 2 * span <= width:
+        peak = np.maximum(peak[..., :-span], peak[..., span:])
+        span *= 2
+    if span < width:
+        peak = np.maximum(peak[..., : span - width], peak[..., width - span :])
+    w = 0.5 - 0.5 * np.cos(2 * np.pi * (np.arange(width) + 1) / (width + 1))
+    w /= w.sum()
+    rows = padded(peak).reshape(-1, n + 2 * half)
+    out = np.stack([np.convolve(row, w, mode="valid") for row in rows]).reshape(need.shape)  # w is symmetric
+    return np.maximum(out, need)
 
 
 def _hinge_axis(r_hip: np.ndarray, thigh: np.ndarray, shin: np.ndarray) -> np.ndarray:
@@ -563,7 +578,9 @@ def _swap(x: np.ndarray, a: int, b: int) -> np.ndarray:
 
 def _frame(a: np.ndarray, n: np.ndarray) -> np.ndarray:
     """[...,3,3] orthonormal frames with columns a, n, a x n (a, n unit and square to each other)."""
-    return np.stack([a, n, _cross(a, n)], axis=-1)
+    out = np.empty(a.shape + (3,))
+    out[..., 0], out[..., 1], out[..., 2] = a, n, _cross(a, n)
+    return out
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -579,7 +596,7 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     l2 = _norm(shin0, axis=-1, keepdims=True)
     a1, a2 = thigh0 / l1, shin0 / l2
     cross = _cross(a1, a2)
-    hinge = np.einsum("lfab,lb->lfa", r_hip, hinge_local)
+    hinge = (r_hip @ hinge_local[:, None, :, None])[..., 0]
     # The plane's normal, taken the way the knee bends (a blend may overextend a knee: the solved knee
     # still bends forwards), leaning on the hinge axis as the leg straightens (where the plane has no
     # normal of its own), smoothly.
