@@ -106,7 +106,8 @@ def clean_feet(
     hip_j, knee_j, heel_j = (np.array(x) for x in (feet.hip, feet.knee, feet.heel))
     toes = all(t >= 0 for t in feet.toe)
     toe_j = np.array(feet.toe) if toes else heel_j
-    rot, pos, chain = chain_positions(motion, (*feet.hip, *feet.knee, *feet.heel, *toe_j.tolist(), root))
+    rot, pos, chain = chain_positions(motion, (*feet.hip, *feet.knee, *feet.heel, *toe_j.tolist(), root),
+                                      leaf_rotations=not toes)  # the toes' rotations are not needed
     at = np.full(sk.num_joints, -1)
     at[chain] = np.arange(len(chain))
     hips, knees, ankles = (_swap(pos[:, at[j]], 0, 1) for j in (hip_j, knee_j, heel_j))  # [L,F,3]
@@ -223,7 +224,9 @@ def _step_length(mask: np.ndarray) -> int:
         if not edges.size:
             longest[int(row[0])] = max(longest[int(row[0])], row.size)
             continue
-        lengths = np.diff(edges, append=edges[0] + row.size)  # round the loop: the last run joins the first
+        lengths = np.empty(edges.size, dtype=np.intp)  # round the loop: the last run joins the first
+        lengths[:-1] = edges[1:] - edges[:-1]
+        lengths[-1] = edges[0] + row.size - edges[-1]
         first = int(row[edges[0]])  # the value of the run that begins at edges[0]; they alternate
         longest[first] = max(longest[first], int(lengths[0::2].max()))
         if lengths.size > 1:
@@ -241,7 +244,10 @@ def _count_plants(mask: np.ndarray, cyclic: bool) -> int:
 
 def _runs_flat(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Runs of True in a 1-D bool array whose rows are separated by False: (starts, ends)."""
-    d = np.diff(mask.view(np.int8), prepend=0, append=0)
+    m = mask.view(np.int8)
+    d = np.empty(m.size + 1, dtype=np.int8)
+    d[0], d[-1] = m[0], -m[-1]
+    np.subtract(m[1:], m[:-1], out=d[1:-1])
     return (d == 1).nonzero()[0], (d == -1).nonzero()[0]
 
 
@@ -271,15 +277,21 @@ def _anchors(ph: np.ndarray, pt: np.ndarray | None, mh: np.ndarray, mt: np.ndarr
     big = _BIG
     first_h = np.full(count, big)
     first_t = np.full(count, big)
-    lh, ih = np.unique(label[hs], return_index=True)
-    first_h[lh] = ih  # index of the first heel run of each foot plant
-    lt, it = np.unique(label[ts], return_index=True)
-    first_t[lt] = it
+    for first, starts in ((first_h, hs), (first_t, ts)):  # index of each foot plant's first heel (toe) run
+        if starts.size:
+            lab = label[starts]  # non-decreasing: the runs are in order
+            new = np.empty(lab.size, dtype=bool)
+            new[0] = True
+            np.not_equal(lab[1:], lab[:-1], out=new[1:])
+            i = new.nonzero()[0]
+            first[lab[i]] = i
     h_at = np.where(first_h < big, hs[np.minimum(first_h, max(hs.size - 1, 0))] if hs.size else big, big)
     t_at = np.where(first_t < big, ts[np.minimum(first_t, max(ts.size - 1, 0))] if ts.size else big, big)
     heel_first = h_at <= t_at  # [plants]
-    csum_h = np.vstack([np.zeros((1, 3)), np.cumsum(xh, axis=0)])
-    csum_t = np.vstack([np.zeros((1, 3)), np.cumsum(xt, axis=0)])
+    csum_h = np.zeros((xh.shape[0] + 1, 3))
+    np.cumsum(xh, axis=0, out=csum_h[1:])
+    csum_t = np.zeros((xt.shape[0] + 1, 3))
+    np.cumsum(xt, axis=0, out=csum_t[1:])
     base = np.empty((count, 3))
     if hs.size:
         sel = np.flatnonzero(heel_first)
@@ -346,7 +358,8 @@ def _pull(mask: np.ndarray, anchor: np.ndarray, ease: float) -> tuple[np.ndarray
     weight[dist == 0] = 1.0
     weight[~mask.any(axis=-1)] = 0.0
     src = _clip(np.where(near_prev, prev, nxt), 0, n - 1)
-    return weight, np.nan_to_num(_gather(anchor, src))
+    anchor = _gather(anchor, src)
+    return weight, np.where(anchor == anchor, anchor, 0.0)  # NaN (no plant) -> 0
 
 
 def _bridge(held: np.ndarray, d_in: np.ndarray, p: np.ndarray, target: np.ndarray, window: np.ndarray,
@@ -442,7 +455,9 @@ def _pitch(u: np.ndarray, rise: np.ndarray) -> np.ndarray:
     rise = _clip(rise, -1.0, 1.0)
     horiz = np.hypot(u[..., 0], u[..., 2])
     scale = np.sqrt(1.0 - rise * rise) / np.maximum(horiz, 1e-12)
-    return np.stack([u[..., 0] * scale, rise, u[..., 2] * scale], axis=-1)
+    out = np.empty(u.shape)
+    out[..., 0], out[..., 1], out[..., 2] = u[..., 0] * scale, rise, u[..., 2] * scale
+    return out
 
 
 def _nearest(mask: np.ndarray) -> np.ndarray:
@@ -591,19 +606,18 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     """Analytic two-bone IK, vectorised over legs and frames ([L,F,...]): new world rotations of the thigh
     and the shin ([L,F,3,3] each) that put the ankle at `target` (as near as the leg reaches) with the
     knee kept in its plane, and whether each frame reached."""
-    thigh0, shin0 = knee - hip, ankle - knee
-    l1 = _norm(thigh0, axis=-1, keepdims=True)
-    l2 = _norm(shin0, axis=-1, keepdims=True)
-    a1, a2 = thigh0 / l1, shin0 / l2
-    cross = _cross(a1, a2)
+    bones = np.stack([knee - hip, ankle - knee])  # [2,L,F,3]: thigh and shin, done together below
+    lengths = _norm(bones, axis=-1, keepdims=True)
+    l1, l2 = lengths
+    a = bones / lengths  # a[0] the thigh's direction, a[1] the shin's
+    cross = _cross(a[0], a[1])
     hinge = (r_hip @ hinge_local[:, None, :, None])[..., 0]
     # The plane's normal, taken the way the knee bends (a blend may overextend a knee: the solved knee
     # still bends forwards), leaning on the hinge axis as the leg straightens (where the plane has no
     # normal of its own), smoothly.
     side = np.where(np.add.reduce(cross * hinge, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     n0 = _unit(side * cross + _STRAIGHT * hinge)
-    n1 = _unit(n0 - np.add.reduce(n0 * a1, axis=-1, keepdims=True) * a1)
-    n2 = _unit(n0 - np.add.reduce(n0 * a2, axis=-1, keepdims=True) * a2)
+    n = _unit(n0 - np.add.reduce(n0 * a, axis=-1, keepdims=True) * a)  # the plane's normal square to each bone
     d_vec = target - hip
     d = _norm(d_vec, axis=-1, keepdims=True)
     u = d_vec / np.maximum(d, 1e-12)
@@ -612,8 +626,9 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     n_new = _unit(n0 - np.add.reduce(n0 * u, axis=-1, keepdims=True) * u)
     v = _cross(u, n_new)
     cos_a = _clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
-    b1 = cos_a * u + np.sqrt(1.0 - cos_a * cos_a) * v  # the new thigh direction
-    b2 = _unit(d * u - l1 * b1)  # the new shin direction
-    q1 = _frame(b1, n_new) @ _swap(_frame(a1, n1), -1, -2)
-    q2 = _frame(b2, n_new) @ _swap(_frame(a2, n2), -1, -2)
-    return q1 @ r_hip, q2 @ r_knee, reached
+    b = np.empty_like(a)
+    b[0] = cos_a * u + np.sqrt(1.0 - cos_a * cos_a) * v  # the new thigh direction
+    b[1] = _unit(d * u - l1 * b[0])  # the new shin direction
+    q = _frame(b, n_new) @ _swap(_frame(a, n), -1, -2)  # [2,L,F,3,3] each bone's turn
+    r = q @ np.stack([r_hip, r_knee])
+    return r[0], r[1], reached
