@@ -58,6 +58,7 @@ FLOOR_SOFTNESS_M = 0.004  # a foot reaching the floor is eased onto it, at most 
 UP = np.array([0.0, 1.0, 0.0])
 _BIG = np.iinfo(np.intp).max
 _STRAIGHT = 0.05  # near |sin(knee angle)| this small the knee's plane leans on its hinge axis
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])  # each component's next and the one after
 
 
 @dataclass(frozen=True)
@@ -189,7 +190,7 @@ def clean_feet(
         trans = trans.copy()
         parent = sk.parents[root]
         step = drop[:, None] * UP
-        trans[:, root] -= step if parent < 0 else np.einsum("fba,fb->fa", rot[:, at[parent]], step)
+        trans[:, root] -= step if parent < 0 else (step[:, None, :] @ rot[:, at[parent]])[:, 0]
     clamped = 0
     if sk.limits is not None:
         leg_joints = np.unique(joints)
@@ -551,7 +552,7 @@ def _spread(need: np.ndarray, half: int, cyclic: bool) -> np.ndarray:
 def _hinge_axis(r_hip: np.ndarray, thigh: np.ndarray, shin: np.ndarray) -> np.ndarray:
     """[L,3] each knee's hinge axis in its thigh's frame: the mean of the hip-knee-ankle plane's normal
     seen from the thigh, weighted by how bent the knee is (for the frames where the leg is straight)."""
-    local = np.einsum("lfba,lfb->la", r_hip, _cross(thigh, shin))  # sum over frames of R^T n
+    local = np.add.reduce((_cross(thigh, shin)[..., None, :] @ r_hip)[..., 0, :], axis=1)  # sum over frames of R^T n
     norm = _norm(local, axis=-1, keepdims=True)
     return np.where(norm > 1e-12, local / np.maximum(norm, 1e-12), np.array([1.0, 0.0, 0.0]))
 
@@ -567,14 +568,9 @@ def _slope(x: np.ndarray) -> np.ndarray:
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (np.cross, without its axis juggling: a few microseconds a call here)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
+    """a x b over the last axis: (a1 b2 - a2 b1, a2 b0 - a0 b2, a0 b1 - a1 b0) from the components taken
+    in turn (np.cross's values, in a few numpy calls instead of its axis juggling)."""
+    return a.take(_NEXT, axis=-1) * b.take(_AFTER, axis=-1) - a.take(_AFTER, axis=-1) * b.take(_NEXT, axis=-1)
 
 
 def _norm(v: np.ndarray, axis: int = -1, keepdims: bool = False) -> np.ndarray:
@@ -606,7 +602,9 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     """Analytic two-bone IK, vectorised over legs and frames ([L,F,...]): new world rotations of the thigh
     and the shin ([L,F,3,3] each) that put the ankle at `target` (as near as the leg reaches) with the
     knee kept in its plane, and whether each frame reached."""
-    bones = np.stack([knee - hip, ankle - knee])  # [2,L,F,3]: thigh and shin, done together below
+    bones = np.empty((2,) + hip.shape)  # [2,L,F,3]: thigh and shin, done together below
+    np.subtract(knee, hip, out=bones[0])
+    np.subtract(ankle, knee, out=bones[1])
     lengths = _norm(bones, axis=-1, keepdims=True)
     l1, l2 = lengths
     a = bones / lengths  # a[0] the thigh's direction, a[1] the shin's
@@ -630,5 +628,4 @@ def _two_bone(hip, knee, ankle, target, r_hip, r_knee, reach, hinge_local):
     b[0] = cos_a * u + np.sqrt(1.0 - cos_a * cos_a) * v  # the new thigh direction
     b[1] = _unit(d * u - l1 * b[0])  # the new shin direction
     q = _frame(b, n_new) @ _swap(_frame(a, n), -1, -2)  # [2,L,F,3,3] each bone's turn
-    r = q @ np.stack([r_hip, r_knee])
-    return r[0], r[1], reached
+    return q[0] @ r_hip, q[1] @ r_knee, reached
