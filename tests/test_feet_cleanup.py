@@ -205,6 +205,11 @@ def test_feet_without_toes_are_held_by_their_heels(walks, spectra):
                                  loop_travel=np.array(keep.info["loop_travel"]))
     pos = contact_positions(cleaned, heels)
     assert report.plants >= 6 and report.unreachable_frames == 0
+    # a foot held by its heel alone keeps the blend's own orientation in the world (its toes are not
+    # turned with it): the foot joint's new local rotation is the blend's world one under the new shin
+    before, _ = keep.motion.world_transforms()
+    after, _ = cleaned.world_transforms()
+    np.testing.assert_allclose(after[:, list(heels.heel)], before[:, list(heels.heel)], atol=1e-9)
     for k in range(2):
         for s, e in zip(*runs(contacts.planted[:, k]), strict=True):
             assert np.ptp(pos[s:e, k], axis=0).max() < 1e-6

@@ -59,6 +59,7 @@ UP = np.array([0.0, 1.0, 0.0])
 _BIG = np.iinfo(np.intp).max
 _STRAIGHT = 0.05  # near |sin(knee angle)| this small the knee's plane leans on its hinge axis
 _NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])  # each component's next and the one after
+_SKEW, _SKEW_SIGN = np.array([0, 2, 1, 2, 0, 0, 1, 0, 0]), np.array([0.0, -1, 1, 1, 0, -1, -1, 1, 0])
 
 
 @dataclass(frozen=True)
@@ -502,9 +503,7 @@ def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     identity where they agree)."""
     v = _cross(a, b)
     c = np.add.reduce(a * b, axis=-1)
-    k = np.zeros(a.shape + (3,))
-    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    k = (v.take(_SKEW, axis=-1) * _SKEW_SIGN).reshape(a.shape + (3,))  # [v]x: [[0,-z,y],[z,0,-x],[-y,x,0]]
     scale = 1.0 / np.maximum(1.0 + c, 1e-9)
     return np.eye(3) + k + (k @ k) * scale[..., None, None]
 

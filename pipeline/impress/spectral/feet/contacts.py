@@ -148,7 +148,7 @@ def _chain_levels(parents: tuple[int, ...], joints: tuple[int, ...], rotations_o
         members = [j for j in chain if depth[j] == d]
         idx = np.array([at[j] for j in members])
         par = None if d == 0 else np.array([at[parents[j]] for j in members])
-        levels.append((idx, par, d < max(depth.values()) or not rotations_of_leaves))
+        levels.append((idx, par, d < max(depth.values()) or rotations_of_leaves))
     return tuple(chain), tuple(levels)
 
 
