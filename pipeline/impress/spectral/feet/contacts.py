@@ -102,13 +102,13 @@ def chain_positions(motion: Motion, joints: tuple[int, ...] | list[int], leaf_ro
     rot = np.empty((f, n, 3, 3))
     pos = np.empty((f, n, 3, 1))
     prev = None
-    for idx, par, inner in levels:
+    for idx, par, inner, follows in levels:
         if par is None:  # roots
             rot[:, idx] = local[:, idx]
             pos[:, idx] = offs[:, idx]
             prev = (idx, rot[:, idx], pos[:, idx])
             continue
-        if prev is not None and np.array_equal(par, prev[0]):  # the depth above, in order: no gather
+        if follows and prev is not None:  # the depth above, in order: no gather
             rp, pp = prev[1], prev[2]
         else:
             rp, pp = rot[:, par], pos[:, par]
@@ -132,7 +132,8 @@ def _levels_of(skeleton, joints: tuple, leaf_rotations: bool):
 def _chain_levels(parents: tuple[int, ...], joints: tuple[int, ...], rotations_of_leaves: bool = True):
     """The chain of `joints` and their ancestors (sorted, parents first) and, per depth, the chain
     positions of its joints and of their parents (None for the roots), and whether their world rotations
-    are wanted (not for the deepest level's, unless `rotations_of_leaves`)."""
+    are wanted (not for the deepest level's, unless `rotations_of_leaves`), and whether their parents
+    are the depth above's joints in order (then read without a gather)."""
     need: set[int] = set()
     for j in joints:
         while j >= 0 and j not in need:
@@ -144,11 +145,14 @@ def _chain_levels(parents: tuple[int, ...], joints: tuple[int, ...], rotations_o
     for j in chain:
         depth[j] = 0 if parents[j] < 0 else depth[parents[j]] + 1
     levels = []
+    above = None
     for d in range(max(depth.values()) + 1):
         members = [j for j in chain if depth[j] == d]
         idx = np.array([at[j] for j in members])
         par = None if d == 0 else np.array([at[parents[j]] for j in members])
-        levels.append((idx, par, d < max(depth.values()) or rotations_of_leaves))
+        follows = par is not None and above is not None and np.array_equal(par, above)
+        levels.append((idx, par, d < max(depth.values()) or rotations_of_leaves, follows))
+        above = idx
     return tuple(chain), tuple(levels)
 
 
