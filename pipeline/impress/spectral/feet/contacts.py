@@ -151,9 +151,20 @@ def _chain_levels(parents: tuple[int, ...], joints: tuple[int, ...], rotations_o
         idx = np.array([at[j] for j in members])
         par = None if d == 0 else np.array([at[parents[j]] for j in members])
         follows = par is not None and above is not None and np.array_equal(par, above)
-        levels.append((idx, par, d < max(depth.values()) or rotations_of_leaves, follows))
+        levels.append((_as_slice(idx), par, d < max(depth.values()) or rotations_of_leaves, follows))
         above = idx
     return tuple(chain), tuple(levels)
+
+
+def _as_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """Indices in even steps as a slice (a view, not a gather: the legs' joints of one depth usually
+    are), others as they are."""
+    if idx.size == 1:
+        return slice(int(idx[0]), int(idx[0]) + 1)
+    step = int(idx[1] - idx[0])
+    if step > 0 and np.array_equal(np.diff(idx), np.full(idx.size - 1, step)):
+        return slice(int(idx[0]), int(idx[-1]) + 1, step)
+    return idx
 
 
 def contact_positions(motion: Motion, feet: Feet) -> np.ndarray:
