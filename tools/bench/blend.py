@@ -109,14 +109,15 @@ def baseline_synthesize(std: Spectrum, cmp: Spectrum, w: float) -> Motion:
     return Motion(std.skeleton, std.fps, trans, quats)
 
 
-def median_ms(fn, repeat: int) -> float:
+def median_ms(fn, repeat: int, clock=time.perf_counter) -> float:
+    """Median time per call of fn (ms) on `clock` (wall time by default), after a warm-up."""
     for _ in range(3):
         fn()
     times = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return float(np.median(times) * 1e3)
 
 
@@ -237,14 +238,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def cpu_ms(fn, repeat: int) -> float:
     """Median CPU time of this process per call of fn (ms), after a warm-up."""
-    for _ in range(3):
-        fn()
-    times = []
-    for _ in range(repeat):
-        t0 = time.process_time()
-        fn()
-        times.append(time.process_time() - t0)
-    return float(np.median(times) * 1e3)
+    return median_ms(fn, repeat, time.process_time)
 
 
 def feet_costs(normal: Motion, sad: Motion, s_std: Spectrum, s_cmp: Spectrum, repeat: int, rounds: int) -> None:
