@@ -70,6 +70,25 @@ def test_a_bad_feet_option_is_one_line(run_cli, bvh_path, tmp_path):
         synthesize(analyze(read_bvh(_walk(bvh_path, "normal"))), [], feet="hold")
 
 
+def test_feet_given_by_name_on_the_command_line(run_cli, bvh_path, tmp_path):
+    """--foot-joints: the feet the blend is planted on are the ones given (here the heels alone), recorded
+    in the layer, and what its analysis measures; a joint the skeleton lacks is one line naming it."""
+    out = tmp_path / "heels.usdc"
+    args = ["blend", _walk(bvh_path, "normal"), _walk(bvh_path, "sad"), "-w", "1.5", "-o", out]
+    rc, stdout, err = run_cli(*args, "--foot-joints", "L=Foot_L", "R=Foot_R")
+    assert rc == 0, err
+    assert "feet held on 6 plants" in stdout, stdout  # a heel a cycle per foot, 3 cycles
+    stage = Usd.Stage.Open(str(out))
+    contacts, done = read_contacts(_anim(stage), np.arange(5))
+    assert contacts.joints == ("Foot_L", "Foot_R") and done == "clean"
+    row = analyze_paths([out])[0]
+    assert row["plant_slide_max_cm"] < 0.01  # the heels' plants, as held (not the toes, which were not)
+    rc, _, err = run_cli(*args, "--foot-joints", "L=Ankle_L", "R=Foot_R")
+    assert rc == 2 and "no joint named 'Ankle_L' for the L foot" in err and len(err.strip().splitlines()) == 1
+    rc, _, err = run_cli(*args, "--foot-joints", "L=Foot_L,Toes_L,X", "R=Foot_R")
+    assert rc == 2 and "expected SIDE=HEEL or SIDE=HEEL,TOE" in err
+
+
 def test_ingested_captures_carry_their_detected_plants(run_cli, bvh_path, tmp_path):
     out = tmp_path / "sad.usda"
     rc, _, err = run_cli("ingest", _walk(bvh_path, "sad"), "-o", out)
@@ -117,6 +136,21 @@ def test_library_spec_feet_key(tmp_path):
     std_stage = Usd.Stage.Open(str(out / "variants" / "standard.usdc"))  # (held: its prims live with it)
     standard = read_contacts(_anim(std_stage), np.arange(5))
     assert standard is not None and standard[1] == "capture" and standard[0].timing == "detected"
+    # [blend] foot_joints: the library's feet given by name (the heels alone here), on every variant
+    heels = tmp_path / "heels.toml"
+    heels.write_text(spec_path.read_text().replace('feet = "keep"', 'foot_joints = { L = ["Foot_L"], R = ["Foot_R"] }'))
+    assert load_spec(heels).blend == {"foot_joints": {"L": ["Foot_L"], "R": ["Foot_R"]}}
+    out = tmp_path / "heels"
+    build_library(heels, out, scheduler="serial", render=False, features=False, progress=False)
+    for name in ("standard", "sad_p050"):
+        stage = Usd.Stage.Open(str(out / "variants" / f"{name}.usdc"))
+        got = read_contacts(_anim(stage), np.arange(5))
+        assert got[0].joints == ("Foot_L", "Foot_R"), name
+    for text in ('foot_joints = { L = ["Foot_L"] }', 'foot_joints = { L = [], R = ["Foot_R"] }',
+                 'foot_joints = { L = ["Foot_L", "Toes_L", "X"], R = ["Foot_R"] }'):
+        bad.write_text(spec_path.read_text().replace('feet = "keep"', text))
+        with pytest.raises(InputError, match=r":blend\.foot_joints"):
+            load_spec(bad)
 
 
 def test_features_describe_the_feet_columns(bvh_path, tmp_path):

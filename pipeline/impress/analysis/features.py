@@ -46,7 +46,7 @@ from impress.analysis.kinematics import angular_velocity, derivative, peak, time
 from impress.analysis.periodicity import measure_periodicity
 from impress.motion import Motion
 from impress.rotations import qangle
-from impress.spectral.feet import Contacts, contacts_from_positions, find_feet
+from impress.spectral.feet import Contacts, contacts_from_positions, feet_of_joints, find_feet
 
 HARMONICS = 6
 JERK_CUTOFF_HZ = 6.0
@@ -219,7 +219,8 @@ def features_of(
             out[f"{name}:{sk.names[jj]}"] = float(values[jj])
 
     # ---- feet on the ground --------------------------------------------------------------------------------
-    feet = find_feet(sk)
+    feet = feet_of_joints(sk, contacts.joints) if contacts is not None else None  # the recorded plants' feet
+    feet = feet if feet is not None else find_feet(sk)
     if feet is None or f < 2:
         out.update(empty_feet_features())
     else:

@@ -172,7 +172,8 @@ def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dic
             info["periodicity"] = [float(selection.periodicity_deg)]
     from impress.spectral.feet import detect_contacts
 
-    return _write_variant(job, motion, info, detect_contacts(motion))
+    timing = getattr(std_spectrum, "feet", None)  # the standard's feet as analysed (given in the spec or found)
+    return _write_variant(job, motion, info, detect_contacts(motion, None if timing is None else timing.feet))
 
 
 def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts: Any = None) -> dict[str, Any]:

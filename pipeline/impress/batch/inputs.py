@@ -54,6 +54,7 @@ def check_inputs(spec: LibrarySpec) -> Inputs:
     from impress.usd.load import load_motion
 
     cycles = spec.blend.get("cycles")
+    feet = {"feet_joints": spec.blend["foot_joints"]} if "foot_joints" in spec.blend else {}
     motions: dict[str, Any] = {}
     spectra: dict[str, Any] = {}
     problems: list[tuple[str, str]] = []  # (spec key, reason)
@@ -67,7 +68,7 @@ def check_inputs(spec: LibrarySpec) -> Inputs:
                 motions[name] = onto_standard(motions[name], motions[STANDARD], str(spec.input_path(name)),
                                               str(spec.standard), spec.maps.get(name),
                                               source_path=spec.input_path(name), standard_path=spec.standard)
-            spectra[name] = analyze(motions[name], cycles=cycles) if cycles else analyze(motions[name])
+            spectra[name] = analyze(motions[name], **({"cycles": cycles} if cycles else {}), **feet)
             if name != STANDARD and STANDARD in spectra:
                 check_comparisons(spectra[STANDARD], [(spectra[name], 1.0)])
         except InputError as exc:

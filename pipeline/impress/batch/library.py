@@ -229,6 +229,8 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     hashes.update({k: sha256_file(p) for k, p in spec.impressions.items()})
     plan.input_hashes = hashes
     cycles = spec.blend.get("cycles")
+    # the analyses' feet, when the spec gives them (a fact of the inputs' analyses and of every variant)
+    feet = {"foot_joints": sorted(spec.blend["foot_joints"].items())} if "foot_joints" in spec.blend else {}
     # [blend] keys -> synthesize() keywords (cycles is the analysis window, output_cycles the loop's)
     rename = {"output_cycles": "cycles", "frames": "frames", "harmonics": "harmonics", "feet": "feet"}
     synth = tuple(sorted((rename[k], v) for k, v in spec.blend.items() if k in rename))
@@ -236,7 +238,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
     def data(name: str, what: str) -> Ref:
         """A Ref to an input's spectrum or motion (content-addressed: the same input, the same key)."""
         nonlocal inputs
-        key = task_key(stage=what, sha=hashes[name], units=spec.units, cycles=cycles)
+        key = task_key(stage=what, sha=hashes[name], units=spec.units, cycles=cycles, **feet)
         if key not in plan.data:
             inputs = inputs if inputs is not None else check_inputs(spec)
             plan.data[key] = (inputs.spectra if what == "spectrum" else inputs.motions)[name]
@@ -259,7 +261,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         facts = dict(stage="variant", asset=spec.name, name=v.name, kind=v.kind, units=spec.units,
                      standard=hashes[STANDARD], impressions=[(i, hashes[i]) for i in v.impressions],
                      weights=list(v.weights), cycles=cycles, synth=synth, clip_frames=clip_frames,
-                     maps=[hashes.get(f"map:{i}") for i in v.impressions], character=char_facts)
+                     maps=[hashes.get(f"map:{i}") for i in v.impressions], character=char_facts, **feet)
         key = task_key(**facts)
         plan.variant_keys[v.name] = key
         plan.work.append(("variant", v.name, key))

@@ -18,6 +18,7 @@ one-line message naming the key, not a half-built library.
     output_cycles = 3                      # cycles in each synthesised loop (or frames = N)
     harmonics = 8                          # keep harmonics 1..8 (default all)
     feet = "keep"                          # the blends' feet as synthesised (default "clean": no footskate)
+    foot_joints = { L = ["Foot_L", "Toes_L"], R = ["Foot_R", "Toes_R"] }   # default: found by name
     [render]                               # optional: turntables and the review page
     turntable = 12
     size = [256, 256]
@@ -49,7 +50,7 @@ _TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blen
              "licenses", "character")
 CHARACTER_SUFFIXES = (".usd", ".usda", ".usdc", ".gltf", ".glb")
 _MIX_KEYS = ("name", "weights")
-_BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics", "feet")
+_BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics", "feet", "foot_joints")
 _RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
 # A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only, and
 # short enough for the longest file name made of it (a clipped layer's temporary adds 24 characters).
@@ -237,8 +238,10 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
         raise fail("blend", "must be a table")
     _known_keys(blend, _BLEND_KEYS, "blend.", fail)
     for k in _BLEND_KEYS:
-        if k in blend and k != "feet":
+        if k in blend and k not in ("feet", "foot_joints"):
             _positive_int(blend[k], f"blend.{k}", fail)
+    if "foot_joints" in blend:
+        _foot_joints(blend["foot_joints"], fail)
     if blend.get("feet", "clean") not in ("clean", "keep"):
         raise fail("blend.feet", f"must be \"clean\" (footskate cleanup, the default) or \"keep\", "
                    f"not {blend['feet']!r}")
@@ -360,6 +363,18 @@ def _weights(value: Any, key: str, fail) -> tuple[float, ...]:
         names[tag] = i
         out.append(w)
     return tuple(out)
+
+
+def _foot_joints(value: Any, fail) -> None:
+    """[blend] foot_joints: two feet, each a side's name and its heel (ankle) joint, then optionally its toe
+    joint (whether the standard has them is checked when it is analysed)."""
+    shape = 'a table of two feet: { L = ["Foot_L", "Toes_L"], R = ["Foot_R", "Toes_R"] } (the toe optional)'
+    if not isinstance(value, dict) or len(value) != 2:
+        raise fail("blend.foot_joints", f"must be {shape}")
+    for side, joints in value.items():
+        if (not isinstance(joints, list) or not 1 <= len(joints) <= 2
+                or not all(isinstance(j, str) and j for j in joints)):
+            raise fail(f"blend.foot_joints.{side}", f"must be [heel] or [heel, toe], joint names; the whole: {shape}")
 
 
 def _positive_int(value: Any, key: str, fail) -> int:

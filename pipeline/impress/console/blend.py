@@ -33,6 +33,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--feet", choices=("clean", "keep"), default="clean",
                    help="clean: hold the feet on the plants blended from the inputs (footskate cleanup, the "
                    "default); keep: the blend exactly as synthesised (its plants still recorded)")
+    p.add_argument("--foot-joints", nargs=2, metavar="SIDE=HEEL[,TOE]", help="the feet's joints, e.g. "
+                   "L=Foot_L,Toes_L R=Foot_R,Toes_R (default: found by name; a foot given without a toe is "
+                   "planted by its heel alone)")
     p.add_argument("--fps", type=positive_float, help="output frame rate (default the standard's)")
     p.add_argument("--names", nargs="+", metavar="NAME", help="impression name of each comparison (default: stems)")
     p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
@@ -41,6 +44,24 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "retargeted onto the standard's skeleton before blending")
     add_units(p)
     p.add_argument("--json", action="store_true", help="print the blend's facts as JSON")
+
+
+def parse_foot_joints(items: list[str] | None) -> dict[str, list[str]] | None:
+    """['L=Foot_L,Toes_L', 'R=Foot_R'] -> {'L': ['Foot_L', 'Toes_L'], 'R': ['Foot_R']} (None for none)."""
+    from impress.errors import InputError
+
+    if not items:
+        return None
+    out: dict[str, list[str]] = {}
+    for text in items:
+        side, sep, joints = text.partition("=")
+        names = [n.strip() for n in joints.split(",")]
+        if not sep or not side.strip() or not 1 <= len(names) <= 2 or not all(names):
+            raise InputError(f"--foot-joints {text!r}: expected SIDE=HEEL or SIDE=HEEL,TOE (e.g. L=Foot_L,Toes_L)")
+        if side.strip() in out:
+            raise InputError(f"--foot-joints: the {side.strip()} foot is given twice")
+        out[side.strip()] = names
+    return out
 
 
 def parse_mix(text: str) -> tuple[str, float, tuple[int, int] | None]:
@@ -114,6 +135,7 @@ def main(a: argparse.Namespace) -> int:
     rng = parse_range(a.frame_range) if a.frame_range else None
     result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
                          out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
-                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map, feet=a.feet)
+                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map, feet=a.feet,
+                         feet_joints=parse_foot_joints(a.foot_joints))
     print(json.dumps(result.info, indent=1) if a.json else summary(result.info, a.output))
     return 0

@@ -24,6 +24,7 @@ bin and can be evaluated at any phase.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -149,9 +150,11 @@ def analyze(
     cycles: int = 3,
     frame_range: tuple[int, int] | None = None,
     name: str | None = None,
+    feet_joints: Mapping[str, Sequence[str]] | None = None,
 ) -> Spectrum:
     """Select `cycles` whole cycles of `motion` (within frame_range [start, end) when given) and compute
-    their spectra. Done once per input; the Spectrum is what synthesize() blends.
+    their spectra. Done once per input; the Spectrum is what synthesize() blends. Its feet (their plants
+    in the cycles' phase) are found by name, or given: `feet_joints` {'L': [heel, toe], 'R': [...]}.
 
     InputError (naming the source) when the motion has no stable period or holds too few cycles."""
     source = str(motion.metadata.get("source", "")) or "motion"
@@ -241,7 +244,10 @@ def analyze(
     active = np.zeros(6 * j, dtype=bool)
     active[rows] = np.abs(sub[:, 1:]).max(axis=1) > STATIC_AMPLITUDE
     src_name = name if name is not None else _name_of(motion, source if source != "motion" else "")
-    feet = find_feet(motion.skeleton)
+    try:
+        feet = find_feet(motion.skeleton, feet_joints)
+    except InputError as exc:
+        raise InputError(exc.detail, source if source != "motion" else None) from None
     return Spectrum(
         skeleton=motion.skeleton,
         fps=motion.fps,

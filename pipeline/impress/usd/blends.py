@@ -9,7 +9,7 @@ relative to the output's folder, as USD resolves them). Nothing is written when 
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from impress.errors import InputError
@@ -42,11 +42,13 @@ def blend_files(
     name: str | None = None,
     map_path: str | os.PathLike | None = None,
     feet: str = "clean",
+    feet_joints: Mapping[str, Sequence[str]] | None = None,
 ) -> BlendResult:
     """Blend `standard` with (path, weight, range) comparisons and write the capture layer `output`. A
     comparison on another skeleton is retargeted onto the standard's first (through MAP.toml `map_path`,
     or the automatic joint match), or refused naming the standard's joints it has no match for. The
-    blend's feet are cleaned of footskate unless feet='keep'; its plants are recorded on it either way."""
+    blend's feet are cleaned of footskate unless feet='keep'; its plants are recorded on it either way.
+    The feet are found by name, or given (`feet_joints` {'L': [heel, toe], 'R': [...]}, toe optional)."""
     from impress.usd.load import load_motion
     from impress.usd.retargets import onto_standard
 
@@ -62,10 +64,11 @@ def blend_files(
                              source_path=path, standard_path=standard) for path, _, _ in comparisons]
     for (path, _, _), m in zip(comparisons, motions, strict=True):  # a wrong skeleton before any analysis
         check_skeleton(std_motion.skeleton, m.skeleton, str(standard), str(path))
-    std = analyze(std_motion, cycles=cycles, frame_range=frame_range)
+    std = analyze(std_motion, cycles=cycles, frame_range=frame_range, feet_joints=feet_joints)
     specs = []
     for i, ((_, w, rng), m) in enumerate(zip(comparisons, motions, strict=True)):
-        spec = analyze(m, cycles=cycles, frame_range=rng, name=names[i] if names is not None else None)
+        spec = analyze(m, cycles=cycles, frame_range=rng, name=names[i] if names is not None else None,
+                       feet_joints=feet_joints)
         specs.append((spec, w))
     result = synthesize(std, specs, fps=fps, frames=frames, cycles=out_cycles, harmonics=harmonics, loop=loop,
                         feet=feet)

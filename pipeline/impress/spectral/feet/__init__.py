@@ -12,7 +12,7 @@ blended), cleanup (anchors, eases, root lowering, two-bone IK).
 
 from impress.spectral.feet.cleanup import CleanupReport, clean_feet
 from impress.spectral.feet.contacts import Contacts, contact_positions, contacts_from_positions, detect_contacts, runs
-from impress.spectral.feet.joints import Feet, find_feet, side_and_base
+from impress.spectral.feet.joints import Feet, feet_of_joints, find_feet, side_and_base
 from impress.spectral.feet.timing import PlantTiming, blend_timing, mean_cycle, plant_timing, window_timing
 
 __all__ = [
@@ -25,6 +25,7 @@ __all__ = [
     "contact_positions",
     "contacts_from_positions",
     "detect_contacts",
+    "feet_of_joints",
     "find_feet",
     "mean_cycle",
     "plant_timing",

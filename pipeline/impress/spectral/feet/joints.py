@@ -105,6 +105,34 @@ def find_feet(skeleton: Skeleton, names: Mapping[str, Sequence[str]] | None = No
     return _feet_by_name(skeleton.names, tuple(int(p) for p in skeleton.parents))
 
 
+def feet_of_joints(skeleton: Skeleton, joints: Sequence[str]) -> Feet | None:
+    """The feet whose contact joints are `joints` (a Contacts' names: each foot's heel, then its toe when
+    the next name is a joint below that heel), sides by name where the names say ('Foot_L') or in order
+    (L, R): the feet a layer's recorded plants were found on, given or found. None when they are not two
+    feet of this skeleton."""
+    groups: list[list[str]] = []
+    for name in joints:
+        if name not in skeleton.names:
+            return None
+        j = skeleton.names.index(name)
+        if groups and len(groups[-1]) == 1 and _above(skeleton.parents, skeleton.names.index(groups[-1][0]), j):
+            groups[-1].append(name)
+        else:
+            groups.append([name])
+    if len(groups) != 2:
+        return None
+    sides = [side_and_base(g[0])[0] for g in groups]
+    if sorted(s or "" for s in sides) != ["L", "R"]:
+        sides = ["L", "R"]
+    try:
+        feet = _find_feet(skeleton, dict(zip(sides, groups, strict=True)))
+    except InputError:
+        return None
+    if feet is None or tuple(skeleton.names[j] for j in feet.contact_joints) != tuple(joints):
+        return None  # (recorded right foot first: not the order of these feet's plants)
+    return feet
+
+
 @lru_cache(maxsize=64)
 def _feet_by_name(names: tuple[str, ...], parents: tuple[int, ...]) -> Feet | None:
     return _find_feet(Skeleton(names=names, parents=np.array(parents), offsets=np.zeros((len(names), 3))), None)
