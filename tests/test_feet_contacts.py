@@ -9,7 +9,14 @@ from impress.errors import InputError
 from impress.formats.bvh import read_bvh
 from impress.motion import Skeleton
 from impress.spectral import synthesize, time_shift
-from impress.spectral.feet import blend_timing, contact_positions, detect_contacts, find_feet, runs
+from impress.spectral.feet import (
+    blend_timing,
+    contact_positions,
+    detect_contacts,
+    feet_of_joints,
+    find_feet,
+    runs,
+)
 from impress.spectral.feet.contacts import detect_plants, tidy_plants
 
 STYLES = ("sad", "happy", "angry", "tired")
@@ -40,6 +47,13 @@ def test_feet_are_found_by_name_on_every_convention(walks, bvh_path):
     assert named.toe[0] == -1 and sk.names[named.toe[1]] == "Toes_R"
     with pytest.raises(InputError, match="no joint named 'Ankle_L'"):
         find_feet(sk, {"L": ["Ankle_L"], "R": ["Foot_R"]})
+    # the feet a layer's recorded plants name: heel, then its toe when the next joint is below it
+    assert feet_of_joints(sk, ("Foot_L", "Toes_L", "Foot_R", "Toes_R")) == find_feet(sk)
+    heels = feet_of_joints(sk, ("Foot_L", "Foot_R"))
+    assert heels.toe == (-1, -1) and [sk.names[j] for j in heels.heel] == ["Foot_L", "Foot_R"]
+    assert feet_of_joints(sk, ("Foot_L", "Toes_L", "Foot_R", "Toes_R", "Hand_L")) is None
+    assert feet_of_joints(sk, ("Foot_L", "Nope")) is None
+    assert feet_of_joints(sk, ("Foot_R", "Toes_R", "Foot_L", "Toes_L")) is None  # not the order of Feet's plants
 
 
 # Plants read off the BVH by hand (height above the joint's planted height and horizontal speed, frame
