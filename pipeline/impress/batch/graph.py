@@ -3,7 +3,7 @@
     variant:<a..b>    a chunk of blends of the same impressions (or the standard: the capture itself),
                       each written as its layer (value clips when long) and committed on its own
                                                                         -> [(name, record, error, trace)]
-    render:<name>     turntable frames and GIF of one variant layer     -> record dict
+    render:<name>     review frames (at the motion's time) and preview GIF of one variant layer -> record
     features, review  the features table and the review page of the finished library -> record dict
 
 The inputs are loaded and analysed once, in the client, by the spec check (impress.batch.inputs), and
@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from impress.batch import manifest
 from impress.batch.spec import VariantSpec
 from impress.batch.store import TaskStore
 from impress.errors import InputError
@@ -102,6 +103,10 @@ class RenderJob:
     key: str
     turntable: int
     size: tuple[int, int]
+    tempo: bool = True  # at the motion's own time (impress.render.tempo); False: `turntable` steps
+    fps: float | None = None
+    camera: str = "orbit"
+    follow: bool = True
 
 
 # ---- task functions (run on workers) ----------------------------------------------------------------
@@ -240,13 +245,14 @@ def _float(v: Any) -> float | None:
 
 
 def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, Any]:
-    """Turntable frames (PNG) of one variant layer under renders/<variant>/ and renders/<variant>.gif.
-    Rendered into a temporary folder, then renamed into place (the GIF last)."""
+    """The review frames (PNG) of one variant layer under renders/<variant>/ and its preview
+    renders/<variant>.gif: at the motion's own time over whole cycles (job.tempo), or a turntable of
+    job.turntable steps. Rendered into a temporary folder, then renamed into place (the GIF last)."""
     import shutil
     import tempfile
 
     from impress.render.source import load_render_scene
-    from impress.render.turntable import render_turntable
+    from impress.render.turntable import render_sequence, render_turntable
 
     if isinstance(variant_record, list):  # the outcomes of the variant's chunk
         variant_record = next((r for n, r, *_ in variant_record if n == job.variant), None)
@@ -260,8 +266,15 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     meta.update(variant=job.variant, source=layer)
     tmp = Path(tempfile.mkdtemp(prefix=f".{job.variant}.", dir=renders))
     try:
-        pngs = render_turntable(motion, tmp / "frames", steps=job.turntable, size=job.size, meta=meta,
-                                gif=tmp / "turntable.gif", skins=skins)
+        timing: dict[str, Any] = {}
+        if job.tempo:
+            seq = render_sequence(motion, tmp / "frames", fps=job.fps, camera=job.camera, follow=job.follow,
+                                  fundamental_hz=variant_record.get("fundamental_hz"), size=job.size, meta=meta,
+                                  preview=tmp / "turntable.gif", skins=skins)
+            pngs, timing = seq.frames, seq.facts()
+        else:
+            pngs = render_turntable(motion, tmp / "frames", steps=job.turntable, size=job.size, meta=meta,
+                                    gif=tmp / "turntable.gif", skins=skins)
         final = renders / job.variant
         if final.exists():
             shutil.rmtree(final)
@@ -270,7 +283,8 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     frames = [(final / p.name).relative_to(lib).as_posix() for p in pngs]
-    record = {"stage": "render", "name": job.variant, "frames": frames, "gif": f"renders/{job.variant}.gif"}
+    record = {"stage": "render", "name": job.variant, **{k: x for k, x in timing.items() if k != "frames"},
+              "frames": frames, "gif": f"renders/{job.variant}.gif"}
     return TaskStore(lib).commit(job.key, record, [*frames, record["gif"]])
 
 
@@ -290,7 +304,9 @@ def review_library(library: str, key: str) -> dict[str, Any]:
     from impress.render.review import write_review
 
     lib = Path(library)
-    page = write_review(lib, lib / "review")
+    render = manifest.read_library(lib).doc.get("render") or {}
+    steps = None if render.get("tempo", True) else int(render.get("turntable") or 12)  # as the renders are
+    page = write_review(lib, lib / "review", steps=steps)
     files = sorted(p for p in (lib / "review").rglob("*") if p.is_file() and not p.name.startswith("."))
     return TaskStore(lib).commit(key, {"stage": "review", "page": page.relative_to(lib).as_posix()}, files)
 

@@ -44,6 +44,9 @@ from impress.errors import InputError
 FORMAT = manifest.FORMAT
 SERIAL = "serial"  # scheduler name for an in-process run without Dask (debugging, benchmark baseline)
 BUILD_LOG = f"{STATE_DIR}/build.log"  # the tracebacks of a build's failures, relative to the library
+# library.json's record of a variant's renders: its frames and preview, and for a review sequence at the
+# motion's time its fps, frame count, duration, whole cycles, whether it loops, and its camera
+RENDER_FACTS = ("frames", "gif", "fps", "duration_s", "cycles", "loop", "camera", "follow")
 
 
 class LibraryIncomplete(Exception):
@@ -306,9 +309,10 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         r = spec.render
         for v in spec.variants:
             vkey = plan.variant_keys[v.name]
-            key = task_key(RENDER_CODE, stage="render", variant=vkey, turntable=r.turntable, size=list(r.size))
+            how = dict(tempo=r.tempo, fps=r.fps, camera=r.camera, follow=r.follow) if r.tempo else dict(tempo=False)
+            key = task_key(RENDER_CODE, stage="render", variant=vkey, turntable=r.turntable, size=list(r.size), **how)
             plan.render_keys[v.name] = key
-            job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size))
+            job = RenderJob(str(out), v.name, key, r.turntable, tuple(r.size), **how)
             plan.work.append(("render", v.name, key))
             record = store.lookup(key)
             if record is not None:
@@ -413,7 +417,7 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
             entry["character_layer"] = r["character_layer"]
         rk = plan.render_keys.get(v.name)
         if rk and rk in records:
-            entry["renders"] = {"frames": records[rk]["frames"], "gif": records[rk]["gif"]}
+            entry["renders"] = {k: records[rk][k] for k in RENDER_FACTS if k in records[rk]}
         variants.append(entry)
     licenses = []
     for lic in spec.licenses:  # the inputs' terms travel with what was made from them
@@ -430,7 +434,9 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
         "inputs": {k: {"path": str(spec.input_path(k)), "sha256": h} for k, h in plan.input_hashes.items()},
         "blend": spec.blend,
         "render": None if spec.render is None else {"turntable": spec.render.turntable,
-                                                    "size": list(spec.render.size)},
+                                                    "size": list(spec.render.size), "tempo": spec.render.tempo,
+                                                    "fps": spec.render.fps, "camera": spec.render.camera,
+                                                    "follow": spec.render.follow},
         "variants": variants,
         "licenses": licenses,
         **({"character": _character_entry(spec, out, character, inputs)} if character is not None else {}),

@@ -9,7 +9,8 @@ live here, nowhere else).
 The document (`"format": "impress-library/1"`): name (the asset, an identifier), root (the asset root's
 file, in LIB), spec, units, inputs ({name: {path, sha256}}), blend, render, variants (one per variant:
 name, kind, impressions, weights, layer, sha256, fundamental_hz, fundamental_hz_standard, frames, fps,
-clamped, clipped, clip_files, when rendered, renders {frames, gif} and, on a library with a character,
+clamped, clipped, clip_files, when rendered, renders {frames, gif} (and, for frames at the motion's own
+time, their fps, duration_s, cycles, loop, camera and follow) and, on a library with a character,
 character_layer: the variant retargeted onto it, which the root plays), character (on a library built
 on one: asset, source, sha256, map, leg_ratio; the asset may be a studio's, outside LIB: it is a
 record, nothing reads or writes on its word), licenses ([{path, source}]),
@@ -191,6 +192,8 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
                 inside(f, f"{where}.renders.frames[{j}]", fail)
             if renders.get("gif") is not None:
                 inside(renders["gif"], f"{where}.renders.gif", fail)
+            if renders.get("fps") is not None and not (_finite(renders["fps"]) and renders["fps"] > 0):
+                raise fail(f"{where}.renders.fps", f"{renders['fps']!r} is not a frame rate")
         variants.append(Variant(name, str(v.get("kind", "impression")), list(impressions),
                                 [float(w) for w in weights], layer, dict(v)))
     for i, lic in enumerate(doc.get("licenses") or []):

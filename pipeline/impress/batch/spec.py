@@ -19,9 +19,13 @@ one-line message naming the key, not a half-built library.
     harmonics = 8                          # keep harmonics 1..8 (default all)
     feet = "keep"                          # the blends' feet as synthesised (default "clean": no footskate)
     foot_joints = { L = ["Foot_L", "Toes_L"], R = ["Foot_R", "Toes_R"] }   # default: found by name
-    [render]                               # optional: turntables and the review page
-    turntable = 12
+    [render]                               # optional: review renders and the review page
     size = [256, 256]
+    fps = 30                               # review frame rate (default: the motion's own)
+    camera = "orbit"                       # orbit | front | side | three-quarter
+    follow = true                          # the camera follows the root (default)
+    tempo = false                          # N-step turntables instead of renders at the motion's time:
+    turntable = 12                         #   this many steps over the whole variant
     [character]                            # optional: the library on a character (retargeted)
     asset = "CesiumMan.usda"               # a character asset, or a .gltf/.glb imported into the library
     map = "cesium_from_bandai.toml"        # optional: MAP.toml, character joint = standard joint
@@ -51,7 +55,7 @@ _TOP_KEYS = ("name", "units", "standard", "weights", "impressions", "mix", "blen
 CHARACTER_SUFFIXES = (".usd", ".usda", ".usdc", ".gltf", ".glb")
 _MIX_KEYS = ("name", "weights")
 _BLEND_KEYS = ("cycles", "frames", "output_cycles", "harmonics", "feet", "foot_joints")
-_RENDER_KEYS = ("turntable", "size", "contact_sheet", "review")
+_RENDER_KEYS = ("turntable", "size", "contact_sheet", "review", "tempo", "fps", "camera", "follow")
 # A name becomes a USD prim or variant name and a file name inside LIBRARY_DIR: an identifier only, and
 # short enough for the longest file name made of it (a clipped layer's temporary adds 24 characters).
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
@@ -70,12 +74,18 @@ class VariantSpec:
 
 @dataclass(frozen=True)
 class RenderSpec:
-    """What to render per variant: a turntable of `turntable` steps at `size` (width, height)."""
+    """What to render per variant at `size` (width, height): its review sequence at the motion's own
+    time (`tempo`; at `fps`, default the motion's; from `camera`, following the root or not), or a
+    turntable of `turntable` steps over the whole variant (tempo = false)."""
 
     turntable: int = 12
     size: tuple[int, int] = (256, 256)
     contact_sheet: bool = True
     review: bool = True
+    tempo: bool = True
+    fps: float | None = None
+    camera: str = "orbit"
+    follow: bool = True
 
 
 @dataclass(frozen=True)
@@ -260,11 +270,22 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
             raise fail("render.size", "must be [width, height]")
         w, h = (_positive_int(s, f"render.size[{j}]", fail) for j, s in enumerate(size))
         flags = {}
-        for k in ("contact_sheet", "review"):
+        for k in ("contact_sheet", "review", "tempo", "follow"):
             flags[k] = r.get(k, True)
             if not isinstance(flags[k], bool):
                 raise fail(f"render.{k}", "must be true or false")
-        render = RenderSpec(turntable, (w, h), **flags)
+        fps = None
+        if "fps" in r:
+            fps = _number(r["fps"], "render.fps", fail)
+            if not 0 < fps <= 1000:
+                raise fail("render.fps", f"{fps:g} is not a frame rate (above 0, at most 1000)")
+        from impress.render.tempo import check_camera
+
+        try:
+            camera = check_camera(r.get("camera", "orbit"))
+        except InputError as exc:
+            raise fail("render.camera", exc.detail) from None
+        render = RenderSpec(turntable, (w, h), fps=fps, camera=camera, **flags)
 
     clip_frames = None
     if "clip_frames" in data:

@@ -50,3 +50,15 @@ def positive_float(value: str) -> float:
 
 def finite_float(value: str) -> float:
     return _float(value, positive=False)
+
+
+def add_camera(p: argparse.ArgumentParser, default: str | None = "orbit") -> None:
+    """--camera and --no-follow: where the camera of frames at the motion's time is (impress.render.tempo).
+    default=None: neither is chosen unless given (a.camera and a.follow are None)."""
+    what = "orbit (the default)" if default else "orbit (the default where the library rendered none)"
+    p.add_argument("--camera", default=default, choices=("orbit", "front", "side", "three-quarter"),
+                   help=f"{what} once around the figure over the frames, or stay in front of it, beside it or "
+                   "at three-quarters (sides from the way it travels)")
+    p.add_argument("--no-follow", dest="follow", action="store_const", const=False,
+                   default=True if default else None,
+                   help="the camera stays put instead of following the figure's root")

@@ -1,26 +1,31 @@
-"""`impress render`: offscreen turntable of a motion, a layer or a variant: PNG (and EXR) frames, a GIF."""
+"""`impress render`: offscreen renders of a motion, a layer or a variant: PNG (and EXR) frames, a GIF."""
 
 from __future__ import annotations
 
 import argparse
 
-from impress.console.options import add_units, positive_int
+from impress.console.options import add_camera, add_units, positive_float, positive_int
 
-HELP = "offscreen turntable of a motion: PNG (and EXR) frames and a GIF"
+HELP = "offscreen renders of a motion at its own time, or turntables: PNG (and EXR) frames and a GIF"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="a capture or impression layer, a BVH file, or an asset root (with --variant)")
     p.add_argument("-o", "--output", required=True, help="output folder for frame_NNNN.png/.exr and turntable.gif")
     p.add_argument("--variant", metavar="SET=NAME", help="select variant NAME of variant set SET on the asset root")
-    p.add_argument("--turntable", type=positive_int, default=24, metavar="N",
-                   help="camera steps around the figure (24)")
+    p.add_argument("--turntable", type=positive_int, metavar="N",
+                   help="a turntable of N camera steps spread over the whole motion, whatever its tempo, "
+                   "instead of frames at the motion's own time (the default)")
+    p.add_argument("--fps", type=positive_float, metavar="FPS",
+                   help="review frame rate of frames at the motion's time (default: the motion's own)")
+    add_camera(p)
     p.add_argument("--size", default="512x512", metavar="WxH", help="image size in pixels (512x512)")
     when = p.add_mutually_exclusive_group()
-    when.add_argument("--frame", type=int, metavar="F", help="hold motion frame F while the camera circles")
-    when.add_argument("--play", action="store_true", help="play the motion along the orbit (the default)")
+    when.add_argument("--frame", type=int, metavar="F",
+                      help="hold motion frame F while the camera circles (--turntable steps, default 24)")
+    when.add_argument("--play", action="store_true", help="play the motion (the default)")
     p.add_argument("--exr", action="store_true", help="also write linear half-float EXR frames with metadata")
-    p.add_argument("--no-gif", action="store_true", help="do not write turntable.gif")
+    p.add_argument("--no-gif", action="store_true", help="do not write turntable.gif (the preview)")
     add_units(p, "a BVH input")
 
 
@@ -28,6 +33,7 @@ def main(a: argparse.Namespace) -> int:
     from impress.render.source import render_input
 
     frames = render_input(a.input, a.output, variant=a.variant, steps=a.turntable, size=a.size,
-                          frame=a.frame, exr=a.exr, gif=not a.no_gif, units=a.units)
+                          frame=a.frame, exr=a.exr, gif=not a.no_gif, units=a.units, fps=a.fps,
+                          camera=a.camera, follow=a.follow)
     print(f"{len(frames)} frames in {a.output}")
     return 0

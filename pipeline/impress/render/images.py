@@ -154,11 +154,15 @@ def _meta_of(spec) -> dict[str, Any]:
 
 
 def write_gif(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float = 12.0,
-              meta: Mapping[str, Any] | None = None) -> Path:
-    """An animated, looping GIF of [H,W,3] uint8 frames at `fps` (OpenImageIO's GIF writer)."""
+              meta: Mapping[str, Any] | None = None, *, delays_cs: Sequence[int] | None = None) -> Path:
+    """An animated, looping GIF of [H,W,3] uint8 frames at `fps` (OpenImageIO's GIF writer), or with
+    each frame's own delay in hundredths of a second (`delays_cs`, e.g. impress.render.tempo's: OIIO
+    writes one delay for all frames, so they are set in the file's graphic control blocks after)."""
     oiio = _oiio()
     if not len(frames):
         raise ValueError("an animation needs at least one frame")
+    if delays_cs is not None and (len(delays_cs) != len(frames) or min(delays_cs) < 1 or max(delays_cs) > 65535):
+        raise ValueError("delays_cs needs one delay of 1..65535 hundredths per frame")
     h, w = frames[0].shape[:2]
     spec = oiio.ImageSpec(w, h, 3, oiio.UINT8)
     spec.attribute("oiio:Movie", 1)
@@ -175,7 +179,68 @@ def write_gif(path: str | os.PathLike, frames: Sequence[np.ndarray], fps: float 
                 out.close()
                 raise OSError(f"{path}: {err}")
         out.close()
+        if delays_cs is not None:
+            data = bytearray(tmp.read_bytes())
+            blocks = _gif_delay_offsets(data, path)
+            if len(blocks) != len(frames):
+                raise OSError(f"{path}: {len(blocks)} frame delays written for {len(frames)} frames")
+            for at, d in zip(blocks, delays_cs, strict=True):
+                data[at:at + 2] = int(d).to_bytes(2, "little")
+            tmp.write_bytes(bytes(data))
     return path
+
+
+def gif_delays(path: str | os.PathLike) -> list[int]:
+    """Each frame's delay of an animated GIF, hundredths of a second (0 for a frame without one)."""
+    data = Path(path).read_bytes()
+    return [int.from_bytes(data[at:at + 2], "little") if at >= 0 else 0 for at in _gif_delay_offsets(data, path)]
+
+
+def _gif_delay_offsets(data: bytes | bytearray, path: str | os.PathLike) -> list[int]:
+    """Byte offset of each image's delay in a GIF (its graphic control extension's), -1 where an image
+    has none: the file's blocks walked as GIF89a lays them out (header, screen descriptor and colour
+    table; extensions and images, each of sub-blocks; the trailer)."""
+
+    def bad(what: str) -> InputError:
+        return InputError(f"not a GIF this can read ({what})", path)
+
+    if data[:6] not in (b"GIF87a", b"GIF89a") or len(data) < 13:
+        raise bad("no GIF header")
+    pos = 13 + (3 * (2 << (data[10] & 7)) if data[10] & 0x80 else 0)
+    out: list[int] = []
+    pending = -1
+
+    def skip_sub_blocks(pos: int) -> int:
+        while True:
+            if pos >= len(data):
+                raise bad("truncated")
+            size = data[pos]
+            pos += 1
+            if size == 0:
+                return pos
+            pos += size
+
+    while pos < len(data):
+        kind = data[pos]
+        if kind == 0x21:  # extension: label, sub-blocks
+            if pos + 1 >= len(data):
+                raise bad("truncated")
+            if data[pos + 1] == 0xF9:  # graphic control: size 4, packed, delay (2 bytes), transparent index
+                pending = pos + 4
+            pos = skip_sub_blocks(pos + 2)
+        elif kind == 0x2C:  # image: descriptor, local colour table, LZW code size, sub-blocks
+            if pos + 10 > len(data):
+                raise bad("truncated")
+            flags = data[pos + 9]
+            pos += 10 + (3 * (2 << (flags & 7)) if flags & 0x80 else 0) + 1
+            pos = skip_sub_blocks(pos)
+            out.append(pending)
+            pending = -1
+        elif kind == 0x3B:  # trailer
+            break
+        else:
+            raise bad(f"unknown block 0x{kind:02x} at byte {pos}")
+    return out
 
 
 def gif_frame_count(path: str | os.PathLike) -> int:

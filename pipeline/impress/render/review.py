@@ -3,9 +3,12 @@
     write_review("walker/", "walker/review/")   ->  walker/review/index.html
 
 It reads LIBRARY_DIR/library.json through impress.batch.manifest (the library contract) and shows:
-* the contact sheet (rows = impressions, columns = weights, as the paper's Figure 5),
-* every variant's turntable as an animated GIF (LIBRARY_DIR/renders/<variant>.gif when the library
-  has rendered it, copied; else rendered here),
+* the contact sheet (rows = impressions, columns = weights with w = 0 the standard, as the paper's
+  Figure 5; then a row of the mixes),
+* every variant's preview as an animated GIF playing at the motion's own time (its review sequence,
+  impress.render.sequences: the library's renders when it made them, else rendered here), or with
+  `steps` a turntable of that many camera steps over the whole variant (LIBRARY_DIR/renders/<variant>.gif
+  when the library has it, copied; else rendered here),
 * per impression, the joint-angle plot of standard, comparison and blends over one cycle (Figure 6),
 * a table of the variants' metadata (impression, weight, fundamental frequency, clamped samples...).
 Every image lives under the review folder and is referenced by a relative path.
@@ -29,17 +32,19 @@ from impress.motion import Motion
 
 
 def sheet_grid(lib: Library) -> tuple[list[str], list[float], list[list[Variant | None]]]:
-    """Rows (impressions, in library order), columns (weights, ascending) and the variant of each cell.
+    """Rows (impressions, in library order, then the mixes), columns (weights, ascending, 0 among them
+    when the library has a standard) and the variant of each cell.
 
     A cell holds the impression variant of that weight; weight 0 is the standard itself when the
-    library has no explicit 0 variant of that impression. Mixes are not on the grid (the page lists them)."""
+    library has no explicit 0 variant of that impression. The mixes fill rows labelled "mixes" (as
+    many as they need), one per cell from the left."""
     singles = [v for v in lib.variants if v.kind != "mix" and v.impression is not None and v.weight is not None]
     rows: list[str] = []
     for v in singles:
         if v.impression not in rows:
             rows.append(v.impression)
-    cols = sorted({v.weight for v in singles})
     standard = lib.variant("standard")
+    cols = sorted({v.weight for v in singles} | ({0.0} if standard is not None and singles else set()))
     grid = []
     for imp in rows:
         cells: list[Variant | None] = []
@@ -51,6 +56,12 @@ def sheet_grid(lib: Library) -> tuple[list[str], list[float], list[list[Variant 
         grid.append(cells)
     if not rows and standard is not None:  # a library of the standard (and mixes) only
         rows, cols, grid = ["standard"], [0.0], [[standard]]
+    mixes = [v for v in lib.variants if v.kind == "mix"]
+    width = max(1, len(cols))
+    for k in range(0, len(mixes), width):
+        part: list[Variant | None] = list(mixes[k:k + width])
+        rows.append("mixes")
+        grid.append(part + [None] * (width - len(part)))
     return rows, cols, grid
 
 
@@ -70,13 +81,17 @@ def signed_weight(w: float) -> str:
 
 
 def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | None = None, *,
-                 size: int | tuple[int, int] = 256, steps: int = 24, gif_fps: float = 10.0,
-                 joints: Sequence[str] | None = None, strips: bool = False) -> Path:
+                 size: int | tuple[int, int] = 256, steps: int | None = None, gif_fps: float = 10.0,
+                 joints: Sequence[str] | None = None, strips: bool = False, fps: float | None = None,
+                 camera: str | None = None, follow: bool | None = None) -> Path:
     """Write the review page of the library at library_dir into out_dir (default LIBRARY_DIR/review):
     index.html, sheet.png, turntables/<variant>.gif, stills/<variant>.png, plots/<impression>.png.
-    Turntables the library already rendered (renders/<variant>.gif) are reused; the others are
-    rendered here at `size` with `steps` camera positions. strips: sheet cells are strips of four key
-    poses over one cycle (strips/<variant>.png) instead of one still. Returns the path of index.html."""
+    The previews (turntables/<variant>.gif) play at the motion's own time: each variant's review
+    sequence (impress.render.sequences: the library's, else rendered here at `size`, `fps`, from
+    `camera`, following or not, under sequences/). With `steps`: turntables of that many camera
+    positions instead, those the library rendered (renders/<variant>.gif) reused. strips: sheet cells
+    are strips of four key poses over one cycle (strips/<variant>.png) instead of one still. Returns
+    the path of index.html."""
     from impress.render.plots import busiest_joints, plot_joint_angles
     from impress.render.sheet import contact_sheet
     from impress.render.turntable import Turntable, key_pose_strip, parse_size
@@ -92,9 +107,18 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
             raise InputError(f"variant {v.name!r}: no layer {v.layer}", lib.path, "variants")
         motions[v.name] = read_capture_layer(layer)
 
+    sequences = None
+    if steps is None:  # previews at the motion's own time: the review sequences (rendered where missing)
+        from impress.render.sequences import review_sequences
+
+        if strips:
+            from impress.render import gl
+
+            gl.shared_renderer(width, height)
+        sequences = review_sequences(lib, out, size=(width, height), fps=fps, camera=camera, follow=follow)
     missing = [v for v in lib.variants if not ((lib.dir / "renders" / f"{v.name}.gif").is_file()
                                                and (lib.dir / "renders" / v.name / "frame_0000.png").is_file())]
-    if missing or strips:  # a GL context first: without one, fail before writing anything
+    if sequences is None and (missing or strips):  # a GL context first: without one, fail before writing anything
         from impress.render import gl
 
         gl.shared_renderer(width, height)
@@ -105,6 +129,12 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     for v in lib.variants:
         gif = out / "turntables" / f"{v.name}.gif"
         still = out / "stills" / f"{v.name}.png"
+        if sequences is not None:
+            seq = sequences[v.name]
+            _copy(seq.frame_path(0), still)
+            if seq.preview is not None:
+                _copy(seq.preview, gif)
+            continue
         rendered_gif = lib.dir / "renders" / f"{v.name}.gif"
         rendered_still = lib.dir / "renders" / v.name / "frame_0000.png"
         if rendered_gif.is_file():
@@ -143,7 +173,7 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
     features = _features_plot(lib, out / "plots" / "features.png")
     feet = _features_plot(lib, out / "plots" / "feet.png", feet=True)
     page = out / "index.html"
-    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features, feet))
+    write_text_atomic(page, _html(lib, out, rows, cols, grid, plots, features, feet, sequences))
     return page
 
 
@@ -257,7 +287,7 @@ td.n{text-align:right;font-variant-numeric:tabular-nums} a{color:#8ab4f8}
 
 
 def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features: Path | None = None,
-          feet: Path | None = None) -> str:
+          feet: Path | None = None, sequences: Mapping[str, Any] | None = None) -> str:
     e = html.escape
 
     def rel(p: Path) -> str:
@@ -279,11 +309,20 @@ def _html(lib: Library, out: Path, rows, cols, grid, plots: list[dict], features
             for k, v in inputs.items()) + "</p>")
     parts += ["<h2>Contact sheet</h2>",
               f'<img id="sheet" src="{rel(out / "sheet.png")}" alt="contact sheet of {e(lib.name)}">',
-              "<h2>Turntables</h2>", '<div class="grid">']
+              "<h2>Turntables</h2>"]
+    if sequences is not None:
+        parts.append('<p class="facts">each plays at the motion&#39;s own time (the review server, '
+                     "<code>impress review --serve</code>, plays them in step, frame by frame)</p>")
+    parts.append('<div class="grid">')
     for v in lib.variants:
         src = rel(out / "turntables" / (v.name + ".gif"))
+        caption = _cell_label(v)
+        seq = sequences.get(v.name) if sequences is not None else None
+        if seq is not None:
+            cycles = f", {seq.cycles} cycles" if seq.cycles else ""
+            caption += f" \u00b7 {seq.duration_s:.2f} s{cycles}"
         parts.append(f'<figure><img src="{src}" alt="turntable of {e(v.name)}" width="256">'
-                     f"<figcaption>{e(_cell_label(v))}</figcaption></figure>")
+                     f"<figcaption>{e(caption)}</figcaption></figure>")
     parts.append("</div>")
     if plots:
         parts.append("<h2>Joint angles over one cycle</h2>")

@@ -297,15 +297,21 @@ class SkeletonScene:
             self.scene.set_pose(node, camera_pose @ offset)
 
     def orbit(self, frames: np.ndarray, angles: np.ndarray, *, elevation: float = np.radians(14.0),
-              margin: float = 1.08) -> np.ndarray:
+              margin: float = 1.08, follow: bool = True) -> np.ndarray:
         """[N,4,4] camera poses circling the figure: step k looks at the figure in motion frame frames[k]
-        from azimuth angles[k] (radians; 0 = in front, on +z), close enough to hold it whole."""
+        from azimuth angles[k] (radians; 0 = in front, on +z), close enough to hold it whole.
+        follow=False: the camera stays put, aimed at the middle of the figure's ground path from far
+        enough to hold the figure anywhere on it."""
         geo = self.geo
         frames = np.asarray(frames, dtype=np.int64)
         angles = np.asarray(angles, dtype=np.float64)
         dist = margin * geo.reach / np.sin(0.5 * self.yfov)
-        # Follow the figure's ground path, smoothed so a step does not jolt the camera.
-        xz = _smooth(geo.root_xz, max(1, int(round(self.motion.fps * 0.5))))[frames]
+        if follow:  # the figure's ground path, smoothed so a step does not jolt the camera
+            xz = _smooth(geo.root_xz, max(1, int(round(self.motion.fps * 0.5))))[frames]
+        else:
+            lo, hi = geo.root_xz.min(axis=0), geo.root_xz.max(axis=0)
+            xz = np.broadcast_to(0.5 * (lo + hi), (len(frames), 2))
+            dist = margin * (geo.reach + 0.5 * float(np.linalg.norm(hi - lo))) / np.sin(0.5 * self.yfov)
         target = np.stack([xz[:, 0], np.full(len(frames), geo.mid_height), xz[:, 1]], axis=-1)
         eye = target + dist * np.stack(
             [np.sin(angles) * np.cos(elevation), np.full(len(angles), np.sin(elevation)),

@@ -125,21 +125,52 @@ def _impression_meta(stage, root_path: str | None = None) -> dict[str, Any]:
                 out["weights"] = [float(w) for w in info["weights"]]
                 if len(out["weights"]) == 1:
                     out["weight"] = out["weights"][0]
+            if info.get("frequency") is not None:
+                out["fundamental_hz"] = float(info["frequency"])
             return out
     return {}
 
 
 def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant: str | None = None,
-                 steps: int = 24, size: int | tuple[int, int] | str = 512, frame: int | None = None,
-                 exr: bool = False, gif: bool = True, units: str = "cm") -> list[Path]:
-    """`impress render`: load `path` (with `variant` selected) and render its turntable into out_dir
-    (frame_NNNN.png, .exr with `exr`, and turntable.gif with `gif`); the layer's skinned meshes, when
-    it binds any to its Skeleton, are drawn instead of the capsules. Input errors come before any
-    file is written. Returns the PNG paths."""
-    from impress.render.turntable import parse_size, render_turntable
+                 steps: int | None = 24, size: int | tuple[int, int] | str = 512, frame: int | None = None,
+                 exr: bool = False, gif: bool = True, units: str = "cm", fps: float | None = None,
+                 camera: str = "orbit", follow: bool = True) -> list[Path]:
+    """`impress render`: load `path` (with `variant` selected) and render it into out_dir (frame_NNNN.png,
+    .exr with `exr`, and turntable.gif with `gif`): a turntable of `steps` camera steps (or holding
+    `frame`), or with steps=None the review sequence at the motion's own time (render_sequence: at
+    `fps`, default the motion's, over whole cycles of the fundamental the layer recorded or, where it
+    recorded none, the analysis finds; from `camera`, following the root or not). The layer's skinned
+    meshes, when it binds any to its Skeleton, are drawn instead of the capsules. Input errors come
+    before any file is written. Returns the PNG paths."""
+    from impress.render.tempo import check_camera, review_timing
+    from impress.render.turntable import parse_size, render_sequence, render_turntable
 
     dims = parse_size(size)
+    if steps is None and frame is None:
+        camera = check_camera(camera)
     motion, meta, skins = load_render_scene(path, variant, units)
+    if steps is None and frame is None:
+        hz = meta.get("fundamental_hz")
+        if hz is None:
+            hz = _fundamental(motion)
+        review_timing(motion.num_frames, motion.fps, hz, fps)  # a bad --fps before any file is written
     out_dir = Path(out_dir)
-    return render_turntable(motion, out_dir, steps=steps, size=dims, frame=frame, play=frame is None, exr=exr,
-                            meta=meta, gif=out_dir / "turntable.gif" if gif else None, skins=skins)
+    preview = out_dir / "turntable.gif" if gif else None
+    if steps is None and frame is None:
+        return render_sequence(motion, out_dir, fps=fps, fundamental_hz=hz, camera=camera, follow=follow, size=dims,
+                               exr=exr, meta=meta, preview=preview, skins=skins).frames
+    return render_turntable(motion, out_dir, steps=steps or 24, size=dims, frame=frame, play=frame is None,
+                            exr=exr, meta=meta, gif=preview, skins=skins)
+
+
+def _fundamental(motion: Motion) -> float | None:
+    """The motion's fundamental frequency as the analysis finds it (None where it finds no period)."""
+    import math
+
+    import numpy as np
+
+    from impress.analysis.periodicity import measure_periodicity
+
+    q = motion.rotations / np.linalg.norm(motion.rotations, axis=-1, keepdims=True)
+    hz = measure_periodicity(q, motion.fps).fundamental_hz
+    return hz if math.isfinite(hz) else None

@@ -1,18 +1,23 @@
-"""Turntables: the camera circles the figure in N steps while the motion plays (or holds one frame).
+"""Turntables and review sequences: the camera circles the figure (or holds still) while the motion plays.
 
     with Turntable(motion, size=(512, 512), steps=24) as tt:
         color, depth = tt.render(0)                # one step as arrays
     render_turntable(motion, "out/", steps=24, size=512, exr=True, meta={"variant": "sad_p050"})
+    render_sequence(motion, "out/", fundamental_hz=0.6, camera="side", preview="out.gif")  # true time
 
-Step k shows motion frame `frames[k]` from azimuth `angles[k]`: playing, the N steps sample the whole
-motion evenly (a loop: step N would be frame 0 again); holding, every step shows the same frame. The
-camera follows the figure along its path, at a distance that holds it whole in every frame.
+Step k shows motion frame `frames[k]` from azimuth `angles[k]`. A turntable of N steps samples the
+whole motion evenly (a loop: step N would be frame 0 again) or holds one frame, whatever the motion's
+tempo. A review sequence (render_sequence, impress.render.tempo) shows the motion at its own time:
+frame k is the motion at k / fps seconds, over a whole number of cycles, so it plays for as long as
+the motion lasts. The camera follows the figure along its path (or stays put), at a distance that
+holds it whole in every frame.
 """
 
 from __future__ import annotations
 
 import os
 from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -20,9 +25,10 @@ import numpy as np
 
 from impress.errors import InputError
 from impress.motion import Motion
-from impress.render import gl
+from impress.render import gl, tempo
 from impress.render.images import to_linear, write_exr, write_gif, write_png
 from impress.render.scene import SkeletonScene
+from impress.render.tempo import Timing
 
 Size = int | tuple[int, int]
 
@@ -52,13 +58,15 @@ class Turntable:
     next turntable starts without a new GL context or shader compilation. skins: the layer's skinned
     meshes (impress.render.skin.read_skins), drawn deformed instead of the capsule figure.
     frames: the motion frame of each step, explicitly (overrides frame and play; steps = its length);
-    orbit=False: every step from start_deg (key poses side by side rather than a turntable).
+    orbit=False: every step from start_deg (key poses side by side rather than a turntable);
+    azimuths: the camera azimuth of each step, radians, explicitly (overrides start_deg and orbit);
+    follow=False: the camera stays put instead of following the figure along its path.
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
                  play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
                  renderer=None, skins: Sequence = (), frames: Sequence[int] | None = None,
-                 orbit: bool = True) -> None:
+                 orbit: bool = True, azimuths: Sequence[float] | None = None, follow: bool = True) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
         if steps < 1:
@@ -82,9 +90,13 @@ class Turntable:
             self.frames = np.zeros(self.steps, dtype=np.int64)
         turn = 2.0 * np.pi * np.arange(self.steps) / self.steps if orbit else np.zeros(self.steps)
         self.angles = np.radians(start_deg) + turn
+        if azimuths is not None:
+            self.angles = np.asarray(azimuths, dtype=np.float64).reshape(-1)
+            if len(self.angles) != self.steps:
+                raise ValueError(f"{len(self.angles)} azimuths for {self.steps} steps")
         self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins,
                                    frames=self.frames)
-        self.camera_poses = self.scene.orbit(self.frames, self.angles)
+        self.camera_poses = self.scene.orbit(self.frames, self.angles, follow=follow)
         self._renderer = renderer
         if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
             raise ValueError("a shared renderer must have the turntable's size")
@@ -156,29 +168,87 @@ def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int =
     frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there;
     `skins`: skinned meshes to draw instead of the capsules (impress.render.skin.read_skins).
     Returns the PNG paths in step order. GLContextError when no GL context can be made."""
-    out_dir = Path(out_dir)
     base = dict(meta or {})
-    pngs: list[Path] = []
-    stills: list[np.ndarray] = []
     with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins) as tt:
-        tt.renderer  # noqa: B018  (make the GL context first: no output folder when there is none)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        for k in range(tt.steps):
-            color, depth = tt.render(k, rgba=exr)
-            m = {**base, **tt.step_meta(k)}
-            rgb = color[..., :3]
-            pngs.append(write_png(out_dir / f"frame_{k:04d}.png", rgb, m, compression=compression))
-            if exr:
-                rgba = to_linear(color)
-                rgba[..., 3] = (depth > 0).astype(np.float32)  # coverage: the background is transparent
-                rgba[..., :3] *= rgba[..., 3:]  # premultiplied, as EXR expects
-                write_exr(out_dir / f"frame_{k:04d}.exr", rgba, depth, m,
-                          world_to_camera=np.linalg.inv(tt.camera_poses[k]))
-            if gif is not None:
-                stills.append(np.array(rgb))
+        pngs, stills = _write_frames(tt, Path(out_dir), base, exr, compression, keep=gif is not None)
     if gif is not None:
         write_gif(gif, stills, gif_fps, meta=base)
     return pngs
+
+
+@dataclass
+class ReviewSequence:
+    """A review sequence on disk: its PNG frames in order, its timing, camera and preview."""
+
+    frames: list[Path]
+    timing: Timing
+    camera: str
+    follow: bool
+    preview: Path | None
+
+    def facts(self) -> dict[str, Any]:
+        return {**self.timing.facts(), "camera": self.camera, "follow": self.follow}
+
+
+def render_sequence(motion: Motion, out_dir: str | os.PathLike, *, fps: float | None = None,
+                    fundamental_hz: float | None = None, camera: str = "orbit", follow: bool = True,
+                    size: Size = 512, exr: bool = False, meta: Mapping[str, Any] | None = None,
+                    preview: str | os.PathLike | None = None, compression: int = 3,
+                    skins: Sequence = ()) -> ReviewSequence:
+    """Render `motion` at its own time (impress.render.tempo): frame k of out_dir/frame_NNNN.png is the
+    motion at k / fps seconds (fps: default the motion's own), over a whole number of its cycles
+    (`fundamental_hz`: its fundamental frequency, when known), from `camera` ('orbit': once around
+    over the sequence; 'front', 'side', 'three_quarter': fixed off the way it travels), following
+    the figure or not. `preview`: also an animated GIF there whose delays keep the motion's time
+    (every preview_step-th frame, scaled down to PREVIEW_SIDE). Each image's metadata holds `meta`,
+    its frame's time and the sequence's fps, frame count and cycles. GLContextError without GL."""
+    camera = tempo.check_camera(camera)
+    timing = tempo.review_timing(motion.num_frames, motion.fps, fundamental_hz, fps)
+    shown = tempo.sample_for_review(motion, timing)
+    base = {**dict(meta or {}), "review_fps": timing.fps, "review_frames": timing.frames, "cycles": timing.cycles,
+            "camera": camera, "follow": follow}
+    from impress.render.scene import figure_geometry
+
+    geo = figure_geometry(shown, np.array([0]))  # only its ground path and size: no frame's instances
+    azimuths = tempo.camera_azimuths(camera, timing.frames, tempo.travel_heading(geo.root_xz, geo.scale))
+    with Turntable(shown, size=size, frames=np.arange(timing.frames), azimuths=azimuths, follow=follow,
+                   skins=skins) as tt:
+        pngs, stills = _write_frames(tt, Path(out_dir), base, exr, compression, keep=preview is not None,
+                                     times=timing.times)
+    gif = None
+    if preview is not None:
+        step = tempo.preview_step(timing.fps)
+        gif = write_gif(preview, tempo.preview_frames(stills, step), timing.fps / step,
+                        meta={**base, "preview_step": step}, delays_cs=tempo.gif_delays_cs(timing.frames, timing.fps,
+                                                                                           step))
+    return ReviewSequence(pngs, timing, camera, follow, gif)
+
+
+def _write_frames(tt: Turntable, out_dir: Path, base: dict[str, Any], exr: bool, compression: int, *,
+                  keep: bool, times: np.ndarray | None = None) -> tuple[list[Path], list[np.ndarray]]:
+    """Every step of `tt` as out_dir/frame_NNNN.png (and .exr), with `base` and the step's facts in its
+    metadata (`times`: the motion time of each step, when it is not the step's own frame's); the
+    stills too when `keep`. The GL context is made first: no output folder when there is none."""
+    pngs: list[Path] = []
+    stills: list[np.ndarray] = []
+    tt.renderer  # noqa: B018
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for k in range(tt.steps):
+        color, depth = tt.render(k, rgba=exr)
+        m = {**base, **tt.step_meta(k)}
+        if times is not None:
+            m["time_s"] = round(float(times[k]), 6)
+        rgb = color[..., :3]
+        pngs.append(write_png(out_dir / f"frame_{k:04d}.png", rgb, m, compression=compression))
+        if exr:
+            rgba = to_linear(color)
+            rgba[..., 3] = (depth > 0).astype(np.float32)  # coverage: the background is transparent
+            rgba[..., :3] *= rgba[..., 3:]  # premultiplied, as EXR expects
+            write_exr(out_dir / f"frame_{k:04d}.exr", rgba, depth, m,
+                      world_to_camera=np.linalg.inv(tt.camera_poses[k]))
+        if keep:
+            stills.append(np.array(rgb))
+    return pngs, stills
 
 
 def key_pose_strip(motion: Motion, out_path: str | os.PathLike, *, poses: int = 4, size: Size = (128, 160),

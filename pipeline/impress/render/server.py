@@ -1,0 +1,380 @@
+"""The review server: a library's variants played in step side by side, with notes, approve/reject
+statuses and ratings on the paper's nine impression scales, kept in the review database.
+
+    impress review LIBRARY_DIR --serve [--port 8765] [--db LIB/review.sqlite | postgresql://...]
+
+The standard library's ThreadingHTTPServer (one thread per connection, HTTP/1.1 keep-alive) serves:
+
+    GET  /                              the review app (impress/render/app/: one page, plain JavaScript)
+    GET  /api/library                   the variants, their review sequences, the scales, the limits
+    GET  /api/reviews                   per variant: its status, note count and rating summary
+    GET  /api/variants/NAME[?rater=R]   its notes, status history, rating summary (and R's own ratings)
+    POST /api/variants/NAME/notes       {"author", "body", "frame"?, "id"?}          -> 201 the note
+    POST /api/variants/NAME/status      {"author", "status", "id"?}                  -> 201 the status
+    PUT  /api/variants/NAME/ratings     {"rater", "values": {scale: 1..7 | null}}    -> 200 R's ratings
+    GET  /renders/PATH, /review/PATH    the library's renders and the review folder (images, the page)
+
+It listens on 127.0.0.1 unless told otherwise, and answers only requests addressed to the name it
+listens on (a page elsewhere cannot reach it through DNS rebinding) and writes whose Origin, when
+sent, is its own. A bad request gets a 4xx with {"error": "..."} and changes nothing: unknown
+variant 404, malformed JSON or a bad field 400, a body over 64 KiB or a note over NOTE_MAX
+characters 413, not JSON 415. A write is answered only after it committed (impress.analysis.reviewdb),
+so whatever was acknowledged survives the server being killed; ids chosen by the client make a
+retried write land once.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable, Mapping
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+from typing import Any
+from urllib.parse import parse_qs, unquote, urlsplit
+
+from impress.analysis.reviewdb import (
+    NAME_MAX,
+    NOTE_MAX,
+    SCALES,
+    STATUSES,
+    ConflictError,
+    ReviewDB,
+    ReviewError,
+)
+from impress.analysis.reviewdb.backend import db_errors
+from impress.batch.manifest import Library, read_library
+from impress.errors import InputError
+from impress.render.sequences import VariantSequence, review_sequences
+
+APP_DIR = Path(__file__).resolve().parent / "app"
+MAX_BODY = 64 * 1024
+DEFAULT_PORT = 8765
+LOOPBACK = ("127.0.0.1", "localhost", "::1")
+_MEDIA_TYPES = {".png": "image/png", ".gif": "image/gif", ".html": "text/html; charset=utf-8",
+                ".css": "text/css; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+                ".json": "application/json", ".csv": "text/csv; charset=utf-8", ".svg": "image/svg+xml"}
+
+
+class HttpError(Exception):
+    def __init__(self, status: int, message: str) -> None:
+        super().__init__(message)
+        self.status = status
+
+
+class ReviewServer(ThreadingHTTPServer):
+    """The HTTP server of one library's review: its library, sequences and database."""
+
+    daemon_threads = True
+    allow_reuse_address = True
+
+    def __init__(self, address: tuple[str, int], lib: Library, review_dir: Path,
+                 sequences: Mapping[str, VariantSequence], db: ReviewDB) -> None:
+        self.lib, self.review_dir, self.sequences, self.db = lib, review_dir, dict(sequences), db
+        self.shas = {v.name: str(v.info.get("sha256") or "") for v in lib.variants}
+        super().__init__(address, Handler)
+        self.library_doc = self._library_doc()
+
+    @property
+    def url(self) -> str:
+        host, port = self.server_address[:2]
+        host = f"[{host}]" if ":" in host else host
+        return f"http://{host}:{port}/"
+
+    def _library_doc(self) -> dict[str, Any]:
+        variants = []
+        for v in self.lib.variants:
+            seq = self.sequences.get(v.name)
+            entry = {"name": v.name, "kind": v.kind, "impressions": v.impressions, "weights": v.weights,
+                     "fundamental_hz": v.info.get("fundamental_hz"),
+                     "fundamental_hz_standard": v.info.get("fundamental_hz_standard"),
+                     "motion_frames": v.info.get("frames"), "motion_fps": v.info.get("fps"),
+                     "clamped": v.info.get("clamped"), "sequence": None}
+            if seq is not None:
+                entry["sequence"] = {**seq.facts(), "url": self.media_url(seq.dir) + "/",
+                                     "preview": self.media_url(seq.preview) if seq.preview else None}
+            variants.append(entry)
+        gallery = self.review_dir / "index.html"
+        return {"name": self.lib.name, "database": {"kind": self.db.target.kind, "where": self.db.target.display},
+                "scales": [s.as_dict() for s in SCALES], "statuses": list(STATUSES),
+                "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY},
+                "gallery": self.media_url(gallery) if gallery.is_file() else None, "variants": variants}
+
+    def media_url(self, path: Path) -> str:
+        """The URL this server serves `path` at (under /renders/ or /review/)."""
+        path = Path(path).resolve()
+        for prefix, root in (("/renders", self.lib.dir.resolve() / "renders"), ("/review", self.review_dir.resolve())):
+            if path == root or root in path.parents:
+                rel = path.relative_to(root).as_posix()
+                return prefix + ("/" + rel if rel != "." else "")
+        raise ValueError(f"{path} is not under the library's renders or the review folder")
+
+    def media_roots(self) -> dict[str, Path]:
+        return {"renders": self.lib.dir / "renders", "review": self.review_dir}
+
+    def allowed_hosts(self) -> set[str] | None:
+        """The names a request may address this server by when it listens on loopback (None: any, when it
+        was told to listen elsewhere and reviewers reach it by the machine's name)."""
+        host = self.server_address[0]
+        if host not in LOOPBACK:
+            return None
+        return {"127.0.0.1", "localhost", "[::1]"}
+
+
+class Handler(BaseHTTPRequestHandler):
+    server: ReviewServer
+    protocol_version = "HTTP/1.1"
+    server_version = "impress-review"
+
+    def log_message(self, format: str, *args: Any) -> None:  # quiet: no line per request
+        pass
+
+    # ---- dispatch ----------------------------------------------------------------------------------
+    def do_GET(self) -> None:
+        self._handle("GET")
+
+    def do_HEAD(self) -> None:
+        self._handle("HEAD")
+
+    def do_POST(self) -> None:
+        self._handle("POST")
+
+    def do_PUT(self) -> None:
+        self._handle("PUT")
+
+    def do_DELETE(self) -> None:
+        self._handle("DELETE")
+
+    def _handle(self, method: str) -> None:
+        try:
+            self._check_host()
+            url = urlsplit(self.path)
+            path = unquote(url.path)
+            self._raw = b""
+            if method in ("POST", "PUT", "DELETE"):
+                self._raw = self._read_body()  # first: an error answered before it would leave it in the stream
+                self._check_origin()
+            if path.startswith("/api/"):
+                status, body = self._api(method, path, parse_qs(url.query))
+                self._send_json(status, body)
+            elif method not in ("GET", "HEAD"):
+                raise HttpError(405, f"{method} is not allowed on {path}")
+            else:
+                self._static(path, head=method == "HEAD")
+        except HttpError as exc:
+            self._send_json(exc.status, {"error": str(exc)})
+        except db_errors() as exc:
+            detail = " ".join(str(exc).split())[:200]
+            self._send_json(503, {"error": f"the review database is unavailable ({detail}); nothing was written"})
+        except (BrokenPipeError, ConnectionResetError):
+            self.close_connection = True
+
+    def _check_host(self) -> None:
+        allowed = self.server.allowed_hosts()
+        if allowed is None:
+            return
+        host = (self.headers.get("Host") or "").strip().lower()
+        name = host.rsplit(":", 1)[0] if not host.endswith("]") else host
+        if name not in allowed:
+            raise HttpError(403, f"this review server answers requests for {self.server.url} only")
+
+    def _check_origin(self) -> None:
+        origin = self.headers.get("Origin")
+        if origin is None:
+            return
+        if urlsplit(origin).netloc.lower() != (self.headers.get("Host") or "").lower():
+            raise HttpError(403, "writes from another site's page are refused")
+
+    # ---- the API ------------------------------------------------------------------------------------
+    def _api(self, method: str, path: str, query: Mapping[str, list[str]]) -> tuple[int, Any]:
+        parts = [p for p in path.split("/") if p][1:]  # after "api"
+        srv = self.server
+        lib = srv.lib.name
+        if parts == ["library"] and method == "GET":
+            return 200, srv.library_doc
+        if parts == ["reviews"] and method == "GET":
+            return 200, self._reviews()
+        if len(parts) >= 2 and parts[0] == "variants":
+            name = parts[1]
+            if srv.lib.variant(name) is None:
+                raise HttpError(404, f"no variant {name!r} in library {lib!r}")
+            sha = srv.shas[name]
+            if len(parts) == 2 and method == "GET":
+                rater = (query.get("rater") or [None])[0]
+                return 200, self._variant(name, rater)
+            action = parts[2] if len(parts) == 3 else None
+            if action == "notes" and method == "POST":
+                body = self._body()
+                return 201, self._write(lambda: srv.db.add_note(lib, name, sha, body.get("author"), body.get("body"),
+                                                                body.get("frame"), body.get("id")))
+            if action == "status" and method == "POST":
+                body = self._body()
+                return 201, self._write(lambda: srv.db.set_status(lib, name, sha, body.get("author"),
+                                                                  body.get("status"), body.get("id")))
+            if action == "ratings" and method == "PUT":
+                body = self._body()
+                mine = self._write(lambda: srv.db.set_ratings(lib, name, sha, body.get("rater"), body.get("values")))
+                return 200, {"variant": name, "mine": mine,
+                             "ratings": _clean(srv.db.rating_summary(lib, srv.shas).get(name, {}))}
+            if action in ("notes", "status", "ratings"):
+                raise HttpError(405, f"{method} is not allowed on {path}")
+        raise HttpError(404, f"no such API route: {method} {path}")
+
+    def _write(self, fn: Callable[[], Any]) -> Any:
+        try:
+            return fn()
+        except ConflictError as exc:
+            raise HttpError(409, str(exc)) from None
+        except ReviewError as exc:
+            raise HttpError(413 if exc.too_large else 400, str(exc)) from None
+
+    def _reviews(self) -> dict[str, Any]:
+        srv = self.server
+        lib = srv.lib.name
+        statuses = srv.db.latest_statuses(lib)
+        summary = srv.db.rating_summary(lib, srv.shas)
+        counts: dict[str, int] = {}
+        for n in srv.db.notes(lib):
+            counts[n["variant"]] = counts.get(n["variant"], 0) + 1
+        return {v.name: {"status": statuses.get(v.name), "notes": counts.get(v.name, 0),
+                         "ratings": _clean(summary.get(v.name, {}))} for v in srv.lib.variants}
+
+    def _variant(self, name: str, rater: str | None) -> dict[str, Any]:
+        srv = self.server
+        lib = srv.lib.name
+        statuses = srv.db.statuses(lib, name)
+        mine = {}
+        if rater:
+            mine = {r["scale"]: r["value"] for r in srv.db.ratings(lib, name) if r["rater"] == rater}
+        sha = srv.shas[name]
+        notes = srv.db.notes(lib, name)
+        for rec in (*notes, *statuses):
+            rec["current"] = not sha or rec.pop("layer_sha256") == sha  # made about the variant as it is now
+        return {"variant": name, "notes": notes, "statuses": statuses, "status": statuses[-1] if statuses else None,
+                "ratings": _clean(srv.db.rating_summary(lib, srv.shas).get(name, {})), "mine": mine}
+
+    def _read_body(self) -> bytes:
+        length = self.headers.get("Content-Length")
+        if length is None:
+            self.close_connection = True
+            raise HttpError(411, "a request body needs a Content-Length")
+        try:
+            n = int(length)
+        except ValueError:
+            self.close_connection = True
+            raise HttpError(400, "Content-Length is not a number") from None
+        if n > MAX_BODY or n < 0:
+            self.close_connection = True  # not read: the connection cannot carry another request
+            raise HttpError(413, f"a request body is at most {MAX_BODY} bytes (this one has {n})")
+        return self.rfile.read(n) if n > 0 else b""
+
+    def _body(self) -> dict[str, Any]:
+        ctype = (self.headers.get("Content-Type") or "").split(";")[0].strip().lower()
+        if ctype != "application/json":
+            raise HttpError(415, "send the body as application/json")
+        try:
+            doc = json.loads(self._raw.decode("utf-8"))
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise HttpError(400, f"the body is not JSON ({exc})") from None
+        if not isinstance(doc, dict):
+            raise HttpError(400, "the body must be a JSON object")
+        return doc
+
+    # ---- files --------------------------------------------------------------------------------------
+    def _static(self, path: str, head: bool) -> None:
+        if path in ("/", "/index.html"):
+            return self._send_file(APP_DIR / "index.html", head)
+        if path == "/favicon.ico":
+            return self._send_bytes(204, b"", "image/x-icon", head)
+        parts = [p for p in path.split("/") if p]
+        if len(parts) >= 2 and parts[0] == "app":
+            root = APP_DIR
+        elif len(parts) >= 2 and parts[0] in self.server.media_roots():
+            root = self.server.media_roots()[parts[0]]
+        else:
+            raise HttpError(404, f"nothing at {path}")
+        if any(p in ("..", ".") or p.startswith(".") or "\\" in p or "\0" in p for p in parts[1:]):
+            raise HttpError(404, f"nothing at {path}")
+        base = root.resolve()
+        target = (base / "/".join(parts[1:])).resolve()
+        if base not in target.parents or not target.is_file() or target.suffix.lower() not in _MEDIA_TYPES:
+            raise HttpError(404, f"nothing at {path}")
+        self._send_file(target, head)
+
+    def _send_file(self, path: Path, head: bool) -> None:
+        ctype = _MEDIA_TYPES.get(path.suffix.lower()) or "application/octet-stream"
+        self._send_bytes(200, b"" if head else path.read_bytes(), ctype, head, length=path.stat().st_size,
+                         cache="no-cache")
+
+    def _send_json(self, status: int, body: Any) -> None:
+        data = json.dumps(body, allow_nan=False).encode("utf-8")
+        self._send_bytes(status, data, "application/json", False, cache="no-store")
+
+    def _send_bytes(self, status: int, data: bytes, ctype: str, head: bool, length: int | None = None,
+                    cache: str = "no-store") -> None:
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(data) if length is None else length))
+        self.send_header("Cache-Control", cache)
+        self.send_header("X-Content-Type-Options", "nosniff")
+        if self.close_connection:
+            self.send_header("Connection", "close")
+        self.end_headers()
+        if not head and data:
+            self.wfile.write(data)
+
+
+def _clean(summary: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float | None]]:
+    """A rating summary as JSON can carry it (NaN -> null)."""
+    import math
+
+    return {s: {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in d.items()}
+            for s, d in summary.items()}
+
+
+def make_server(library_dir: str | os.PathLike, *, review_dir: str | os.PathLike | None = None,
+                db: str | os.PathLike | None = None, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
+                size: tuple[int, int] = (256, 256), fps: float | None = None, camera: str | None = None,
+                follow: bool | None = None) -> ReviewServer:
+    """The review server of the library (not yet serving: call serve_forever), its sequences rendered
+    where missing (impress.render.sequences), its database opened and migrated. InputError for a bad
+    library, database or address."""
+    lib = read_library(library_dir)
+    out = Path(review_dir) if review_dir is not None else lib.dir / "review"
+    sequences = review_sequences(lib, out, size=size, fps=fps, camera=camera, follow=follow)
+    database = ReviewDB.open(db, lib.dir)
+    try:
+        return ReviewServer((host, int(port)), lib, out, sequences, database)
+    except OSError as exc:
+        database.close()
+        hint = " (choose another with --port, or --port 0 for any free one)" if exc.errno in (98, 48) else ""
+        raise InputError(f"cannot listen on {host}:{port}: {exc.strerror or exc}{hint}") from None
+
+
+def serve(library_dir: str | os.PathLike, *, ready: Callable[[ReviewServer], None] | None = None, **options: Any
+          ) -> None:
+    """Serve the library's review until interrupted (Ctrl-C or SIGTERM); `ready` is called once it
+    listens (the console prints the URL). The database is closed on the way out."""
+    server = make_server(library_dir, **options)
+    stop = threading.Event()
+
+    def on_term(signum, frame):  # noqa: ARG001
+        if not stop.is_set():
+            stop.set()
+            threading.Thread(target=server.shutdown, daemon=True).start()
+
+    previous = signal.signal(signal.SIGTERM, on_term) if threading.current_thread() is threading.main_thread() else None
+    try:
+        if ready is not None:
+            ready(server)
+        server.serve_forever(poll_interval=0.2)
+    except KeyboardInterrupt:
+        print("", file=sys.stderr)
+    finally:
+        server.server_close()
+        server.db.close()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
