@@ -53,3 +53,35 @@ def run_cli(capsys):
         return rc, out.out, out.err
 
     return run
+
+
+@pytest.fixture(scope="session")
+def postgres():
+    """A throwaway PostgreSQL server on 127.0.0.1 (tools/throwaway_postgres.py: Debian's postgresql,
+    initdb into a temporary folder, run as the postgres user when the tests run as root), started on
+    first use and stopped after the session. Skipped, saying why, only where the server binaries are
+    absent; any other failure to start it is an error."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "tools" / "throwaway_postgres.py"
+    spec = importlib.util.spec_from_file_location("throwaway_postgres", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    if mod.server_bin() is None:
+        pytest.skip("no PostgreSQL server binaries under /usr/lib/postgresql/*/bin: install Debian's postgresql "
+                    "(tools/system_deps.sh does as root; make test runs it)")
+    pg = mod.ThrowawayPostgres().start()
+    try:
+        yield pg
+    finally:
+        pg.stop()
+
+
+@pytest.fixture
+def postgres_url(postgres, request):
+    """A fresh database on the throwaway server, named for the test."""
+    import re
+
+    name = "t_" + re.sub(r"[^a-z0-9]+", "_", request.node.name.lower())[:50] + f"_{os.getpid()}"
+    return postgres.create_database(name)

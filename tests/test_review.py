@@ -94,14 +94,16 @@ class _Refs(HTMLParser):
 
 
 def test_sheet_grid_and_labels_match_the_library(review):
+    """Rows = impressions then the mixes, columns = weights with w = 0 (the standard) among them."""
     lib, page = review
     sheet = page.parent / "sheet.png"
     meta = read_meta(sheet)["sheet"]
-    assert meta["row_labels"] == ["sad", "happy"]
-    assert meta["col_labels"] == ["w = -0.50", "w = +0.50", "w = +1.00", "w = +1.50"]
+    assert meta["row_labels"] == ["sad", "happy", "mixes"]
+    assert meta["col_labels"] == ["w = -0.50", "w = +0.00", "w = +0.50", "w = +1.00", "w = +1.50"]
     expect = {("sad", 0.5): "sad_p050", ("sad", 1.0): "sad_p100", ("happy", -0.5): "happy_m050",
-              ("happy", 1.0): "happy_p100", ("happy", 1.5): "happy_p150"}
-    cols = [-0.5, 0.5, 1.0, 1.5]
+              ("happy", 1.0): "happy_p100", ("happy", 1.5): "happy_p150", ("sad", 0.0): "standard",
+              ("happy", 0.0): "standard", ("mixes", -0.5): "sad_happy_mix"}  # mixes fill from the left
+    cols = [-0.5, 0.0, 0.5, 1.0, 1.5]
     for r, imp in enumerate(meta["row_labels"]):
         for c, w in enumerate(cols):
             cell = meta["cells"][r][c]
@@ -109,17 +111,19 @@ def test_sheet_grid_and_labels_match_the_library(review):
             if name is None:
                 assert cell is None
             else:
-                assert cell["label"] == f"{name}  (w = {w:+.2f})"
+                label = "standard" if name == "standard" else name if imp == "mixes" else f"{name}  (w = {w:+.2f})"
+                assert cell["label"] == label
                 assert Path(cell["image"]) == page.parent / "stills" / f"{name}.png"
                 still = read_meta(cell["image"])
-                assert still["variant"] == name and still["weights"] == [w]
+                assert still["variant"] == name and still["weights"] == ([w] if imp != "mixes" and w else
+                                                                         [0.5, 0.5] if imp == "mixes" else [])
     # the picture is that grid: its size is the layout's, captions hold text exactly where cells are full
     px, _ = read_image(sheet)
     g = meta["geometry"]
     assert px.shape[:2] == (g["height"], g["width"])
     cw, ch = g["cell"]
-    for r in range(2):
-        for c in range(4):
+    for r in range(3):
+        for c in range(5):
             x0, y0 = g["left"] + c * g["pitch"][0], g["top"] + r * g["pitch"][1]
             caption = px[y0 + ch:y0 + ch + g["caption"], x0:x0 + cw, :3]
             image = px[y0:y0 + ch, x0:x0 + cw, :3]
@@ -198,12 +202,12 @@ def test_review_reuses_the_library_renders(tmp_path, bvh_path, run_cli):
     assert (rev / "turntables" / "standard.gif").read_bytes() == (lib / "renders" / "standard.gif").read_bytes()
     assert gif_frame_count(rev / "turntables" / "sad_p100.gif") == 2
     assert "UpperLeg_L, LowerLeg_L" in (rev / "index.html").read_text()
-    # a row of one: sad at w = 1
-    assert read_meta(rev / "sheet.png")["sheet"]["col_labels"] == ["w = +1.00"]
+    # a row of one: the standard at w = 0 and sad at w = 1
+    assert read_meta(rev / "sheet.png")["sheet"]["col_labels"] == ["w = +0.00", "w = +1.00"]
     # cells as strips of four key poses over one cycle (1 / fundamental_hz = 1 / 0.95 s at 10 fps)
     rc, _, err = run_cli("review", lib, "-o", tmp_path / "rev2", "--size", "60", "--steps", "1", "--strips")
     assert rc == 0, err
-    cell = read_meta(tmp_path / "rev2" / "sheet.png")["sheet"]["cells"][0][0]
+    cell = read_meta(tmp_path / "rev2" / "sheet.png")["sheet"]["cells"][0][1]
     assert Path(cell["image"]) == tmp_path / "rev2" / "strips" / "sad_p100.png"
     px, meta = read_image(cell["image"])
     assert px.shape[1] == 4 * (px.shape[1] // 4) and px.shape[1] > 2 * px.shape[0]

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # Debian packages the pipeline needs outside Python: EGL + Mesa for offscreen rendering (pyrender on
-# PYOPENGL_PLATFORM=egl, llvmpipe on CPU) and Chromium for the review page's browser test.
+# PYOPENGL_PLATFORM=egl, llvmpipe on CPU), Chromium for the review page's browser test, and PostgreSQL
+# (a throwaway server the review database's tests start on 127.0.0.1; the review server uses it by URL).
 # As root, installs what is missing; otherwise prints the exact command and carries on.
 set -u
-pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium)
+pkgs=(libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium postgresql)
 missing=()
 for p in "${pkgs[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -2,7 +2,7 @@
 
     with ThrowawayPostgres() as pg:               # initdb into a temporary folder, pg_ctl start
         url = pg.create_database("review_1")      # postgresql://impress@127.0.0.1:PORT/review_1
-    # stopped (pg_ctl stop -m fast) and its folder removed
+    # stopped (pg_ctl stop -m immediate) and its folder removed
 
     python tools/throwaway_postgres.py            # start one, print its URL, stop on Ctrl-C
 
@@ -89,7 +89,8 @@ class ThrowawayPostgres:
             return
         if (self.dir / "data" / "postmaster.pid").exists():
             try:
-                self._run("pg_ctl", "-D", str(self.dir / "data"), "-m", "fast", "-w", "-t", "60", "stop")
+                # immediate: no shutdown checkpoint (its data is about to be removed)
+                self._run("pg_ctl", "-D", str(self.dir / "data"), "-m", "immediate", "-w", "-t", "60", "stop")
             except subprocess.CalledProcessError:
                 pass
         shutil.rmtree(self.dir, ignore_errors=True)

@@ -4,9 +4,19 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
 
 from impress.analysis.plots import plot_features_vs_weight
-from impress.analysis.sources import analyze_paths
+from impress.analysis.ratings import (
+    RATING_TREND_DOCS,
+    RATING_TRENDS_FORMAT,
+    is_rating_column,
+    join_library_ratings,
+    rating_docs,
+    rating_summary_lines,
+    rating_trends,
+)
+from impress.analysis.sources import analyze_path
 from impress.analysis.table import format_csv, format_json, table_columns, write_table
 from impress.analysis.trends import TREND_DOCS, TRENDS_FORMAT, feature_trends, summary_lines
 
@@ -20,21 +30,36 @@ def run_analyze(
     features: Sequence[str] | None = None,
     units: str = "cm",
     trends: str | os.PathLike | None = None,
+    db: str | os.PathLike | None = None,
 ) -> str:
     """Analyse every input; write FEATURES.csv + FEATURES.json when `output` is given and the plot when
-    `plot` is, and the per-impression feature trends (TRENDS.csv + .json) when `trends` is. Returns what to
-    print: the JSON table with `as_json`, else a summary when files were written, else the CSV table."""
-    rows = analyze_paths(inputs, units=units)
+    `plot` is, and the per-impression feature trends (TRENDS.csv + .json) when `trends` is. A library
+    folder's rows get its observers' ratings (rating:<scale> mean, rating_sd:, rating_n:) from its review
+    database (`db`, default LIBRARY_DIR/review.sqlite, when there is one); with ratings, `trends` also
+    writes how they go with the features (TRENDS.ratings.csv + .json). Returns what to print: the JSON
+    table with `as_json`, else a summary when files were written, else the CSV table."""
+    import impress.batch.manifest as manifest
+    from impress.errors import InputError
+
+    rows = []
+    libraries = 0
+    for p in inputs:
+        got = analyze_path(p, units=units)
+        if Path(p).is_dir() and manifest.is_library(p):
+            libraries += 1
+            got = join_library_ratings(got, p, db)
+        rows.extend(got)
+    if db is not None and not libraries:
+        raise InputError("--db names the review database of a library: give a LIBRARY_DIR input", "--db")
     if features:
         known = set(table_columns(rows))
         missing = [f for f in features if f not in known]
         if missing:
-            from impress.errors import InputError
-
             raise InputError(f"no feature named {', '.join(missing)} (see the CSV header for the names)", "--feature")
+    docs = rating_docs()
     written = []
     if output is not None:
-        written.extend(str(p) for p in write_table(rows, output) if p is not None)
+        written.extend(str(p) for p in write_table(rows, output, docs=docs) if p is not None)
     if plot is not None:
         written.append(str(plot_features_vs_weight(rows, features, plot)))
     lines: list[str] = []
@@ -42,8 +67,16 @@ def run_analyze(
         tr = feature_trends(rows)
         written.extend(str(p) for p in write_table(tr, trends, docs=TREND_DOCS, fmt=TRENDS_FORMAT) if p is not None)
         lines = summary_lines(tr)
+        if any(is_rating_column(c) for c in table_columns(rows)):
+            rt = rating_trends(rows)
+            if rt:
+                path = Path(trends)
+                written.extend(str(p) for p in write_table(rt, path.with_name(path.stem + ".ratings.csv"),
+                                                           docs=RATING_TREND_DOCS, fmt=RATING_TRENDS_FORMAT)
+                               if p is not None)
+                lines += rating_summary_lines(rt)
     if as_json:
-        return format_json(rows).rstrip("\n")
+        return format_json(rows, docs=docs).rstrip("\n")
     if written:
         ncol = len(table_columns(rows))
         return "\n".join([f"{len(rows)} rows x {ncol} columns: " + ", ".join(written), *lines])

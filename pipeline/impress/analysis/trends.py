@@ -34,6 +34,7 @@ TREND_DOCS = {
 }
 TREND_COLUMNS = tuple(TREND_DOCS)
 TRENDS_FORMAT = "impress-feature-trends/1"
+_NOT_FEATURES = ("weight:", "rating_sd:", "rating_n:")
 
 
 def _num(v: Any) -> float:
@@ -44,11 +45,12 @@ def _num(v: Any) -> float:
 
 
 def feature_columns(rows: Sequence[Mapping[str, Any]]) -> list[str]:
-    """The numeric feature columns of the rows (not identity or weight columns), in first-seen order."""
+    """The numeric feature columns of the rows (not identity or weight columns, nor the spread and count
+    of ratings: a mean rating, rating:<scale>, is one), in first-seen order."""
     seen: dict[str, None] = {}
     for r in rows:
         for k, v in r.items():
-            if k not in ROW_META and not k.startswith("weight:") and isinstance(v, int | float):
+            if k not in ROW_META and not k.startswith(_NOT_FEATURES) and isinstance(v, int | float):
                 seen.setdefault(k, None)
     return list(seen)
 

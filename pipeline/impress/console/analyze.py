@@ -20,6 +20,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="feature to plot (repeatable; default: gait, speed and extent features present)")
     p.add_argument("--trends", metavar="TRENDS.csv", help="also write, per impression, each feature's slope "
                    "against weight, R2 and reach beyond the original (ranked; + TRENDS.json)")
+    p.add_argument("--db", metavar="PATH|URL", help="the review database whose ratings join a LIBRARY_DIR's rows "
+                   "(default LIBRARY_DIR/review.sqlite when it exists; postgresql://... for a studio's)")
     add_units(p)
 
 
@@ -27,5 +29,5 @@ def main(a: argparse.Namespace) -> int:
     from impress.analysis.command import run_analyze
 
     print(run_analyze(a.inputs, a.output, as_json=a.json, plot=a.plot, features=a.feature, units=a.units,
-                      trends=a.trends))
+                      trends=a.trends, db=a.db))
     return 0

@@ -4,8 +4,9 @@
 // same instant and a sequence of N frames at fps plays for N / fps seconds. The scrubber is in frames
 // of the first selected variant's rate; the timeline is as long as the longest selected sequence, and
 // with loop on, shorter ones loop within it. Every frame is preloaded before it is drawn (a canvas
-// per player, drawn at its natural size). Writes carry an id made here and are retried with it when an
-// answer is lost, so each lands once. Nothing from the server is inserted as HTML (textContent only).
+// per player, drawn at its natural size). A page's writes go out in order, each with an id made here,
+// retried with it when an answer is lost, so each lands once. Nothing from the server is inserted as
+// HTML (textContent only).
 "use strict";
 (() => {
   const $ = (id) => document.getElementById(id);
@@ -73,6 +74,16 @@
       return doc;
     }
     throw new ApiError(0, "the review server did not answer (" + last + ")");
+  }
+
+  // A page's writes go out one after the other, in the order they were made, so that the last of two
+  // quick saves is the one that stays (pages of other reviewers write beside them at the same time).
+  let queue = Promise.resolve();
+  function write(method, path, body) {
+    const run = () => api(method, path, body);
+    const p = queue.then(run, run);
+    queue = p.catch(() => undefined);
+    return p;
   }
 
   function reviewer() {
@@ -202,7 +213,8 @@
   function tick(now) {
     if (state.playing) {
       const tl = timeline();
-      let t = state.tStart + ((now - state.wallStart) / 1000) * state.speed;
+      // (a frame's timestamp can precede the click that started playing: never before the start)
+      let t = state.tStart + (Math.max(now - state.wallStart, 0) / 1000) * state.speed;
       if (t >= tl.duration) {
         if (state.loop) t = mod(t, tl.duration);
         else {
@@ -330,7 +342,7 @@
     const frame = $("note-at-frame").checked ? currentFrame(name) : null;
     $("note-body").value = "";
     try {
-      await api("POST", `/api/variants/${encodeURIComponent(name)}/notes`, { id: newId(), author: reviewer(), body: text, frame });
+      await write("POST", `/api/variants/${encodeURIComponent(name)}/notes`, { id: newId(), author: reviewer(), body: text, frame });
       banner("");
     } catch (e) {
       $("note-body").value = text;
@@ -342,7 +354,7 @@
   async function setStatus(status) {
     if (!needReviewer() || !state.focus) return;
     try {
-      await api("POST", `/api/variants/${encodeURIComponent(state.focus)}/status`, { id: newId(), author: reviewer(), status });
+      await write("POST", `/api/variants/${encodeURIComponent(state.focus)}/status`, { id: newId(), author: reviewer(), status });
       banner("");
     } catch (e) {
       banner(e.message);
@@ -363,7 +375,7 @@
       return;
     }
     try {
-      const r = await api("PUT", `/api/variants/${encodeURIComponent(state.focus)}/ratings`, { rater: reviewer(), values });
+      const r = await write("PUT", `/api/variants/${encodeURIComponent(state.focus)}/ratings`, { rater: reviewer(), values });
       state.ratingsDirty = false;
       $("ratings-state").textContent = `saved ${Object.keys(r.mine).length} ratings`;
       banner("");
