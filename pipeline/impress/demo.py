@@ -6,8 +6,8 @@
   [3] solve     calibrate the joint centres from the range-of-motion take, ingest the performance
   [4] library   the Bandai walks: normal as the standard, sad / happy / angry / tired as impressions at
                 four weights and two mixes, blended on a Dask LocalCluster and retargeted onto the
-                bundled Cesium Man, with skinned turntables, a contact sheet, the kinematic features and
-                the review page
+                bundled Cesium Man, with skinned renders at the motion's time, a contact sheet, the
+                kinematic features and the review page
 """
 
 from __future__ import annotations
@@ -104,7 +104,7 @@ def run_demo(output: str | Path, workers: int | None = None) -> None:
     calib, take = step_capture(out)
     stage(3, "solve: joint centres from the calibration take, then the performance's joint angles")
     emulated = step_solve(out, calib, take)
-    stage(4, "impression library on Dask: blends on Cesium Man, turntables, contact sheet, features, review page")
+    stage(4, "impression library on Dask: blends on Cesium Man, renders at the motion's time, sheet, features, review")
     root = step_library(out, workers=workers)
     lib = root.parent
     print(f"\ndemo finished in {time.perf_counter() - t0:.1f} s. Where to look:")
@@ -116,3 +116,4 @@ def run_demo(output: str | Path, workers: int | None = None) -> None:
     review = lib / "review" / "index.html"
     if review.exists():
         print(f"  review page        {review}   (open in a browser; no server needed)")
+        print(f"  review server      impress review {lib} --serve   (variants in step, notes, ratings)")
