@@ -46,6 +46,7 @@ from impress.analysis.reviewdb import (
     ReviewError,
 )
 from impress.analysis.reviewdb.backend import db_errors
+from impress.analysis.reviewdb.store import summarize
 from impress.batch.manifest import Library, read_library
 from impress.errors import InputError
 from impress.render.sequences import VariantSequence, review_sequences
@@ -128,6 +129,9 @@ class Handler(BaseHTTPRequestHandler):
     server: ReviewServer
     protocol_version = "HTTP/1.1"
     server_version = "impress-review"
+    # Headers and body go out as two writes: with Nagle's algorithm on, a keep-alive client's delayed
+    # ACK holds the second for 40 ms (measured here: a read took 47 ms a request, 1.7 ms without)
+    disable_nagle_algorithm = True
 
     def log_message(self, format: str, *args: Any) -> None:  # quiet: no line per request
         pass
@@ -218,7 +222,7 @@ class Handler(BaseHTTPRequestHandler):
                 body = self._body()
                 mine = self._write(lambda: srv.db.set_ratings(lib, name, sha, body.get("rater"), body.get("values")))
                 return 200, {"variant": name, "mine": mine,
-                             "ratings": _clean(srv.db.rating_summary(lib, srv.shas).get(name, {}))}
+                             "ratings": _clean(srv.db.rating_summary(lib, srv.shas, name).get(name, {}))}
             if action in ("notes", "status", "ratings"):
                 raise HttpError(405, f"{method} is not allowed on {path}")
         raise HttpError(404, f"no such API route: {method} {path}")
@@ -246,15 +250,15 @@ class Handler(BaseHTTPRequestHandler):
         srv = self.server
         lib = srv.lib.name
         statuses = srv.db.statuses(lib, name)
-        mine = {}
-        if rater:
-            mine = {r["scale"]: r["value"] for r in srv.db.ratings(lib, name) if r["rater"] == rater}
+        ratings = srv.db.ratings(lib, name)
+        mine = {r["scale"]: r["value"] for r in ratings if r["rater"] == rater} if rater else {}
         sha = srv.shas[name]
         notes = srv.db.notes(lib, name)
         for rec in (*notes, *statuses):
-            rec["current"] = not sha or rec.pop("layer_sha256") == sha  # made about the variant as it is now
+            made = rec.pop("layer_sha256")
+            rec["current"] = not sha or made == sha  # made about the variant as it is now
         return {"variant": name, "notes": notes, "statuses": statuses, "status": statuses[-1] if statuses else None,
-                "ratings": _clean(srv.db.rating_summary(lib, srv.shas).get(name, {})), "mine": mine}
+                "ratings": _clean(summarize(ratings, srv.shas).get(name, {})), "mine": mine}
 
     def _read_body(self) -> bytes:
         length = self.headers.get("Content-Length")

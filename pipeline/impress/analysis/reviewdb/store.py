@@ -217,23 +217,30 @@ class ReviewDB:
         rows = self._read(sql + " ORDER BY variant, scale, rater", params)
         return [dict(zip(cols, r, strict=True)) for r in rows]
 
-    def rating_summary(self, library: str, shas: Mapping[str, str] | None = None
+    def rating_summary(self, library: str, shas: Mapping[str, str] | None = None, variant: str | None = None
                        ) -> dict[str, dict[str, dict[str, float]]]:
-        """{variant: {scale: {"mean", "sd", "n"}}} over raters (sd: the sample standard deviation, NaN
-        for one rating). `shas` ({variant: layer sha256}): count only ratings of the variant as it is
-        now (ratings of an earlier build of it are left out)."""
-        values: dict[tuple[str, str], list[int]] = {}
-        for r in self.ratings(library):
-            if shas is not None and shas.get(r["variant"], r["layer_sha256"]) != r["layer_sha256"]:
-                continue
-            values.setdefault((r["variant"], r["scale"]), []).append(int(r["value"]))
-        out: dict[str, dict[str, dict[str, float]]] = {}
-        for (variant, scale), vs in values.items():
-            n = len(vs)
-            mean = sum(vs) / n
-            sd = math.sqrt(sum((v - mean) ** 2 for v in vs) / (n - 1)) if n > 1 else math.nan
-            out.setdefault(variant, {})[scale] = {"mean": mean, "sd": sd, "n": n}
-        return out
+        """{variant: {scale: {"mean", "sd", "n"}}} over raters (of one `variant`, or all). `shas`
+        ({variant: layer sha256}): count only ratings of the variant as it is now (ratings of an
+        earlier build of it are left out)."""
+        return summarize(self.ratings(library, variant), shas)
+
+
+def summarize(ratings: list[dict[str, Any]], shas: Mapping[str, str] | None = None
+              ) -> dict[str, dict[str, dict[str, float]]]:
+    """Rating rows (ReviewDB.ratings) as {variant: {scale: {"mean", "sd" (sample; NaN for one), "n"}}},
+    leaving out those made about another layer than `shas` names for their variant."""
+    values: dict[tuple[str, str], list[int]] = {}
+    for r in ratings:
+        if shas is not None and shas.get(r["variant"], r["layer_sha256"]) != r["layer_sha256"]:
+            continue
+        values.setdefault((r["variant"], r["scale"]), []).append(int(r["value"]))
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for (variant, scale), vs in values.items():
+        n = len(vs)
+        mean = sum(vs) / n
+        sd = math.sqrt(sum((v - mean) ** 2 for v in vs) / (n - 1)) if n > 1 else math.nan
+        out.setdefault(variant, {})[scale] = {"mean": mean, "sd": sd, "n": n}
+    return out
 
 
 def open_existing(db: str | os.PathLike | None, library_dir: str | os.PathLike) -> ReviewDB | None:
