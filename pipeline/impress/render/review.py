@@ -178,15 +178,9 @@ def write_review(library_dir: str | os.PathLike, out_dir: str | os.PathLike | No
 
 
 def _figure(lib: Library, v: Variant, motion: Motion) -> tuple[Motion, list]:
-    """What a variant's pictures show: on a library with a character, the variant retargeted onto it and
-    the character's skinned meshes; else the variant's own motion as capsules."""
-    layer = v.info.get("character_layer")
-    if not layer:
-        return motion, []
-    from impress.render.source import load_render_scene
+    from impress.render.sequences import figure_of
 
-    shown, _, skins = load_render_scene(lib.dir / layer)
-    return shown, skins
+    return figure_of(lib, v, motion)
 
 
 def _features_plot(lib: Library, png: Path, feet: bool = False) -> Path | None:

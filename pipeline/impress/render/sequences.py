@@ -108,10 +108,31 @@ def _from_library(lib: Library, v: Variant, fps, camera, follow) -> VariantSeque
                            gif if gif is not None and gif.is_file() else None, "library")
 
 
+def figure_of(lib: Library, v: Variant, motion: Any = None) -> tuple[Any, list]:
+    """What a variant's pictures show: on a library with a character, the variant retargeted onto it and
+    the character's skinned meshes; else the variant's own motion (`motion`, when already read) as
+    capsules."""
+    layer = v.info.get("character_layer")
+    if layer:
+        from impress.render.source import load_render_scene
+
+        shown, _, skins = load_render_scene(lib.dir / layer)
+        return shown, skins
+    if motion is None:
+        from impress.usd.skel import read_capture_layer
+
+        motion = read_capture_layer(lib.layer_path(v))
+    return motion, []
+
+
+def _shown_layer(lib: Library, v: Variant) -> str:
+    return str(v.info.get("character_layer") or v.layer)
+
+
 def _made_from(lib: Library, v: Variant, size, fps, camera, follow) -> dict[str, Any]:
-    layer = lib.layer_path(v)
-    st = layer.stat()
-    return {"layer": v.layer, "sha256": v.info.get("sha256"), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns,
+    layer = _shown_layer(lib, v)
+    st = (lib.dir / layer).stat()
+    return {"layer": layer, "sha256": v.info.get("sha256"), "bytes": st.st_size, "mtime_ns": st.st_mtime_ns,
             "size": list(size), "fps": fps, "camera": camera, "follow": follow}
 
 
@@ -142,20 +163,19 @@ def _sequence(name: str, folder: Path, doc: dict, source: str) -> VariantSequenc
 
 def _render(lib: Library, v: Variant, review_dir: Path, size, fps, camera: str, follow: bool) -> VariantSequence:
     from impress.render.turntable import render_sequence
-    from impress.usd.skel import read_capture_layer
 
-    layer = lib.layer_path(v)
-    if not layer.is_file():
-        raise InputError(f"variant {v.name!r}: no layer {v.layer}", lib.path, "variants")
-    motion = read_capture_layer(layer)
+    if not (lib.dir / _shown_layer(lib, v)).is_file():
+        raise InputError(f"variant {v.name!r}: no layer {_shown_layer(lib, v)}", lib.path, "variants")
+    motion, skins = figure_of(lib, v)
     parent = review_dir / "sequences"
     parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{v.name}.", dir=parent))
     meta = {"library": lib.name, "variant": v.name, "impressions": v.impressions, "weights": v.weights,
-            "source": v.layer}
+            "source": _shown_layer(lib, v)}
     try:
         seq = render_sequence(motion, tmp / "frames", fps=fps, fundamental_hz=v.info.get("fundamental_hz"),
-                              camera=camera, follow=follow, size=size, meta=meta, preview=tmp / "preview.gif")
+                              camera=camera, follow=follow, size=size, meta=meta, preview=tmp / "preview.gif",
+                              skins=skins)
         doc = {"format": FORMAT, "variant": v.name, **seq.facts(),
                "made_from": _made_from(lib, v, size, fps, camera, follow)}
         write_text_atomic(tmp / "frames" / SEQUENCE_FILE, json.dumps(doc, indent=1) + "\n")
