@@ -53,7 +53,8 @@ def test_analyze_joins_ratings_and_relates_them_to_weights_and_features(library,
                                                                         run_cli):
     db = tmp_path / "review.sqlite" if backend == "sqlite" else request.getfixturevalue("postgres_url")
     _rate(db, library)
-    rc, out, err = run_cli("analyze", library, "-o", tmp_path / "f.csv", "--trends", tmp_path / "t.csv", "--db", db)
+    rc, out, err = run_cli("analyze", library, "-o", tmp_path / "f.csv", "--trends", tmp_path / "t.csv", "--db", db,
+                           "--ratings", tmp_path / "r.csv")
     assert rc == 0, err
     rows = {r["variant"]: r for r in read_table(tmp_path / "f.json")}
     for name, values in BRIGHT.items():
@@ -84,6 +85,18 @@ def test_analyze_joins_ratings_and_relates_them_to_weights_and_features(library,
     assert cadence["pearson_r"] > 0.5  # sadder walks step slower and were rated gloomier
     assert not [r for r in rt["rows"] if r["scale"] == "weight"]  # one rated variant is not a trend
     assert "ratings: brightness (gloomy .. cheerful):" in out
+    # every rating itself, for the study's own statistics: one row per rater, variant and scale
+    raw = json.loads((tmp_path / "r.json").read_text())
+    assert raw["format"] == "impress-ratings/1"
+    got = sorted((r["variant"], r["scale"], r["rater"], r["value"], r["current"]) for r in raw["rows"])
+    want = sorted([(n, "brightness", f"observer-{k}", v, True) for n, vs in BRIGHT.items() for k, v in enumerate(vs)]
+                  + [("sad_p100", "weight", "observer-0", 6, True), ("sad_p150", "brightness", "observer-9", 7, False)])
+    assert got == want
+    stale = next(r for r in raw["rows"] if r["rater"] == "observer-9")
+    assert (stale["weight:sad"], stale["low"], stale["high"]) == (1.5, "gloomy", "cheerful")
+    assert stale["kind"] == "impression"
+    csv_rows = read_table(tmp_path / "r.csv")
+    assert len(csv_rows) == len(want) and {r["variant"] for r in csv_rows} == set(BRIGHT)
 
 
 def test_analyze_without_a_review_database_adds_nothing_and_makes_none(library, tmp_path, run_cli):
@@ -92,11 +105,18 @@ def test_analyze_without_a_review_database_adds_nothing_and_makes_none(library, 
     assert rc == 0, err
     assert not any(k.startswith("rating") for k in read_table(tmp_path / "f.json")[0])
     assert not (tmp_path / "t.ratings.csv").exists() and not (library / "review.sqlite").exists()
+    rc, _, err = run_cli("analyze", library, "--ratings", tmp_path / "r.csv")  # no ratings: just the header
+    assert rc == 0, err
+    assert (tmp_path / "r.csv").read_text().startswith("input,variant,kind,")
+    assert read_table(tmp_path / "r.csv") == []
+    assert not (library / "review.sqlite").exists()
     rc, _, err = run_cli("analyze", library, "--db", tmp_path / "none.sqlite")
     assert rc == 2 and "no such review database" in err
     bvh = sample_data.bvh_file("bandai/dataset-1_walk_normal_001.bvh")
     rc, _, err = run_cli("analyze", bvh, "--db", tmp_path / "none.sqlite")
     assert rc == 2 and "give a LIBRARY_DIR input" in err
+    rc, _, err = run_cli("analyze", bvh, "--ratings", tmp_path / "r2.csv")
+    assert rc == 2 and "give a LIBRARY_DIR input" in err and not (tmp_path / "r2.csv").exists()
 
 
 def test_rating_trends_need_rated_variants_that_vary():

@@ -10,9 +10,12 @@ from impress.analysis.plots import plot_features_vs_weight
 from impress.analysis.ratings import (
     RATING_TREND_DOCS,
     RATING_TRENDS_FORMAT,
+    RECORD_DOCS,
+    RECORDS_FORMAT,
     is_rating_column,
     join_library_ratings,
     rating_docs,
+    rating_records,
     rating_summary_lines,
     rating_trends,
 )
@@ -31,26 +34,34 @@ def run_analyze(
     units: str = "cm",
     trends: str | os.PathLike | None = None,
     db: str | os.PathLike | None = None,
+    ratings: str | os.PathLike | None = None,
 ) -> str:
     """Analyse every input; write FEATURES.csv + FEATURES.json when `output` is given and the plot when
     `plot` is, and the per-impression feature trends (TRENDS.csv + .json) when `trends` is. A library
     folder's rows get its observers' ratings (rating:<scale> mean, rating_sd:, rating_n:) from its review
     database (`db`, default LIBRARY_DIR/review.sqlite, when there is one); with ratings, `trends` also
-    writes how they go with the features (TRENDS.ratings.csv + .json). Returns what to print: the JSON
+    writes how they go with the features (TRENDS.ratings.csv + .json). `ratings`: write every rating
+    itself there (RATINGS.csv + .json: one row per rater, variant and scale, of the library inputs).
+    Returns what to print: the JSON
     table with `as_json`, else a summary when files were written, else the CSV table."""
     import impress.batch.manifest as manifest
     from impress.errors import InputError
 
     rows = []
+    records: list[dict] = []
     libraries = 0
     for p in inputs:
         got = analyze_path(p, units=units)
         if Path(p).is_dir() and manifest.is_library(p):
             libraries += 1
             got = join_library_ratings(got, p, db)
+            if ratings is not None:
+                records.extend(rating_records(p, db) or [])
         rows.extend(got)
-    if db is not None and not libraries:
-        raise InputError("--db names the review database of a library: give a LIBRARY_DIR input", "--db")
+    for option, given in (("--db", db), ("--ratings", ratings)):
+        if given is not None and not libraries:
+            raise InputError(f"{option} is about the review database of a library: give a LIBRARY_DIR input",
+                             option)
     if features:
         known = set(table_columns(rows))
         missing = [f for f in features if f not in known]
@@ -62,6 +73,9 @@ def run_analyze(
         written.extend(str(p) for p in write_table(rows, output, docs=docs) if p is not None)
     if plot is not None:
         written.append(str(plot_features_vs_weight(rows, features, plot)))
+    if ratings is not None:
+        written.extend(str(p) for p in write_table(records, ratings, docs=RECORD_DOCS, fmt=RECORDS_FORMAT,
+                                                   empty_columns=list(RECORD_DOCS)) if p is not None)
     lines: list[str] = []
     if trends is not None:
         tr = feature_trends(rows)

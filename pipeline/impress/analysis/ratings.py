@@ -6,6 +6,7 @@ impressions).
     rows = join_library_ratings(analyze_library("walker/"), "walker/")   # + rating:<scale> columns
     feature_trends(rows)      # rating:<scale> against weight, per impression, like any feature
     rating_trends(rows)       # per scale and feature: Pearson r, Spearman rho, slope over the rated variants
+    rating_records("walker/") # every rating itself: one row per rater, variant and scale (a study's data)
 
 Columns: `rating:<scale>` the mean rating (1..7, 4 = neither word), `rating_sd:<scale>` the sample
 standard deviation over raters (empty for one rating), `rating_n:<scale>` how many raters. Only ratings
@@ -70,6 +71,57 @@ def library_summary(library_dir: str | os.PathLike, db: str | os.PathLike | None
         return store.rating_summary(lib.name, shas)
     finally:
         store.close()
+
+
+RECORD_DOCS = {
+    "input": "the library folder",
+    "variant": "the variant rated",
+    "kind": "standard | impression | mix ('' for a variant the library no longer has)",
+    "impressions": "impression names the variant carries (';'-separated in CSV)",
+    "weights": "weight of each impression, parallel to impressions",
+    "rater": "who rated (the name the reviewer gave)",
+    "scale": "the impression scale (the paper's dimension)",
+    "low": "the scale's word at 1",
+    "high": "the scale's word at 7",
+    "value": "the rating, 1..7 (4 neither word)",
+    "current": "1 when the rating was made of the variant as it is now (its layer's sha256), 0 of an earlier build",
+    "layer_sha256": "sha256 of the variant's layer the rater saw",
+    "updated_at": "when the rater last set it (UTC, ISO 8601)",
+}
+RECORDS_FORMAT = "impress-ratings/1"
+
+
+def rating_records(library_dir: str | os.PathLike, db: str | os.PathLike | None = None
+                   ) -> list[dict[str, Any]] | None:
+    """Every rating of the library's variants in its review database, one row per rater, variant and
+    scale (RECORD_DOCS), in the order variant, scale, rater: what a rating study analyses beyond the
+    means (agreement between raters, a rater's own scale use). None when it has no review database."""
+    from impress.batch.manifest import read_library
+
+    lib = read_library(library_dir)
+    store = open_existing(db, lib.dir)
+    if store is None:
+        return None
+    try:
+        stored = store.ratings(lib.name)
+    finally:
+        store.close()
+    scales = {s.key: s for s in SCALES}
+    out = []
+    for r in stored:
+        v = lib.variant(r["variant"])
+        sha = str(v.info.get("sha256") or "") if v is not None else None
+        s = scales[r["scale"]]
+        row: dict[str, Any] = {"input": str(library_dir), "variant": r["variant"], "kind": v.kind if v else "",
+                               "impressions": list(v.impressions) if v else [],
+                               "weights": list(v.weights) if v else []}
+        for imp, w in zip(row["impressions"], row["weights"], strict=True):
+            row[f"weight:{imp}"] = float(w)
+        row.update({"rater": r["rater"], "scale": s.key, "low": s.low, "high": s.high, "value": int(r["value"]),
+                    "current": sha == r["layer_sha256"],  # as the analysis's means count them
+                    "layer_sha256": r["layer_sha256"], "updated_at": r["updated_at"]})
+        out.append(row)
+    return out
 
 
 def join_library_ratings(rows: Sequence[Mapping[str, Any]], library_dir: str | os.PathLike,

@@ -119,13 +119,14 @@ def write_table(
     json_path: str | os.PathLike | None | bool = True,
     docs: Mapping[str, str] | None = None,
     fmt: str = FORMAT,
+    empty_columns: Sequence[str] = (),
 ) -> tuple[Path, Path | None]:
     """Write rows as CSV at csv_path and as JSON beside it (csv_path with .json; another path, or
     False for none; `docs`: column descriptions for the JSON beyond the features' own; `fmt`: its format
-    tag). Each file
+    tag; `empty_columns`: the header of a table with no rows). Each file
     appears whole or not at all. Returns (csv path, json path or None)."""
     csv_path = Path(csv_path)
-    cols = table_columns(rows)
+    cols = table_columns(rows) if rows else list(empty_columns)
     jp: Path | None
     if json_path is True:
         jp = csv_path.with_suffix(".json")

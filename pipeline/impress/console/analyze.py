@@ -22,6 +22,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                    "against weight, R2 and reach beyond the original (ranked; + TRENDS.json)")
     p.add_argument("--db", metavar="PATH|URL", help="the review database whose ratings join a LIBRARY_DIR's rows "
                    "(default LIBRARY_DIR/review.sqlite when it exists; postgresql://... for a studio's)")
+    p.add_argument("--ratings", metavar="RATINGS.csv", help="also write every rating of the LIBRARY_DIR inputs: one "
+                   "row per rater, variant and scale, with the variant's weights (+ RATINGS.json)")
     add_units(p)
 
 
@@ -29,5 +31,5 @@ def main(a: argparse.Namespace) -> int:
     from impress.analysis.command import run_analyze
 
     print(run_analyze(a.inputs, a.output, as_json=a.json, plot=a.plot, features=a.feature, units=a.units,
-                      trends=a.trends, db=a.db))
+                      trends=a.trends, db=a.db, ratings=a.ratings))
     return 0

@@ -191,13 +191,15 @@ class ReviewDB:
         cols = ("id", "variant", "layer_sha256", "status", "author", "created_at")
         return self._rows("statuses", cols, library, variant)
 
-    def _rows(self, table: str, cols: tuple[str, ...], library: str, variant: str | None) -> list[dict[str, Any]]:
+    def _rows(self, table: str, cols: tuple[str, ...], library: str, variant: str | None,
+              order: str = "created_at, id") -> list[dict[str, Any]]:
+        """The `cols` of the library's rows of `table` (of one `variant`, or all), as dicts, in `order`."""
         sql = f"SELECT {', '.join(cols)} FROM {table} WHERE library = ?"
         params: list[Any] = [library]
         if variant is not None:
             sql += " AND variant = ?"
             params.append(variant)
-        rows = self._read(sql + " ORDER BY created_at, id", params)
+        rows = self._read(f"{sql} ORDER BY {order}", params)
         return [dict(zip(cols, r, strict=True)) for r in rows]
 
     def latest_statuses(self, library: str) -> dict[str, dict[str, Any]]:
@@ -209,13 +211,7 @@ class ReviewDB:
 
     def ratings(self, library: str, variant: str | None = None) -> list[dict[str, Any]]:
         cols = ("variant", "rater", "scale", "value", "layer_sha256", "updated_at")
-        sql = f"SELECT {', '.join(cols)} FROM ratings WHERE library = ?"
-        params: list[Any] = [library]
-        if variant is not None:
-            sql += " AND variant = ?"
-            params.append(variant)
-        rows = self._read(sql + " ORDER BY variant, scale, rater", params)
-        return [dict(zip(cols, r, strict=True)) for r in rows]
+        return self._rows("ratings", cols, library, variant, order="variant, scale, rater")
 
     def rating_summary(self, library: str, shas: Mapping[str, str] | None = None, variant: str | None = None
                        ) -> dict[str, dict[str, dict[str, float]]]:
