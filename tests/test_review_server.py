@@ -10,7 +10,9 @@ becomes 50 frames that still last 5 s)."""
 from __future__ import annotations
 
 import base64
+import csv
 import http.client
+import io
 import json
 import select
 import signal
@@ -361,6 +363,11 @@ def test_bad_requests_get_a_clear_4xx_and_change_nothing(inproc):
     assert _call(srv, "POST", "/api/variants/sad_p100/notes", ok)[0] == 201
     status, doc = _call(srv, "PUT", "/api/variants/sad_p100/ratings", {"rater": "ana", "values": {"weight": 3}})
     assert status == 200 and doc["mine"] == {"weight": 3}
+    status, text = _call(srv, "GET", "/api/ratings.csv")  # every rating, for the study's statistics
+    rows = list(csv.DictReader(io.StringIO(text.decode("utf-8"))))
+    assert status == 200 and [(r["variant"], r["rater"], r["scale"], r["value"], r["current"]) for r in rows] == [
+        ("sad_p100", "ana", "weight", "3", "1")]
+    assert (rows[0]["weight:sad"], rows[0]["low"], rows[0]["high"]) == ("1", "light", "heavy")
     status, png = _call(srv, "GET", "/renders/sad_p100/frame_0000.png")
     assert status == 200 and png[:8] == b"\x89PNG\r\n\x1a\n"
     status, doc = _call(srv, "GET", "/api/library")

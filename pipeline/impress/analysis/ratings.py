@@ -74,7 +74,7 @@ def library_summary(library_dir: str | os.PathLike, db: str | os.PathLike | None
 
 
 RECORD_DOCS = {
-    "input": "the library folder",
+    "input": "the library (its folder as given to impress analyze; its name from the review server)",
     "variant": "the variant rated",
     "kind": "standard | impression | mix ('' for a variant the library no longer has)",
     "impressions": "impression names the variant carries (';'-separated in CSV)",
@@ -103,16 +103,21 @@ def rating_records(library_dir: str | os.PathLike, db: str | os.PathLike | None 
     if store is None:
         return None
     try:
-        stored = store.ratings(lib.name)
+        return records_of(lib, store.ratings(lib.name), str(library_dir))
     finally:
         store.close()
+
+
+def records_of(lib: Any, stored: Sequence[Mapping[str, Any]], where: str) -> list[dict[str, Any]]:
+    """The rows of rating_records from a library (impress.batch.manifest.Library) and its stored ratings
+    (ReviewDB.ratings); `where`: the input column (the library folder as given)."""
     scales = {s.key: s for s in SCALES}
     out = []
     for r in stored:
         v = lib.variant(r["variant"])
         sha = str(v.info.get("sha256") or "") if v is not None else None
         s = scales[r["scale"]]
-        row: dict[str, Any] = {"input": str(library_dir), "variant": r["variant"], "kind": v.kind if v else "",
+        row: dict[str, Any] = {"input": where, "variant": r["variant"], "kind": v.kind if v else "",
                                "impressions": list(v.impressions) if v else [],
                                "weights": list(v.weights) if v else []}
         for imp, w in zip(row["impressions"], row["weights"], strict=True):

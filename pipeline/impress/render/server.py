@@ -9,6 +9,7 @@ The standard library's ThreadingHTTPServer (one thread per connection, HTTP/1.1 
     GET  /api/library                   the variants, their review sequences, the scales, the limits
     GET  /api/reviews                   per variant: its status, note count and rating summary
     GET  /api/variants/NAME[?rater=R]   its notes, status history, rating summary (and R's own ratings)
+    GET  /api/ratings.csv               every rating (rater x variant x scale: `impress analyze --ratings`)
     POST /api/variants/NAME/notes       {"author", "body", "frame"?, "id"?}          -> 201 the note
     POST /api/variants/NAME/status      {"author", "status", "id"?}                  -> 201 the status
     PUT  /api/variants/NAME/ratings     {"rater", "values": {scale: 1..7 | null}}    -> 200 R's ratings
@@ -31,6 +32,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 from typing import Any
@@ -64,6 +66,14 @@ class HttpError(Exception):
     def __init__(self, status: int, message: str) -> None:
         super().__init__(message)
         self.status = status
+
+
+@dataclass(frozen=True)
+class CsvBody:
+    """An API answer that is a CSV download, not JSON."""
+
+    text: str
+    filename: str
 
 
 class ReviewServer(ThreadingHTTPServer):
@@ -163,7 +173,11 @@ class Handler(BaseHTTPRequestHandler):
                 self._check_origin()
             if path.startswith("/api/"):
                 status, body = self._api(method, path, parse_qs(url.query))
-                self._send_json(status, body)
+                if isinstance(body, CsvBody):
+                    self._send_bytes(status, body.text.encode("utf-8"), "text/csv; charset=utf-8", method == "HEAD",
+                                     disposition=f'attachment; filename="{body.filename}"')
+                else:
+                    self._send_json(status, body)
             elif method not in ("GET", "HEAD"):
                 raise HttpError(405, f"{method} is not allowed on {path}")
             else:
@@ -201,6 +215,8 @@ class Handler(BaseHTTPRequestHandler):
             return 200, srv.library_doc
         if parts == ["reviews"] and method == "GET":
             return 200, self._reviews()
+        if parts == ["ratings.csv"] and method in ("GET", "HEAD"):
+            return 200, self._ratings_csv()
         if len(parts) >= 2 and parts[0] == "variants":
             name = parts[1]
             if srv.lib.variant(name) is None:
@@ -245,6 +261,15 @@ class Handler(BaseHTTPRequestHandler):
             counts[n["variant"]] = counts.get(n["variant"], 0) + 1
         return {v.name: {"status": statuses.get(v.name), "notes": counts.get(v.name, 0),
                          "ratings": _clean(summary.get(v.name, {}))} for v in srv.lib.variants}
+
+    def _ratings_csv(self) -> CsvBody:
+        from impress.analysis.ratings import RECORD_DOCS, records_of
+        from impress.analysis.table import format_csv, table_columns
+
+        srv = self.server
+        rows = records_of(srv.lib, srv.db.ratings(srv.lib.name), srv.lib.name)
+        return CsvBody(format_csv(rows, table_columns(rows) if rows else list(RECORD_DOCS)),
+                       f"{srv.lib.name}-ratings.csv")
 
     def _variant(self, name: str, rater: str | None) -> dict[str, Any]:
         srv = self.server
@@ -318,9 +343,11 @@ class Handler(BaseHTTPRequestHandler):
         self._send_bytes(status, data, "application/json", False, cache="no-store")
 
     def _send_bytes(self, status: int, data: bytes, ctype: str, head: bool, length: int | None = None,
-                    cache: str = "no-store") -> None:
+                    cache: str = "no-store", disposition: str | None = None) -> None:
         self.send_response(status)
         self.send_header("Content-Type", ctype)
+        if disposition:
+            self.send_header("Content-Disposition", disposition)
         self.send_header("Content-Length", str(len(data) if length is None else length))
         self.send_header("Cache-Control", cache)
         self.send_header("X-Content-Type-Options", "nosniff")
