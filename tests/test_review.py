@@ -224,6 +224,8 @@ def test_review_of_a_bad_library_is_a_one_line_error(tmp_path, run_cli):
     (tmp_path / "lib").mkdir()
     rc, _, err = run_cli("review", tmp_path / "lib")
     assert rc == 2 and "no library.json" in err and err.count("\n") == 1
+    rc, _, err = run_cli("review", tmp_path / "lib", "--blind")
+    assert rc == 2 and "--blind is an option of the review server" in err and err.count("\n") == 1
     (tmp_path / "lib" / "library.json").write_text('{"format": "impress-library/0"}')
     rc, _, err = run_cli("review", tmp_path / "lib")
     assert rc == 2 and "library.json:format: format must be 'impress-library/1'" in err

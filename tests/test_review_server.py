@@ -378,6 +378,70 @@ def test_bad_requests_get_a_clear_4xx_and_change_nothing(inproc):
                                                  "complexity", "size", "originality"]
 
 
+def _strings(doc) -> list[str]:
+    """Every string value in a JSON document (not its keys)."""
+    if isinstance(doc, str):
+        return [doc]
+    items = doc.values() if isinstance(doc, dict) else doc if isinstance(doc, list) else []
+    return [s for x in items for s in _strings(x)]
+
+
+def test_a_blind_rating_session_names_no_variant(library, tmp_path, browser):
+    """--blind: the API, the frames and the page show codes only; writes by code land under the real
+    name; each rater sees only their own ratings and notes."""
+    from impress.render.server import make_server
+
+    srv = make_server(library, db=tmp_path / "review.sqlite", port=0, blind=True)
+    th = threading.Thread(target=srv.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
+    th.start()
+    try:
+        names = [v.name for v in srv.lib.variants]
+        status, doc = _call(srv, "GET", "/api/library")
+        assert status == 200 and doc["blind"] and not any(n in text for n in names for text in _strings(doc))
+        assert sorted(v["name"] for v in doc["variants"]) == [f"S{k:02d}" for k in range(1, len(names) + 1)]
+        code = srv.codes["sad_p100"]
+        # its frames under the code: the pixels as rendered, without the metadata that names them
+        original = library / "renders" / "sad_p100" / "frame_0017.png"
+        assert b"sad_p100" in original.read_bytes()
+        status, png = _call(srv, "GET", f"/blind/{code}/frame_0017.png")
+        assert status == 200 and b"sad_p100" not in png
+        shown = tmp_path / "shown.png"
+        shown.write_bytes(png)
+        assert np.array_equal(read_image(shown)[0], read_image(original)[0])
+        for path in ("/api/variants/sad_p100", "/renders/sad_p100/frame_0017.png", "/api/ratings.csv",
+                     f"/blind/{code}/sequence.json", f"/blind/{code}/frame_0050.png", "/blind/S99/frame_0000.png"):
+            assert _call(srv, "GET", path)[0] in (403, 404), path
+        # writes by code, stored by name; each rater sees their own
+        for rater, value in (("ana", 2), ("ben", 6)):
+            status, doc = _call(srv, "PUT", f"/api/variants/{code}/ratings",
+                                {"rater": rater, "values": {"weight": value}})
+            assert status == 200 and doc == {"variant": code, "mine": {"weight": value}, "ratings": {}}
+        status, doc = _call(srv, "POST", f"/api/variants/{code}/notes", {"author": "ana", "body": "heavy steps"})
+        assert status == 201 and doc["variant"] == code
+        assert sorted((r["variant"], r["rater"], r["value"]) for r in srv.db.ratings(srv.lib.name)) == [
+            ("sad_p100", "ana", 2), ("sad_p100", "ben", 6)]
+        _, ana = _call(srv, "GET", f"/api/variants/{code}?rater=ana")
+        _, ben = _call(srv, "GET", f"/api/variants/{code}?rater=ben")
+        assert [n["body"] for n in ana["notes"]] == ["heavy steps"] and ana["mine"] == {"weight": 2}
+        assert ben["notes"] == [] and ben["mine"] == {"weight": 6} and ana["ratings"] == ben["ratings"] == {}
+        _, reviews = _call(srv, "GET", "/api/reviews?rater=ben")
+        assert set(reviews) == set(srv.names) and reviews[code]["notes"] == 0
+        # the page: codes only, no console error
+        page = Page(browser, srv.url)
+        page.set_reviewer("ana")
+        page.select(code)
+        page.focus(code)
+        page.wait("document.querySelectorAll('#notes li').length === 1")
+        text = page.js("document.body.innerText")
+        assert code in text and not any(n in text for n in names), text
+        assert page.js("document.getElementById('ratings-csv').hidden") is True
+        assert page.errors() == []
+    finally:
+        srv.shutdown()
+        srv.server_close()
+        srv.db.close()
+
+
 @pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
 def test_a_server_killed_mid_write_keeps_every_acknowledged_write(library, tmp_path, backend, request):
     """Four clients write notes and ratings as fast as the server takes them; the server is SIGKILLed

@@ -38,6 +38,9 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address to listen on (127.0.0.1: this machine only; 0.0.0.0 lets the studio in)")
     p.add_argument("--port", type=_port, default=8765, help="port to listen on (8765; 0: any free one)")
+    p.add_argument("--blind", action="store_true",
+                   help="with --serve, a rating study: variants as codes in a drawn order, no names, weights or "
+                   "other raters' ratings and notes shown")
     p.add_argument("--db", metavar="PATH|URL",
                    help="review database: a SQLite file (default LIBRARY_DIR/review.sqlite) or "
                    "postgresql://USER@HOST/DB for a studio's shared one")
@@ -49,6 +52,10 @@ def main(a: argparse.Namespace) -> int:
     from impress.render.turntable import parse_size
 
     size = parse_size(a.size)
+    if a.blind and not a.serve:
+        from impress.errors import InputError
+
+        raise InputError("--blind is an option of the review server: give --serve too", "--blind")
     camera, follow = a.camera, a.follow
     if not a.serve and not a.otio:
         from impress.render.review import write_review
@@ -66,9 +73,10 @@ def main(a: argparse.Namespace) -> int:
         from impress.render.server import serve
 
         def ready(server) -> None:
+            blind = ", blind: variants as codes" if server.blind else ""
             print(f"impress review: serving {server.lib.name} at {server.url} (database "
-                  f"{server.db.target.display}); Ctrl-C stops", flush=True)
+                  f"{server.db.target.display}{blind}); Ctrl-C stops", flush=True)
 
         serve(a.library, ready=ready, review_dir=a.output, db=a.db, host=a.host, port=a.port, size=size,
-              fps=a.fps, camera=camera, follow=follow)
+              fps=a.fps, camera=camera, follow=follow, blind=a.blind)
     return 0

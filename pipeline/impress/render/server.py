@@ -15,6 +15,13 @@ The standard library's ThreadingHTTPServer (one thread per connection, HTTP/1.1 
     PUT  /api/variants/NAME/ratings     {"rater", "values": {scale: 1..7 | null}}    -> 200 R's ratings
     GET  /renders/PATH, /review/PATH    the library's renders and the review folder (images, the page)
 
+With --blind (a rating study), observers rate without knowing what they see: every variant is a code
+(S01, S02, ... in an order drawn when the server starts; the API takes and answers codes, the database
+keeps the real names), its impressions, weights and fundamental are left out, its frames are served
+under /blind/CODE/ with their PNG text metadata removed (it names the variant), the renders, review
+folder, gallery and /api/ratings.csv are not served, and each rater sees only their own ratings, notes
+and statuses (`?rater=R` on /api/reviews and /api/variants/CODE), nobody else's.
+
 It listens on 127.0.0.1 unless told otherwise, and answers only requests addressed to the name it
 listens on (a page elsewhere cannot reach it through DNS rebinding) and writes whose Origin, when
 sent, is its own. A bad request gets a 4xx with {"error": "..."} and changes nothing: unknown
@@ -83,9 +90,19 @@ class ReviewServer(ThreadingHTTPServer):
     allow_reuse_address = True
 
     def __init__(self, address: tuple[str, int], lib: Library, review_dir: Path,
-                 sequences: Mapping[str, VariantSequence], db: ReviewDB) -> None:
+                 sequences: Mapping[str, VariantSequence], db: ReviewDB, blind: bool = False) -> None:
         self.lib, self.review_dir, self.sequences, self.db = lib, review_dir, dict(sequences), db
         self.shas = {v.name: str(v.info.get("sha256") or "") for v in lib.variants}
+        self.blind = blind
+        self.codes: dict[str, str] = {}  # blind: variant name -> its code
+        if blind:
+            import random
+
+            names = [v.name for v in lib.variants]
+            random.SystemRandom().shuffle(names)
+            width = max(2, len(str(len(names))))
+            self.codes = {n: f"S{k + 1:0{width}d}" for k, n in enumerate(names)}
+        self.names = {c: n for n, c in self.codes.items()}  # blind: code -> variant name
         super().__init__(address, Handler)
         self.library_doc = self._library_doc()
 
@@ -95,7 +112,13 @@ class ReviewServer(ThreadingHTTPServer):
         host = f"[{host}]" if ":" in host else host
         return f"http://{host}:{port}/"
 
+    def shown(self, name: str) -> str:
+        """What the API calls a variant: its name, or its code in a blind session."""
+        return self.codes.get(name, name)
+
     def _library_doc(self) -> dict[str, Any]:
+        if self.blind:
+            return self._blind_doc()
         variants = []
         for v in self.lib.variants:
             seq = self.sequences.get(v.name)
@@ -114,6 +137,20 @@ class ReviewServer(ThreadingHTTPServer):
                 "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY},
                 "gallery": self.media_url(gallery) if gallery.is_file() else None, "variants": variants}
 
+    def _blind_doc(self) -> dict[str, Any]:
+        variants = []
+        for name, code in sorted(self.codes.items(), key=lambda nc: nc[1]):
+            seq = self.sequences.get(name)
+            variants.append({"name": code, "kind": "", "impressions": [], "weights": [], "fundamental_hz": None,
+                             "fundamental_hz_standard": None, "motion_frames": None, "motion_fps": None,
+                             "clamped": None, "sequence": None if seq is None else
+                             {**seq.facts(), "url": f"/blind/{code}/", "preview": None}})
+        return {"name": self.lib.name, "blind": True,
+                "database": {"kind": self.db.target.kind, "where": self.db.target.display},
+                "scales": [s.as_dict() for s in SCALES], "statuses": list(STATUSES),
+                "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY}, "gallery": None,
+                "variants": variants}
+
     def media_url(self, path: Path) -> str:
         """The URL this server serves `path` at (under /renders/ or /review/)."""
         path = Path(path).resolve()
@@ -124,6 +161,8 @@ class ReviewServer(ThreadingHTTPServer):
         raise ValueError(f"{path} is not under the library's renders or the review folder")
 
     def media_roots(self) -> dict[str, Path]:
+        if self.blind:
+            return {}  # their paths name the variants
         return {"renders": self.lib.dir / "renders", "review": self.review_dir}
 
     def allowed_hosts(self) -> set[str] | None:
@@ -214,13 +253,17 @@ class Handler(BaseHTTPRequestHandler):
         if parts == ["library"] and method == "GET":
             return 200, srv.library_doc
         if parts == ["reviews"] and method == "GET":
-            return 200, self._reviews()
+            return 200, self._reviews((query.get("rater") or [None])[0])
         if parts == ["ratings.csv"] and method in ("GET", "HEAD"):
+            if srv.blind:
+                raise HttpError(403, "a blind session does not show the ratings (serve the library without "
+                                "--blind, or impress analyze --ratings)")
             return 200, self._ratings_csv()
         if len(parts) >= 2 and parts[0] == "variants":
-            name = parts[1]
-            if srv.lib.variant(name) is None:
-                raise HttpError(404, f"no variant {name!r} in library {lib!r}")
+            shown = parts[1]
+            name = srv.names.get(shown) if srv.blind else shown
+            if name is None or srv.lib.variant(name) is None:
+                raise HttpError(404, f"no variant {shown!r} in library {lib!r}")
             sha = srv.shas[name]
             if len(parts) == 2 and method == "GET":
                 rater = (query.get("rater") or [None])[0]
@@ -228,20 +271,26 @@ class Handler(BaseHTTPRequestHandler):
             action = parts[2] if len(parts) == 3 else None
             if action == "notes" and method == "POST":
                 body = self._body()
-                return 201, self._write(lambda: srv.db.add_note(lib, name, sha, body.get("author"), body.get("body"),
-                                                                body.get("frame"), body.get("id")))
+                return 201, self._coded(self._write(lambda: srv.db.add_note(
+                    lib, name, sha, body.get("author"), body.get("body"), body.get("frame"), body.get("id"))))
             if action == "status" and method == "POST":
                 body = self._body()
-                return 201, self._write(lambda: srv.db.set_status(lib, name, sha, body.get("author"),
-                                                                  body.get("status"), body.get("id")))
+                return 201, self._coded(self._write(lambda: srv.db.set_status(
+                    lib, name, sha, body.get("author"), body.get("status"), body.get("id"))))
             if action == "ratings" and method == "PUT":
                 body = self._body()
                 mine = self._write(lambda: srv.db.set_ratings(lib, name, sha, body.get("rater"), body.get("values")))
-                return 200, {"variant": name, "mine": mine,
-                             "ratings": _clean(srv.db.rating_summary(lib, srv.shas, name).get(name, {}))}
+                others = {} if srv.blind else srv.db.rating_summary(lib, srv.shas, name).get(name, {})
+                return 200, {"variant": srv.shown(name), "mine": mine, "ratings": _clean(others)}
             if action in ("notes", "status", "ratings"):
                 raise HttpError(405, f"{method} is not allowed on {path}")
         raise HttpError(404, f"no such API route: {method} {path}")
+
+    def _coded(self, rec: dict[str, Any]) -> dict[str, Any]:
+        """A stored record as the API shows it (its variant's code in a blind session)."""
+        if "variant" in rec:
+            rec["variant"] = self.server.shown(rec["variant"])
+        return rec
 
     def _write(self, fn: Callable[[], Any]) -> Any:
         try:
@@ -251,16 +300,22 @@ class Handler(BaseHTTPRequestHandler):
         except ReviewError as exc:
             raise HttpError(413 if exc.too_large else 400, str(exc)) from None
 
-    def _reviews(self) -> dict[str, Any]:
+    def _own(self, records: list[dict[str, Any]], rater: str | None) -> list[dict[str, Any]]:
+        """Records as this page may see them: all, or in a blind session only the rater's own."""
+        return [r for r in records if r["author"] == rater] if self.server.blind else records
+
+    def _reviews(self, rater: str | None) -> dict[str, Any]:
         srv = self.server
         lib = srv.lib.name
-        statuses = srv.db.latest_statuses(lib)
-        summary = srv.db.rating_summary(lib, srv.shas)
+        statuses: dict[str, dict[str, Any]] = {}
+        for st in self._own(srv.db.statuses(lib), rater):  # oldest first: the last one stays
+            statuses[st["variant"]] = self._coded(dict(st))
+        summary = {} if srv.blind else srv.db.rating_summary(lib, srv.shas)
         counts: dict[str, int] = {}
-        for n in srv.db.notes(lib):
+        for n in self._own(srv.db.notes(lib), rater):
             counts[n["variant"]] = counts.get(n["variant"], 0) + 1
-        return {v.name: {"status": statuses.get(v.name), "notes": counts.get(v.name, 0),
-                         "ratings": _clean(summary.get(v.name, {}))} for v in srv.lib.variants}
+        return {srv.shown(v.name): {"status": statuses.get(v.name), "notes": counts.get(v.name, 0),
+                                    "ratings": _clean(summary.get(v.name, {}))} for v in srv.lib.variants}
 
     def _ratings_csv(self) -> CsvBody:
         from impress.analysis.ratings import RECORD_DOCS, records_of
@@ -274,16 +329,18 @@ class Handler(BaseHTTPRequestHandler):
     def _variant(self, name: str, rater: str | None) -> dict[str, Any]:
         srv = self.server
         lib = srv.lib.name
-        statuses = srv.db.statuses(lib, name)
+        statuses = self._own(srv.db.statuses(lib, name), rater)
         ratings = srv.db.ratings(lib, name)
         mine = {r["scale"]: r["value"] for r in ratings if r["rater"] == rater} if rater else {}
         sha = srv.shas[name]
-        notes = srv.db.notes(lib, name)
+        notes = self._own(srv.db.notes(lib, name), rater)
         for rec in (*notes, *statuses):
             made = rec.pop("layer_sha256")
             rec["current"] = not sha or made == sha  # made about the variant as it is now
-        return {"variant": name, "notes": notes, "statuses": statuses, "status": statuses[-1] if statuses else None,
-                "ratings": _clean(summarize(ratings, srv.shas).get(name, {})), "mine": mine}
+            self._coded(rec)
+        others = {} if srv.blind else summarize(ratings, srv.shas).get(name, {})
+        return {"variant": srv.shown(name), "notes": notes, "statuses": statuses,
+                "status": statuses[-1] if statuses else None, "ratings": _clean(others), "mine": mine}
 
     def _read_body(self) -> bytes:
         length = self.headers.get("Content-Length")
@@ -319,6 +376,8 @@ class Handler(BaseHTTPRequestHandler):
         if path == "/favicon.ico":
             return self._send_bytes(204, b"", "image/x-icon", head)
         parts = [p for p in path.split("/") if p]
+        if self.server.blind and len(parts) == 3 and parts[0] == "blind":
+            return self._blind_frame(parts[1], parts[2], head)
         if len(parts) >= 2 and parts[0] == "app":
             root = APP_DIR
         elif len(parts) >= 2 and parts[0] in self.server.media_roots():
@@ -332,6 +391,15 @@ class Handler(BaseHTTPRequestHandler):
         if base not in target.parents or not target.is_file() or target.suffix.lower() not in _MEDIA_TYPES:
             raise HttpError(404, f"nothing at {path}")
         self._send_file(target, head)
+
+    def _blind_frame(self, code: str, file: str, head: bool) -> None:
+        name = self.server.names.get(code)
+        seq = self.server.sequences.get(name) if name else None
+        k = file[len("frame_"):-len(".png")] if file.startswith("frame_") and file.endswith(".png") else ""
+        if seq is None or not (k.isdigit() and len(k) == 4 and int(k) < seq.frames):
+            raise HttpError(404, f"nothing at /blind/{code}/{file}")
+        data = strip_png_text(seq.frame_path(int(k)).read_bytes())
+        self._send_bytes(200, b"" if head else data, "image/png", head, length=len(data), cache="no-cache")
 
     def _send_file(self, path: Path, head: bool) -> None:
         ctype = _MEDIA_TYPES.get(path.suffix.lower()) or "application/octet-stream"
@@ -358,6 +426,24 @@ class Handler(BaseHTTPRequestHandler):
             self.wfile.write(data)
 
 
+def strip_png_text(data: bytes) -> bytes:
+    """A PNG without its text chunks (tEXt, zTXt, iTXt: where impress writes a frame's variant, weights
+    and source), every other chunk as it was."""
+    import struct
+
+    sig = b"\x89PNG\r\n\x1a\n"
+    if not data.startswith(sig):
+        raise ValueError("not a PNG")
+    out, at = [sig], len(sig)
+    while at + 8 <= len(data):
+        (n,) = struct.unpack(">I", data[at:at + 4])
+        kind, end = data[at + 4:at + 8], at + 12 + n
+        if kind not in (b"tEXt", b"zTXt", b"iTXt"):
+            out.append(data[at:end])
+        at = end
+    return b"".join(out)
+
+
 def _clean(summary: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, float | None]]:
     """A rating summary as JSON can carry it (NaN -> null)."""
     import math
@@ -369,16 +455,16 @@ def _clean(summary: Mapping[str, Mapping[str, float]]) -> dict[str, dict[str, fl
 def make_server(library_dir: str | os.PathLike, *, review_dir: str | os.PathLike | None = None,
                 db: str | os.PathLike | None = None, host: str = "127.0.0.1", port: int = DEFAULT_PORT,
                 size: tuple[int, int] = (256, 256), fps: float | None = None, camera: str | None = None,
-                follow: bool | None = None) -> ReviewServer:
+                follow: bool | None = None, blind: bool = False) -> ReviewServer:
     """The review server of the library (not yet serving: call serve_forever), its sequences rendered
-    where missing (impress.render.sequences), its database opened and migrated. InputError for a bad
-    library, database or address."""
+    where missing (impress.render.sequences), its database opened and migrated; `blind`: a rating
+    study's session (the module's docstring). InputError for a bad library, database or address."""
     lib = read_library(library_dir)
     out = Path(review_dir) if review_dir is not None else lib.dir / "review"
     sequences = review_sequences(lib, out, size=size, fps=fps, camera=camera, follow=follow)
     database = ReviewDB.open(db, lib.dir)
     try:
-        return ReviewServer((host, int(port)), lib, out, sequences, database)
+        return ReviewServer((host, int(port)), lib, out, sequences, database, blind=blind)
     except OSError as exc:
         database.close()
         hint = " (choose another with --port, or --port 0 for any free one)" if exc.errno in (98, 48) else ""

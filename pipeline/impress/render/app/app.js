@@ -98,16 +98,35 @@
   }
 
   function label(v) {
+    if (!v.kind) return "";  // a blind session: the code only
     if (v.kind === "standard") return "standard";
     if (v.kind === "mix") return v.impressions.map((n, i) => `${n} ${signed(v.weights[i])}`).join(", ");
     return `${v.impressions[0]} w = ${signed(v.weights[0])}`;
+  }
+
+  const titled = (v) => (label(v) ? `${v.name} (${label(v)})` : v.name);
+
+  // A blind session shows each rater the variants in an order of their own (counterbalanced: drawn from
+  // the rater's name), the same on every visit; otherwise in library order.
+  function hash(text) {
+    let h = 2166136261;
+    for (const c of text) h = Math.imul(h ^ c.codePointAt(0), 16777619) >>> 0;
+    return h;
+  }
+
+  function ordered() {
+    const vs = [...state.lib.variants];
+    if (!state.lib.blind) return vs;
+    const who = reviewer();
+    return vs.map((v) => [hash(who + "/" + v.name), v]).sort((a, b) => a[0] - b[0] || (a[1].name < b[1].name ? -1 : 1))
+      .map((x) => x[1]);
   }
 
   // ---- the variant list ------------------------------------------------------------------------------
   function renderList() {
     const ul = $("variant-list");
     ul.replaceChildren();
-    for (const v of state.lib.variants) {
+    for (const v of ordered()) {
       const r = state.reviews[v.name] || {};
       const status = r.status ? r.status.status : "";
       const rated = Object.values(r.ratings || {}).reduce((n, s) => Math.max(n, s.n), 0);
@@ -156,7 +175,7 @@
     const canvas = el("canvas", { width: 1, height: 1 });
     const count = el("span", { text: "loading" });
     const fig = el("figure", { className: "player", dataset: { variant: v.name, frame: "-1", loaded: "0" } },
-      canvas, el("figcaption", {}, el("span", { text: `${v.name} (${label(v)})` }), count));
+      canvas, el("figcaption", {}, el("span", { text: titled(v) }), count));
     const p = { v, seq, fig, canvas, ctx: canvas.getContext("2d"), count, images: [], loaded: 0, shown: -1 };
     fig.addEventListener("click", () => setFocus(v.name));
     for (let k = 0; k < seq.frames; k++) {
@@ -277,7 +296,8 @@
 
   async function loadReviews() {
     try {
-      state.reviews = await api("GET", "/api/reviews");
+      const who = reviewer();
+      state.reviews = await api("GET", "/api/reviews" + (who ? `?rater=${encodeURIComponent(who)}` : ""));
       renderList();
     } catch (e) {
       banner(e.message);
@@ -289,7 +309,7 @@
     const v = state.lib.variants.find((x) => x.name === d.variant);
     $("panel").hidden = false;
     $("panel").dataset.variant = d.variant;
-    $("panel-title").textContent = `${v.name}: ${label(v)}`;
+    $("panel-title").textContent = label(v) ? `${v.name}: ${label(v)}` : v.name;
     const hz = v.fundamental_hz ? `${v.fundamental_hz.toFixed(3)} Hz` : "";
     const s = v.sequence;
     $("panel-facts").textContent = [v.kind, hz && `fundamental ${hz}`,
@@ -394,7 +414,7 @@
     $("reviewer").value = localStorage.getItem("impress.reviewer") || "";
     $("reviewer").addEventListener("change", () => {
       localStorage.setItem("impress.reviewer", reviewer());
-      loadDetail();
+      refresh();
     });
     $("play").addEventListener("click", () => setPlaying(!state.playing));
     $("step-back").addEventListener("click", () => { setPlaying(false); seekFrame(Number($("scrub").value) - 1); });
@@ -425,7 +445,9 @@
     }
     document.title = `${state.lib.name} - impress review`;
     $("title").textContent = state.lib.name;
-    $("facts").textContent = `${state.lib.variants.length} variants · ${state.lib.database.kind} ${state.lib.database.where}`;
+    $("facts").textContent = `${state.lib.variants.length} variants · ${state.lib.database.kind} ${state.lib.database.where}`
+      + (state.lib.blind ? " · blind: variants as codes, each rater sees only their own ratings and notes" : "");
+    $("ratings-csv").hidden = !!state.lib.blind;
     if (state.lib.gallery) {
       $("gallery").href = state.lib.gallery;
       $("gallery").hidden = false;
