@@ -50,6 +50,19 @@ def test_an_older_database_is_migrated_keeping_its_rows_and_a_newer_one_is_refus
         ReviewDB(target)  # and this one, older, will not write to it
 
 
+def test_a_version_1_database_gains_blind_codes_keeping_its_rows(target):
+    with ReviewDB(target, migrations=MIGRATIONS[:1]) as db:
+        db.set_ratings("walker", "sad_p100", SHA, "ana", {"brightness": 2})
+    with ReviewDB(target) as db:
+        assert db.migrated_from == 1 and db.ratings("walker")[0]["value"] == 2
+        names = [f"v{k}" for k in range(12)]
+        codes = db.blind_codes("walker", names[:10])
+        assert sorted(codes.values()) == [f"S{k:02d}" for k in range(1, 11)] and list(codes) == names[:10]
+        more = db.blind_codes("walker", names)  # a variant added later gets the next code; the others keep theirs
+        assert {n: more[n] for n in names[:10]} == codes and sorted(more[n] for n in names[10:]) == ["S11", "S12"]
+        assert db.blind_codes("other", ["v0"]) == {"v0": "S01"}  # per library
+
+
 def test_writers_in_many_threads_and_two_connections_lose_nothing(target):
     """Two ReviewDBs (two servers on one database) with four threads each, all writing at once."""
     dbs = [ReviewDB(target, pool_size=4), ReviewDB(target, pool_size=4)]

@@ -426,6 +426,10 @@ def test_a_blind_rating_session_names_no_variant(library, tmp_path, browser):
         assert ben["notes"] == [] and ben["mine"] == {"weight": 6} and ana["ratings"] == ben["ratings"] == {}
         _, reviews = _call(srv, "GET", "/api/reviews?rater=ben")
         assert set(reviews) == set(srv.names) and reviews[code]["notes"] == 0
+        again = make_server(library, db=tmp_path / "review.sqlite", port=0, blind=True)  # a restart keeps the codes
+        again.server_close()
+        again.db.close()
+        assert again.codes == srv.codes
         # the page: codes only, no console error
         page = Page(browser, srv.url)
         page.set_reviewer("ana")

@@ -16,11 +16,11 @@ The standard library's ThreadingHTTPServer (one thread per connection, HTTP/1.1 
     GET  /renders/PATH, /review/PATH    the library's renders and the review folder (images, the page)
 
 With --blind (a rating study), observers rate without knowing what they see: every variant is a code
-(S01, S02, ... in an order drawn when the server starts; the API takes and answers codes, the database
-keeps the real names), its impressions, weights and fundamental are left out, its frames are served
-under /blind/CODE/ with their PNG text metadata removed (it names the variant), the renders, review
-folder, gallery and /api/ratings.csv are not served, and each rater sees only their own ratings, notes
-and statuses (`?rater=R` on /api/reviews and /api/variants/CODE), nobody else's.
+(S01, S02, ... in an order drawn the first time, then kept in the review database; the API takes and
+answers codes, the database keeps the real names), its impressions, weights and fundamental are left
+out, its frames are served under /blind/CODE/ with their PNG text metadata removed (it names the
+variant), the renders, review folder, gallery and /api/ratings.csv are not served, and each rater
+sees only their own ratings, notes and statuses (`?rater=R` on /api/reviews and /api/variants/CODE).
 
 It listens on 127.0.0.1 unless told otherwise, and answers only requests addressed to the name it
 listens on (a page elsewhere cannot reach it through DNS rebinding) and writes whose Origin, when
@@ -94,14 +94,8 @@ class ReviewServer(ThreadingHTTPServer):
         self.lib, self.review_dir, self.sequences, self.db = lib, review_dir, dict(sequences), db
         self.shas = {v.name: str(v.info.get("sha256") or "") for v in lib.variants}
         self.blind = blind
-        self.codes: dict[str, str] = {}  # blind: variant name -> its code
-        if blind:
-            import random
-
-            names = [v.name for v in lib.variants]
-            random.SystemRandom().shuffle(names)
-            width = max(2, len(str(len(names))))
-            self.codes = {n: f"S{k + 1:0{width}d}" for k, n in enumerate(names)}
+        # blind: variant name -> its code, kept in the database
+        self.codes: dict[str, str] = db.blind_codes(lib.name, [v.name for v in lib.variants]) if blind else {}
         self.names = {c: n for n, c in self.codes.items()}  # blind: code -> variant name
         super().__init__(address, Handler)
         self.library_doc = self._library_doc()

@@ -116,7 +116,8 @@ class Connection:
         return bool(rows[0][0])
 
     def lock_for_migration(self) -> None:
-        """Hold the database for the rest of the transaction (SQLite's BEGIN IMMEDIATE already does)."""
+        """Hold the database for the rest of the transaction (SQLite's BEGIN IMMEDIATE already does): for
+        migrations and for drawing blind codes."""
         if self.kind == "postgresql":
             self.raw.execute("SELECT pg_advisory_xact_lock(%s)", (_LOCK_ID,))
 

@@ -55,6 +55,15 @@ MIGRATIONS: tuple[Migration, ...] = (
             PRIMARY KEY (library, variant, rater, scale)
         )""",
     )),
+    (2, "codes of variants in blind rating sessions", (
+        """CREATE TABLE blind_codes (
+            library TEXT NOT NULL,
+            variant TEXT NOT NULL,
+            code TEXT NOT NULL,
+            PRIMARY KEY (library, variant),
+            UNIQUE (library, code)
+        )""",
+    )),
 )
 LATEST = MIGRATIONS[-1][0]
 

@@ -17,7 +17,7 @@ import math
 import os
 import re
 import uuid
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from impress.analysis.reviewdb.backend import Connection, Pool, Target, connect, parse_target
@@ -180,6 +180,26 @@ class ReviewDB:
             rows = c.execute("SELECT scale, value FROM ratings WHERE library = ? AND variant = ? AND rater = ?",
                              (library, variant, rater))
         return {s: int(v) for s, v in rows}
+
+    def blind_codes(self, library: str, variants: Sequence[str]) -> dict[str, str]:
+        """{variant: its code in blind rating sessions} (S01, S02, ...): drawn in a random order the first
+        time a variant is served blind and kept, so a study's codes stay the same across restarts and
+        across servers on one database. One transaction holding the database (two servers starting at
+        once draw once)."""
+        import random
+
+        with self.pool.connection() as c, c.transaction():
+            c.lock_for_migration()
+            have = dict(c.execute("SELECT variant, code FROM blind_codes WHERE library = ?", (library,)))
+            new = [v for v in dict.fromkeys(variants) if v not in have]
+            random.SystemRandom().shuffle(new)
+            first = max((int(code[1:]) for code in have.values() if code[1:].isdigit()), default=0) + 1
+            width = max(2, len(str(first + len(new) - 1)))
+            for k, v in enumerate(new):
+                code = f"S{first + k:0{width}d}"
+                c.execute("INSERT INTO blind_codes (library, variant, code) VALUES (?, ?, ?)", (library, v, code))
+                have[v] = code
+        return {v: have[v] for v in variants}
 
     # ---- reads -----------------------------------------------------------------------------------------
     def notes(self, library: str, variant: str | None = None) -> list[dict[str, Any]]:
