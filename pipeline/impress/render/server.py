@@ -111,38 +111,34 @@ class ReviewServer(ThreadingHTTPServer):
         return self.codes.get(name, name)
 
     def _library_doc(self) -> dict[str, Any]:
-        if self.blind:
-            return self._blind_doc()
+        """What /api/library answers: the variants and what the page needs. In a blind session the
+        variants are their codes, in code order, with nothing that tells what they are."""
         variants = []
-        for v in self.lib.variants:
+        order = sorted(self.lib.variants, key=lambda v: self.codes[v.name]) if self.blind else self.lib.variants
+        for v in order:
             seq = self.sequences.get(v.name)
-            entry = {"name": v.name, "kind": v.kind, "impressions": v.impressions, "weights": v.weights,
-                     "fundamental_hz": v.info.get("fundamental_hz"),
-                     "fundamental_hz_standard": v.info.get("fundamental_hz_standard"),
-                     "motion_frames": v.info.get("frames"), "motion_fps": v.info.get("fps"),
-                     "clamped": v.info.get("clamped"), "sequence": None}
-            if seq is not None:
-                entry["sequence"] = {**seq.facts(), "url": self.media_url(seq.dir) + "/",
-                                     "preview": self.media_url(seq.preview) if seq.preview else None}
+            if self.blind:
+                code = self.codes[v.name]
+                entry = {"name": code, "kind": "", "impressions": [], "weights": [],
+                         **dict.fromkeys(("fundamental_hz", "fundamental_hz_standard", "motion_frames",
+                                          "motion_fps", "clamped"))}
+                media = {"url": f"/blind/{code}/", "preview": None}
+            else:
+                entry = {"name": v.name, "kind": v.kind, "impressions": v.impressions, "weights": v.weights,
+                         "fundamental_hz": v.info.get("fundamental_hz"),
+                         "fundamental_hz_standard": v.info.get("fundamental_hz_standard"),
+                         "motion_frames": v.info.get("frames"), "motion_fps": v.info.get("fps"),
+                         "clamped": v.info.get("clamped")}
+                media = None if seq is None else {"url": self.media_url(seq.dir) + "/",
+                                                  "preview": self.media_url(seq.preview) if seq.preview else None}
+            entry["sequence"] = None if seq is None else {**seq.facts(), **media}
             variants.append(entry)
         gallery = self.review_dir / "index.html"
-        return {"name": self.lib.name, "database": {"kind": self.db.target.kind, "where": self.db.target.display},
-                "scales": [s.as_dict() for s in SCALES], "statuses": list(STATUSES),
-                "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY},
-                "gallery": self.media_url(gallery) if gallery.is_file() else None, "variants": variants}
-
-    def _blind_doc(self) -> dict[str, Any]:
-        variants = []
-        for name, code in sorted(self.codes.items(), key=lambda nc: nc[1]):
-            seq = self.sequences.get(name)
-            variants.append({"name": code, "kind": "", "impressions": [], "weights": [], "fundamental_hz": None,
-                             "fundamental_hz_standard": None, "motion_frames": None, "motion_fps": None,
-                             "clamped": None, "sequence": None if seq is None else
-                             {**seq.facts(), "url": f"/blind/{code}/", "preview": None}})
-        return {"name": self.lib.name, "blind": True,
+        return {"name": self.lib.name, "blind": self.blind,
                 "database": {"kind": self.db.target.kind, "where": self.db.target.display},
                 "scales": [s.as_dict() for s in SCALES], "statuses": list(STATUSES),
-                "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY}, "gallery": None,
+                "limits": {"note": NOTE_MAX, "name": NAME_MAX, "body": MAX_BODY},
+                "gallery": self.media_url(gallery) if gallery.is_file() and not self.blind else None,
                 "variants": variants}
 
     def media_url(self, path: Path) -> str:
