@@ -203,6 +203,17 @@ def test_bad_render_table(tmp_path):
     path = write_spec(tmp_path, GOOD + "[render]\nsize = [256]\n")
     with pytest.raises(InputError, match=r":render\.size: must be \[width, height\]"):
         load_spec(path)
+    path = write_spec(tmp_path, GOOD + "[render]\nturntable = 4\nfps = 10\n")
+    with pytest.raises(InputError, match=r":render\.fps: is for renders at the motion's time"):
+        load_spec(path)
+
+
+def test_a_spec_asking_for_turntables_keeps_them(tmp_path):
+    """[render] alone renders at the motion's time; `turntable = N` (as specs wrote before) N-step turntables."""
+    for extra, tempo in (("", True), ("turntable = 4\n", False), ("turntable = 4\ntempo = true\n", True),
+                         ("tempo = false\n", False)):
+        r = load_spec(write_spec(tmp_path, GOOD + "[render]\n" + extra)).render
+        assert (r.tempo, r.turntable) == (tempo, 4 if "turntable" in extra else 12), extra
 
 
 def test_toml_syntax_error_names_the_line(tmp_path):

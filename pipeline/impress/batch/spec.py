@@ -24,8 +24,8 @@ one-line message naming the key, not a half-built library.
     fps = 30                               # review frame rate (default: the motion's own)
     camera = "orbit"                       # orbit | front | side | three-quarter
     follow = true                          # the camera follows the root (default)
-    tempo = false                          # N-step turntables instead of renders at the motion's time:
-    turntable = 12                         #   this many steps over the whole variant
+    turntable = 12                         # N-step turntables over the whole variant instead of renders
+                                           #   at the motion's time (tempo = false, implied by turntable)
     [character]                            # optional: the library on a character (retargeted)
     asset = "CesiumMan.usda"               # a character asset, or a .gltf/.glb imported into the library
     map = "cesium_from_bandai.toml"        # optional: MAP.toml, character joint = standard joint
@@ -271,9 +271,15 @@ def parse_spec(data: dict[str, Any], path: str | os.PathLike) -> LibrarySpec:
         w, h = (_positive_int(s, f"render.size[{j}]", fail) for j, s in enumerate(size))
         flags = {}
         for k in ("contact_sheet", "review", "tempo", "follow"):
-            flags[k] = r.get(k, True)
+            # a spec that asks for N-step turntables (turntable = N) keeps them, as before tempo renders
+            flags[k] = r.get(k, "turntable" not in r if k == "tempo" else True)
             if not isinstance(flags[k], bool):
                 raise fail(f"render.{k}", "must be true or false")
+        if not flags["tempo"]:
+            for k in ("fps", "camera", "follow"):
+                if k in r:
+                    raise fail(f"render.{k}", "is for renders at the motion's time (tempo = true); N-step "
+                               "turntables (turntable = N, tempo = false) orbit over the whole variant")
         fps = None
         if "fps" in r:
             fps = _number(r["fps"], "render.fps", fail)
