@@ -24,8 +24,8 @@ one-line message naming the key, not a half-built library.
     fps = 30                               # review frame rate (default: the motion's own)
     camera = "orbit"                       # orbit | front | side | three-quarter
     follow = true                          # the camera follows the root (default)
-    turntable = 12                         # N-step turntables over the whole variant instead of renders
-                                           #   at the motion's time (tempo = false, implied by turntable)
+    # turntable = 12                       # instead: N-step turntables over the whole variant (the old
+                                           #   renders; tempo = false is implied; no fps, camera, follow)
     [character]                            # optional: the library on a character (retargeted)
     asset = "CesiumMan.usda"               # a character asset, or a .gltf/.glb imported into the library
     map = "cesium_from_bandai.toml"        # optional: MAP.toml, character joint = standard joint
