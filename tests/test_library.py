@@ -146,7 +146,8 @@ def test_a_new_weight_makes_only_the_new_variant(library, client, tmp_path):
     build_library(spec, copy, client=client, render=False, progress=False)
     after = files_state(copy)
     new = sorted(k for k in after if k not in before)
-    assert new == ["variants/happy_p0125.usdc", "variants/sad_p0125.usdc"]
+    assert new == ["variants/happy_p0125.inplace.usdc", "variants/happy_p0125.usdc",
+                   "variants/sad_p0125.inplace.usdc", "variants/sad_p0125.usdc"]  # each with its in-place form
     assert all(after[k] == before[k] for k in before if k.startswith("variants/"))
     stage = variants.open_root(copy / "walker.usda", "sad_p0125")
     assert read_impression(stage.GetPrimAtPath(ANIM))["weights"] == [0.125]
@@ -280,13 +281,14 @@ def test_clipped_library_reads_back_the_monolithic_values(library, client, tmp_p
                 assert Sdf.Layer.FindOrOpen(str(clipped / f)) is not None
     assert_published(clipped)
     # nothing left over: every file in variants/ belongs to a listed variant
-    listed = {v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
+    listed = ({v["layer"] for v in doc["variants"]} | {f for v in doc["variants"] for f in v["clip_files"]}
+              | {v["inplace_layer"] for v in doc["variants"]})
     on_disk = {p.relative_to(clipped).as_posix() for p in (clipped / "variants").rglob("*") if p.is_file()}
     assert on_disk == listed
     # built again without clips: each variant is one layer again, its bundle gone
     build_library(SMALL, clipped, client=client, render=False, progress=False)
     assert sorted(p.name for p in (clipped / "variants").iterdir()) == sorted(
-        f"{v['name']}.usdc" for v in doc["variants"])
+        f"{v['name']}{kind}.usdc" for v in doc["variants"] for kind in ("", ".inplace"))
 
 
 def test_root_and_variants_pass_usd_validation(library):

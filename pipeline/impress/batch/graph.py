@@ -160,25 +160,20 @@ def format_trace(exc: BaseException) -> str:
     return "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
 
 
-def make_standard_variant(job: VariantJob, motion: Any, std_spectrum: Any = None) -> list[Outcome]:
-    return [(job.variant.name, make_standard(job, motion, std_spectrum), None, None)]
+def make_standard_variant(job: VariantJob, std_spectrum: Any) -> list[Outcome]:
+    return [(job.variant.name, make_standard(job, std_spectrum), None, None)]
 
 
-def make_standard(job: VariantJob, motion: Any, std_spectrum: Any = None) -> dict[str, Any]:
-    """The standard variant: the standard performance itself (the whole take), with its analysis (the
-    selected cycles, their frequency and periodicity) in ImpressionAPI."""
-    info: dict[str, Any] = {"names": [], "weights": []}
-    if std_spectrum is not None:
-        freq = float(std_spectrum.frequency)
-        info.update(standard_frequency=freq, frequency=freq, cycles=int(std_spectrum.cycles),
-                    standard_range=list(std_spectrum.frame_range))
-        selection = getattr(std_spectrum, "selection", None)
-        if selection is not None and getattr(selection, "periodicity_deg", None) is not None:
-            info["periodicity"] = [float(selection.periodicity_deg)]
-    from impress.spectral.feet import detect_contacts
+def make_standard(job: VariantJob, std_spectrum: Any) -> dict[str, Any]:
+    """The standard variant: the standard through the same synthesis as every blend at w = 0 (its
+    analysed cycles as a seamless loop, ready to loop like the blends), its analysis in ImpressionAPI,
+    its foot contacts those of the feet it was analysed with (given in the spec or found), as a blend's."""
+    from impress.spectral import synthesize
 
-    timing = getattr(std_spectrum, "feet", None)  # the standard's feet as analysed (given in the spec or found)
-    return _write_variant(job, motion, info, detect_contacts(motion, None if timing is None else timing.feet))
+    result = synthesize(std_spectrum, [], **dict(job.synth))
+    info = dict(result.info)
+    info.update(names=[], weights=[])
+    return _write_variant(job, result.motion, info, result.contacts)
 
 
 def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts: Any = None) -> dict[str, Any]:
@@ -206,6 +201,7 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts:
             clips.remove_stale_bundles(layer)
         files = [layer]
     character_layer = _write_character_layer(job, motion, info) if job.character is not None else None
+    loops = _write_in_place(job, motion, info)
     v = job.variant
     lib = Path(job.library)
     record = {
@@ -219,9 +215,13 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts:
         "clipped": clipped,
         "clip_files": [Path(f).relative_to(lib).as_posix() for f in files[:-1]] if clipped else [],
     }
+    record["inplace_layer"] = loops[0][0].relative_to(lib).as_posix()
+    record["velocity_mps"] = list(loops[0][1]["velocity"])
     if character_layer is not None:
         record["character_layer"] = character_layer.relative_to(lib).as_posix()
+        record["character_inplace_layer"] = loops[1][0].relative_to(lib).as_posix()
         files = [character_layer, *files]  # the variant's layer stays last (clip bundles before it)
+    files = [*(p for p, _ in loops), *files]
     return TaskStore(lib).commit(job.key, record, files)
 
 
@@ -238,6 +238,16 @@ def _write_character_layer(job: VariantJob, motion: Any, info: dict[str, Any]) -
     return write_animated(c.asset, moved, job.character_layer, name=job.asset,
                           doc=f"{job.variant.name} on the library's character",
                           annotate=lambda stage, skel, anim: apply_impression(anim, **fields))
+
+
+def _write_in_place(job: VariantJob, motion: Any, info: dict[str, Any]) -> list[tuple[Path, dict[str, Any]]]:
+    """The variant's in-place form (and, on a character, its character layer's), impress.usd.loops."""
+    from impress.usd.loops import write_in_place
+
+    c = job.character
+    return write_in_place(motion, info, job.layer, name=job.asset,
+                          character=None if c is None else (c.asset, c.rest, c.plan),
+                          character_layer=job.character_layer)
 
 
 def _float(v: Any) -> float | None:

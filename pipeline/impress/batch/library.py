@@ -280,7 +280,7 @@ def plan_library(spec: LibrarySpec, out: Path, *, clip_frames: int | None, rende
         )
         if v.kind == "standard":
             variant_tasks.append(Task(key, "variant", v.name, graph.make_standard_variant,
-                                      (job, data(STANDARD, "motion"), data(STANDARD, "spectrum")),
+                                      (job, data(STANDARD, "spectrum")),
                                       members=(v.name,), read_back=_records_of(out, [job])))
         else:
             pending.setdefault(v.impressions, []).append(job)
@@ -411,10 +411,11 @@ def _finish(spec: LibrarySpec, out: Path, plan: Plan, records: dict[str, dict], 
     for v, r in made:
         entry = {k: r.get(k) for k in ("name", "kind", "impressions", "weights", "layer", "sha256",
                                        "fundamental_hz", "fundamental_hz_standard", "frames", "fps",
-                                       "clamped", "clipped", "clip_files")}
+                                       "clamped", "clipped", "clip_files", "inplace_layer", "velocity_mps")}
         entry["sha256"] = r["files"][r["layer"]]
         if character is not None:
             entry["character_layer"] = r["character_layer"]
+            entry["character_inplace_layer"] = r["character_inplace_layer"]
         rk = plan.render_keys.get(v.name)
         if rk and rk in records:
             entry["renders"] = {k: records[rk][k] for k in RENDER_FACTS if k in records[rk]}

@@ -9,9 +9,11 @@ live here, nowhere else).
 The document (`"format": "impress-library/1"`): name (the asset, an identifier), root (the asset root's
 file, in LIB), spec, units, inputs ({name: {path, sha256}}), blend, render, variants (one per variant:
 name, kind, impressions, weights, layer, sha256, fundamental_hz, fundamental_hz_standard, frames, fps,
-clamped, clipped, clip_files, when rendered, renders {frames, gif} (and, for frames at the motion's own
-time, their fps, duration_s, cycles, loop, camera and follow) and, on a library with a character,
-character_layer: the variant retargeted onto it, which the root plays), character (on a library built
+clamped, clipped, clip_files, inplace_layer (its in-place form, impress.usd.loops) and velocity_mps
+(the travel it takes out, [x, y, z] m/s), when rendered, renders {frames, gif} (and, for frames at the
+motion's own time, their fps, duration_s, cycles, loop, camera and follow) and, on a library with a
+character, character_layer: the variant retargeted onto it, which the root plays, and
+character_inplace_layer), character (on a library built
 on one: asset, source, sha256, map, leg_ratio; the asset may be a studio's, outside LIB: it is a
 record, nothing reads or writes on its word), licenses ([{path, source}]),
 failed ([{name, error}]) and run (how the build ran: scheduler, workers, elapsed_s, reused; it changes
@@ -182,8 +184,9 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
             raise fail(f"{where}.weights", f"{len(weights)} weights for {len(impressions)} impressions")
         for j, f in enumerate(v.get("clip_files") or []):
             inside(f, f"{where}.clip_files[{j}]", fail)
-        if v.get("character_layer") is not None:
-            inside(v["character_layer"], f"{where}.character_layer", fail)
+        for key in ("character_layer", "inplace_layer", "character_inplace_layer"):
+            if v.get(key) is not None:
+                inside(v[key], f"{where}.{key}", fail)
         renders = v.get("renders")
         if renders is not None:
             if not isinstance(renders, Mapping):

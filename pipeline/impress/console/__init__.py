@@ -5,5 +5,5 @@ Dask. impress.cli only dispatches.
 """
 
 # In the order of the data flow, as `impress --help` lists them.
-COMMANDS = ("capture", "calibrate", "ingest", "inspect", "character", "retarget", "blend", "library", "render",
+COMMANDS = ("capture", "calibrate", "ingest", "inspect", "character", "retarget", "blend", "library", "shot", "render",
             "review", "analyze", "demo")

@@ -88,6 +88,9 @@ def _load(path: str | os.PathLike, variant: str | None, units: str):
     with Usd.EditContext(stage, stage.GetSessionLayer()):
         vset.SetVariantSelection(name)
     stage.Load()  # payloads the selection brings in
+    from impress.usd.variants import use_variant_range
+
+    use_variant_range(stage, prim)  # the selection's own frames, not the root's default's
     motion = read_capture_layer(stage, root_path=str(prim.GetPath()))
     meta.update(_impression_meta(stage, str(prim.GetPath())))
     meta["variant"] = name

@@ -9,8 +9,9 @@ bring in each variant's animation layer as a payload.
 
 The animation lives only behind payloads, so `Usd.Stage.Open(root, Usd.Stage.LoadNone)` opens no
 variant layer at all: a browser of the library sees names, skeleton and selection for the price of one
-small text layer. The root authors no time code range: the range is that of the selected variant's
-samples (variants can differ in length); timeCodesPerSecond is the library's frame rate.
+small text layer. The root authors the time code range of its default variant (as that variant's
+layer authors it; every variant layer authors its own, and variants can differ in length), and
+timeCodesPerSecond is the library's frame rate.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-from pxr import Sdf, Usd
+from pxr import Sdf, Usd, UsdSkel
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
@@ -74,6 +75,7 @@ def write_asset_root(
         layer.comment = doc or f"impress asset root {name!r}: variant set {VARIANT_SET!r}, one payload per variant"
         layer.timeCodesPerSecond = fps or entry.timeCodesPerSecond
         layer.framesPerSecond = fps or entry.framesPerSecond
+        _author_range(layer, path, variants, default)
         pseudo = layer.pseudoRoot
         pseudo.SetInfo("metersPerUnit", entry.pseudoRoot.GetInfo("metersPerUnit") if entry.pseudoRoot.HasInfo(
             "metersPerUnit") else 1.0)
@@ -133,6 +135,7 @@ def _write_character_root(path: Path, name: str, character: Path, variants: Sequ
         layer.comment = doc or f"impress asset root {name!r} on {character.name}: variant set {VARIANT_SET!r}"
         layer.timeCodesPerSecond = fps or asset.timeCodesPerSecond
         layer.framesPerSecond = fps or asset.framesPerSecond
+        _author_range(layer, path, variants, default)
         for key, fallback in (("metersPerUnit", 1.0), ("upAxis", "Y")):
             layer.pseudoRoot.SetInfo(key, asset.pseudoRoot.GetInfo(key) if asset.pseudoRoot.HasInfo(key) else
                                      fallback)
@@ -162,6 +165,14 @@ def _write_character_root(path: Path, name: str, character: Path, variants: Sequ
         if not layer.Export(os.fspath(tmp)):
             raise RuntimeError(f"cannot write {path}")
     return path
+
+
+def _author_range(layer: Sdf.Layer, path: Path, variants: Sequence[tuple[str, str]], default: str) -> None:
+    """The root's start and end time codes: those its default variant's layer authors."""
+    rel = dict(variants)[default]
+    src = Sdf.Layer.FindOrOpen(os.fspath(path.parent / rel))
+    if src is not None and src.HasStartTimeCode() and src.HasEndTimeCode():
+        layer.startTimeCode, layer.endTimeCode = src.startTimeCode, src.endTimeCode
 
 
 def _layer_defining(entry: Sdf.Layer, path: Sdf.Path) -> Sdf.Layer | None:
@@ -237,6 +248,24 @@ def select_variant(stage: Usd.Stage, variant: str) -> None:
                          stage.GetRootLayer().identifier)
     with Usd.EditContext(stage, stage.GetSessionLayer()):
         asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(variant)
+    use_variant_range(stage)
+
+
+def use_variant_range(stage: Usd.Stage, prim: Usd.Prim | None = None) -> None:
+    """The selected variant's own time range in the session layer (the root authors its default's):
+    the range of the strongest layer under the asset's SkelAnimation that authors one. Nothing when the
+    payload is not loaded. `prim`: the prim with the variant set (default: asset_prim)."""
+    root_layer = stage.GetRootLayer()
+    for anim in Usd.PrimRange(prim or asset_prim(stage)):
+        if not anim.IsA(UsdSkel.Animation):
+            continue
+        for spec in anim.GetPrimStack():
+            src = spec.layer
+            if src != root_layer and src.HasStartTimeCode() and src.HasEndTimeCode():
+                session = stage.GetSessionLayer()
+                session.startTimeCode, session.endTimeCode = src.startTimeCode, src.endTimeCode
+                return
+        return
 
 
 def variant_payloads(root: str | os.PathLike) -> dict[str, str]:
