@@ -222,6 +222,21 @@ def test_the_shot_plays_in_usd_core_alone(shot):
     assert run.stdout.strip() == str(len(agents))
 
 
+def test_agents_pose_without_the_library_payloads(shot):
+    """Opened with LoadNone (no variant payload: the trap of value clips), every agent still poses its
+    cycle: joints and scales come from the shot, the samples from the clips."""
+    path, agents = shot
+    loaded = usd_pose(path, np.arange(95, 105))
+    stage = Usd.Stage.Open(str(path), Usd.Stage.LoadNone)
+    cache = UsdSkel.Cache()
+    for agent in agents:
+        prim = stage.GetPrimAtPath(f"/shot/{agent.name}")
+        cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+        query = cache.GetSkelQuery(UsdSkel.Skeleton(prim.GetChild("Skeleton")))
+        local = np.stack([np.array(query.ComputeJointLocalTransforms(Usd.TimeCode(t))) for t in range(95, 105)])
+        np.testing.assert_allclose(local, loaded[agent.name][0], atol=1e-6)
+
+
 def test_same_seed_same_bytes_and_a_grid_without_layout(library, tmp_path, run_cli):
     outs = []
     for i, seed in enumerate((5, 5, 6)):

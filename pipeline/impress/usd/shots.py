@@ -5,9 +5,10 @@ A shot layer (`.usda`, default prim `/shot`, an Xform) holds one agent per SkelR
     def "agent_0000" (references = @LIB/walker.usda@  variants = {impression = "sad_p050"})
         xformOp:translate.timeSamples  (the travel: the agent's ground position, x 0 z)
         xformOp:rotateY.timeSamples    (its heading, less the variant's own direction of travel)
-        over Skeleton/Animation (clips = {default = {assetPaths = [@LIB/variants/sad_p050.inplace.usdc@],
-                                  primPath, active = [(start, 0)], times = [...], manifestAssetPath}})
-            uniform token[] joints, half3[] scales       (authored here: clips carry time samples only)
+        over Skeleton/Animation (inherits = </_shotAnimation>
+                                 clips = {default = {assetPaths = [@LIB/variants/sad_p050.inplace.usdc@],
+                                 primPath, active = [(start, 0)], times = [...], manifestAssetPath}})
+    class "_shotAnimation": uniform token[] joints, half3[] scales  (clips carry time samples only)
 
 The agent references the asset root with its variant selected (on a library with a character, the
 root plays the character, and the clips loop the character's in-place layer), so it is the library's
@@ -20,7 +21,8 @@ the shot's frames:
 The in-place layer holds L + 1 samples (the last repeats the first), so between the frame before a
 seam and the seam the clip interpolates from L - 1 to L as between any two frames: no step at a loop.
 Value clips bring time samples only: a SkelAnimation's uniform `joints` and its `scales`, which hold
-only a default, are authored on the agent's animation prim, or UsdSkel would pose the rest pose.
+only a default, are authored on the agent's animation prim (once, on a class every agent's animation
+inherits, stronger than the reference), or UsdSkel would pose the rest pose without the payload.
 
 The travel is the agent's transform: its ground position moves at its variant's speed (|velocity| of
 the in-place layer's loop facts) along its path, a polyline in (x, z); a straight path along its
@@ -44,6 +46,7 @@ import numpy as np
 from impress.errors import InputError
 
 SHOT = "shot"
+ANIMATION_CLASS = "_shotAnimation"
 CLIP_SET = "default"
 
 
@@ -148,7 +151,7 @@ def write_shot(path: str | os.PathLike, *, root: str | os.PathLike, anim: str, l
     """Write the shot layer `path` (atomically): /shot and one agent per Agent, referencing the asset
     root `root` (its default prim) with the agent's variant selected, its SkelAnimation (`anim`, the
     path in the root and in every in-place layer) looping its Loop's layer through value clips over
-    start..end, `joints` and `scales` (Vt arrays, the in-place layers') authored on it, the clip
+    start..end, `joints` and `scales` (Vt arrays, the in-place layers') authored on a class it inherits, the clip
     manifest `manifest` (a layer written beside, see write_manifest). `data`: the layer's
     customLayerData["impress"]["shot"]."""
     from pxr import Gf, Sdf, Vt
@@ -176,6 +179,11 @@ def write_shot(path: str | os.PathLike, *, root: str | os.PathLike, anim: str, l
             layer.customLayerData = {"impress": {"shot": data}}
         shot = Sdf.PrimSpec(layer, SHOT, Sdf.SpecifierDef, "Xform")
         shot.kind = "assembly"
+        cls = Sdf.PrimSpec(layer, ANIMATION_CLASS, Sdf.SpecifierClass)
+        Sdf.AttributeSpec(cls, "joints", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform).default = joints
+        if scales is not None:
+            Sdf.AttributeSpec(cls, "scales", Sdf.ValueTypeNames.Half3Array).default = scales
+        inherit = Sdf.Path.absoluteRootPath.AppendChild(ANIMATION_CLASS)
         for agent in agents:
             lp = loops[agent.variant]
             spec = Sdf.PrimSpec(shot, agent.name, Sdf.SpecifierDef)
@@ -186,17 +194,17 @@ def write_shot(path: str | os.PathLike, *, root: str | os.PathLike, anim: str, l
             for t, (x, z) in zip(times, pos, strict=True):
                 layer.SetTimeSample(tr.path, float(t), Gf.Vec3d(float(x), 0.0, float(z)))
             ry = Sdf.AttributeSpec(spec, "xformOp:rotateY", Sdf.ValueTypeNames.Double)
-            for t, h in zip(h_times, headings, strict=True):
-                layer.SetTimeSample(ry.path, float(t), float(h - lp.yaw))
+            if np.all(headings == headings[0]):
+                ry.default = float(headings[0] - lp.yaw)
+            else:
+                for t, h in zip(h_times, headings, strict=True):
+                    layer.SetTimeSample(ry.path, float(t), float(h - lp.yaw))
             order = Sdf.AttributeSpec(spec, "xformOpOrder", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform)
             order.default = Vt.TokenArray(["xformOp:translate", "xformOp:rotateY"])
             over = spec
             for part in rel.pathString.split("/"):
                 over = Sdf.PrimSpec(over, part, Sdf.SpecifierOver)
-            j = Sdf.AttributeSpec(over, "joints", Sdf.ValueTypeNames.TokenArray, Sdf.VariabilityUniform)
-            j.default = joints
-            if scales is not None:
-                Sdf.AttributeSpec(over, "scales", Sdf.ValueTypeNames.Half3Array).default = scales
+            over.inheritPathList.Prepend(inherit)
             over.SetInfo("clips", {CLIP_SET: {
                 "assetPaths": Sdf.AssetPathArray([assets[agent.variant]]),
                 "primPath": anim,
@@ -319,5 +327,5 @@ def make_shot(library_dir: str | os.PathLike, out: str | os.PathLike, *, agents:
     return out, placed
 
 
-__all__ = ["Agent", "CLIP_SET", "Loop", "SHOT", "clip_times", "library_loops", "make_shot", "parse_frames",
-           "polyline", "travel", "write_manifest", "write_shot"]
+__all__ = ["ANIMATION_CLASS", "Agent", "CLIP_SET", "Loop", "SHOT", "clip_times", "library_loops", "make_shot",
+           "parse_frames", "polyline", "travel", "write_manifest", "write_shot"]
