@@ -285,3 +285,42 @@ def test_bad_input_is_one_line_and_writes_nothing(library, tmp_path, run_cli):
     assert "places 5 agents, not 9" in err
     err = refused(library, "--frames", "1:10", layout="[[group]]\ncount = 2\npath = [[0, 0]]\n")
     assert "group[0].path" in err
+
+
+def test_render_draws_every_agent_at_the_shots_rate(library, shot, tmp_path, run_cli):
+    from impress.render.crowd import crowd_camera
+    from impress.render.images import gif_frame_count, read_image
+
+    path, agents = shot
+    w, h = 320, 200
+    rc, out, err = run_cli("render", path, "-o", tmp_path / "one", "--frame", 300, "--size", f"{w}x{h}")
+    assert rc == 0, err
+    rgb, meta = read_image(tmp_path / "one" / "frame_0000.png")
+    assert meta["agents"] == len(agents) and meta["shot_start"] == 300
+    warm = (rgb[..., 0] - rgb[..., 2]) > 0.05  # the capsules' colour, not the grey floor or the sky
+    # every agent's joints, where the camera sees them: inside the image, on capsule-coloured pixels
+    crowd, facts = shots.crowd_motion(path, [300])
+    pos = crowd.world_positions()[0]
+    cam = np.linalg.inv(crowd_camera(pos, np.radians(35.0), w / h))
+    p = pos @ cam[:3, :3].T + cam[:3, 3]
+    f = 1 / np.tan(np.radians(35.0) / 2)
+    px = np.c_[(f * p[:, 0] / -p[:, 2] / (w / h) + 1) * w / 2, (1 - f * p[:, 1] / -p[:, 2]) * h / 2]
+    assert np.all((px > 0) & (px < [w, h]))
+    owner = np.array([n.split("/")[0] for n in crowd.skeleton.names])
+    for agent in agents:
+        cols, rows = px[owner == agent.name].astype(int).T
+        near = np.zeros_like(warm)
+        for dy in (-1, 0, 1):
+            for dx in (-1, 0, 1):
+                near[np.clip(rows + dy, 0, h - 1), np.clip(cols + dx, 0, w - 1)] = True
+        assert warm[near].mean() > 0.3, agent.name
+    short = tmp_path / "short.usda"
+    shots.make_shot(library, short, agents=3, frames="1:12", seed=1)
+    rc, out, err = run_cli("render", short, "-o", tmp_path / "all", "--size", "64x48")
+    assert rc == 0, err
+    assert len(list((tmp_path / "all").glob("frame_*.png"))) == 12
+    gif = tmp_path / "all" / "shot.gif"
+    assert gif_frame_count(gif) == 12
+    data = gif.read_bytes()
+    at = data.find(b"\x21\xf9\x04")  # the first frame's graphic control extension: its delay, 1/100 s
+    assert int.from_bytes(data[at + 4:at + 6], "little") in (3, 4)  # 30 fps, as the shot

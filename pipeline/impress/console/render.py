@@ -10,7 +10,8 @@ HELP = "offscreen renders of a motion at its own time, or turntables: PNG (and E
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("input", help="a capture or impression layer, a BVH file, or an asset root (with --variant)")
+    p.add_argument("input", help="a capture or impression layer, a BVH file, an asset root (with --variant), or "
+                   "a shot (every agent, every frame at the shot's rate, or --frame F)")
     p.add_argument("-o", "--output", required=True, help="output folder for frame_NNNN.png/.exr and turntable.gif")
     p.add_argument("--variant", metavar="SET=NAME", help="select variant NAME of variant set SET on the asset root")
     p.add_argument("--turntable", type=positive_int, metavar="N",

@@ -143,12 +143,18 @@ def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant
     `frame`), or with steps=None the review sequence at the motion's own time (render_sequence: at
     `fps`, default the motion's, over whole cycles of the fundamental the layer recorded or, where it
     recorded none, the analysis finds; from `camera`, following the root or not). The layer's skinned
-    meshes, when it binds any to its Skeleton, are drawn instead of the capsules. Input errors come
-    before any file is written. Returns the PNG paths."""
+    meshes, when it binds any to its Skeleton, are drawn instead of the capsules. A shot (impress shot)
+    renders as its crowd (impress.render.crowd: every frame, or `frame`, and shot.gif). Input errors
+    come before any file is written. Returns the PNG paths."""
     from impress.render.tempo import check_camera, review_timing
     from impress.render.turntable import parse_size, render_sequence, render_turntable
+    from impress.usd.shots import is_shot
 
     dims = parse_size(size)
+    if variant is None and is_shot(path):  # a shot: its crowd, from a camera that frames it
+        from impress.render.crowd import render_shot
+
+        return render_shot(path, out_dir, size=dims, frame=frame, exr=exr, gif=gif)
     if steps is None and frame is None:
         camera = check_camera(camera)
     motion, meta, skins = load_render_scene(path, variant, units)

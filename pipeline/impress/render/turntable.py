@@ -61,12 +61,15 @@ class Turntable:
     orbit=False: every step from start_deg (key poses side by side rather than a turntable);
     azimuths: the camera azimuth of each step, radians, explicitly (overrides start_deg and orbit);
     follow=False: the camera stays put instead of following the figure along its path.
+    camera_poses: [steps, 4, 4] camera-to-world poses to draw from instead of the orbit (a shot's
+    camera, which frames a whole crowd).
     """
 
     def __init__(self, motion: Motion, *, size: Size = 512, steps: int = 24, frame: int | None = None,
                  play: bool = True, start_deg: float = 30.0, ground: bool = True, path: bool = True,
                  renderer=None, skins: Sequence = (), frames: Sequence[int] | None = None,
-                 orbit: bool = True, azimuths: Sequence[float] | None = None, follow: bool = True) -> None:
+                 orbit: bool = True, azimuths: Sequence[float] | None = None, follow: bool = True,
+                 camera_poses: np.ndarray | None = None) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
         if steps < 1:
@@ -96,7 +99,10 @@ class Turntable:
                 raise ValueError(f"{len(self.angles)} azimuths for {self.steps} steps")
         self.scene = SkeletonScene(motion, ground=ground, path=path, aspect=self.width / self.height, skins=skins,
                                    frames=self.frames)
-        self.camera_poses = self.scene.orbit(self.frames, self.angles, follow=follow)
+        if camera_poses is None:
+            self.camera_poses = self.scene.orbit(self.frames, self.angles, follow=follow)
+        else:
+            self.camera_poses = np.broadcast_to(np.asarray(camera_poses, dtype=np.float64), (self.steps, 4, 4))
         self._renderer = renderer
         if renderer is not None and (renderer.viewport_width, renderer.viewport_height) != (self.width, self.height):
             raise ValueError("a shared renderer must have the turntable's size")
@@ -162,14 +168,18 @@ class Turntable:
 def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int = 24, size: Size = 512,
                      frame: int | None = None, play: bool = True, exr: bool = False,
                      meta: Mapping[str, Any] | None = None, gif: str | os.PathLike | None = None,
-                     gif_fps: float = 12.0, compression: int = 3, skins: Sequence = ()) -> list[Path]:
+                     gif_fps: float = 12.0, compression: int = 3, skins: Sequence = (),
+                     frames: Sequence[int] | None = None, camera_poses: np.ndarray | None = None,
+                     path: bool = True) -> list[Path]:
     """Render a turntable of `motion` into out_dir as frame_0000.png ... (and frame_0000.exr ... when
     `exr`: linear half RGBA + float Z), each with `meta` (source, variant, weight...) plus the step's
     frame, time and azimuth in its metadata; `gif`: also write the steps as an animated GIF there;
-    `skins`: skinned meshes to draw instead of the capsules (impress.render.skin.read_skins).
+    `skins`: skinned meshes to draw instead of the capsules (impress.render.skin.read_skins);
+    `frames`, `camera_poses`, `path`: as Turntable takes them (a shot's frames, from its camera).
     Returns the PNG paths in step order. GLContextError when no GL context can be made."""
     base = dict(meta or {})
-    with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins) as tt:
+    with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins, frames=frames,
+                   camera_poses=camera_poses, path=path) as tt:
         pngs, stills = _write_frames(tt, Path(out_dir), base, exr, compression, keep=gif is not None)
     if gif is not None:
         write_gif(gif, stills, gif_fps, meta=base)

@@ -327,5 +327,90 @@ def make_shot(library_dir: str | os.PathLike, out: str | os.PathLike, *, agents:
     return out, placed
 
 
+def is_shot(path: str | os.PathLike) -> bool:
+    """Whether `path` is a USD layer written by impress shot (its customLayerData impress.shot)."""
+    from pxr import Sdf
+
+    from impress.usd.skel import is_usd_path
+
+    if not is_usd_path(path) or not Path(path).is_file():
+        return False
+    layer = Sdf.Layer.FindOrOpen(os.fspath(path))
+    return layer is not None and "shot" in dict(layer.customLayerData.get("impress") or {})
+
+
+def crowd_motion(path: str | os.PathLike, frames: Sequence[int] | None = None) -> tuple[Any, dict[str, Any]]:
+    """Every agent of the shot `path` as one Motion in world space, posed by UsdSkel at `frames` (shot
+    frames; default every frame of its range): each agent's joints from its travelling root down
+    (named AGENT/JOINT; the root's local transform is its world one: the agent's transform applied),
+    so a renderer draws the crowd as one figure. Returns (motion, facts: frames, agents, fps)."""
+    from pxr import Usd, UsdGeom, UsdSkel
+
+    from impress.motion import Motion, Skeleton
+    from impress.rotations import quat_from_matrix
+    from impress.usd.loops import read_loop
+
+    stage = Usd.Stage.Open(os.fspath(path))
+    if stage is None:
+        raise InputError("not a readable USD layer", path)
+    shot = stage.GetDefaultPrim()
+    agents = [p for p in (shot.GetChildren() if shot else []) if p.IsA(UsdSkel.Root)]
+    if not agents:
+        raise InputError("the shot has no agents (no SkelRoot under its default prim)", path)
+    start, end = int(stage.GetStartTimeCode()), int(stage.GetEndTimeCode())
+    times = np.arange(start, end + 1) if frames is None else np.asarray(frames, dtype=np.int64).reshape(-1)
+    if len(times) == 0 or times.min() < start or times.max() > end:
+        raise InputError(f"frames must lie within the shot's {start}:{end}", path)
+    cache, xforms = UsdSkel.Cache(), UsdGeom.XformCache()
+    names, parents, mats = [], [], []
+    for prim in agents:
+        cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+        skel = next((p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton)), None)
+        query = cache.GetSkelQuery(UsdSkel.Skeleton(skel)) if skel else None
+        if not query:
+            raise InputError(f"agent {prim.GetPath()} has no valid skeleton", path)
+        order = [str(j).rsplit("/", 1)[-1] for j in query.GetJointOrder()]
+        par = np.asarray(query.GetTopology().GetParentIndices(), dtype=np.int64)
+        root = 0  # the travelling root, from the loop facts of the layer the agent's clips loop
+        anim = UsdSkel.BindingAPI(skel).GetInheritedAnimationSource()
+        info = Usd.ClipsAPI(anim).GetClips() if anim else {}
+        assets = (info.get(CLIP_SET) or {}).get("assetPaths") or []
+        if assets:
+            layer = anim.GetPrimStack()[0].layer
+            facts = read_loop(layer.ComputeAbsolutePath(assets[0].path))
+            root = order.index(facts["root"]) if facts["root"] in order else 0
+        keep = [root] + [j for j in range(len(order)) if _descends(par, j, root)]
+        index = {j: i for i, j in enumerate(keep)}
+        base = len(names)
+        names += [f"{prim.GetName()}/{order[j]}" for j in keep]
+        parents += [-1 if j == root else base + index[int(par[j])] for j in keep]
+        per = np.empty((len(times), len(keep), 4, 4))
+        for f, t in enumerate(times):
+            tc = Usd.TimeCode(float(t))
+            local = np.array(query.ComputeJointLocalTransforms(tc))
+            xforms.SetTime(tc)
+            world_root = np.array(query.ComputeJointSkelTransforms(tc))[root] @ np.array(
+                xforms.GetLocalToWorldTransform(skel))
+            per[f] = local[keep]
+            per[f, 0] = world_root
+        mats.append(per)
+    m = np.concatenate(mats, axis=1)  # [F, J, 4, 4] row-vector matrices
+    translations = m[..., 3, :3].copy()
+    rotations = quat_from_matrix(np.swapaxes(m[..., :3, :3], -1, -2))
+    skeleton = Skeleton(tuple(names), np.asarray(parents), translations[0])
+    fps = float(stage.GetTimeCodesPerSecond())
+    facts = {"frames": [int(t) for t in times], "agents": [p.GetName() for p in agents], "fps": fps}
+    return Motion(skeleton, fps, translations, rotations, metadata={"source": str(path), "format": "usd"}), facts
+
+
+def _descends(parents: np.ndarray, j: int, root: int) -> bool:
+    p = int(parents[j])
+    while p >= 0:
+        if p == root:
+            return True
+        p = int(parents[p])
+    return False
+
+
 __all__ = ["ANIMATION_CLASS", "Agent", "CLIP_SET", "Loop", "SHOT", "clip_times", "library_loops", "make_shot",
-           "parse_frames", "polyline", "travel", "write_manifest", "write_shot"]
+           "crowd_motion", "is_shot", "parse_frames", "polyline", "travel", "write_manifest", "write_shot"]
