@@ -112,6 +112,12 @@ def travel(agent: Agent, speed: float, start: int, end: int, fps: float) -> tupl
     along the last segment): (times [K], positions [K, 2] at the start, each corner reached and the end:
     linear between them is exact; heading times [H] and headings [H] degrees, unwrapped, turning over
     the frame around each corner)."""
+    if agent.path is None:  # straight on: the start and the end (most agents of a crowd; no numpy per agent)
+        h = math.radians(agent.heading)
+        d = speed * (end - start) / fps
+        x, z = agent.start
+        return (np.array([float(start), float(end)]), np.array([[x, z], [x + d * math.sin(h), z + d * math.cos(h)]]),
+                np.array([float(start)]), np.array([float(agent.heading)]))
     pts = polyline(agent)
     seg = np.diff(pts, axis=0)
     lengths = np.linalg.norm(seg, axis=1)
