@@ -349,6 +349,28 @@ def test_demo_library(client, tmp_path):
     assert tired.num_frames > 30 and tired.skeleton.num_joints == 19
     blend = skel.read_capture_layer(out / "variants" / "tired_p100.usdc")  # the blend, on the standard's rig
     assert blend.num_frames == tired.num_frames and blend.skeleton.num_joints == 22
+    # a shot of it: the agents play the character, looping its in-place layers
+    from impress.usd.shots import make_shot
+    from pxr import UsdSkel
+
+    shot, agents = make_shot(out, tmp_path / "shot.usda", agents=3, frames="0:80", seed=2)
+    stage = Usd.Stage.Open(str(shot))
+    cache = UsdSkel.Cache()
+    for agent in agents:
+        prim = stage.GetPrimAtPath(f"/shot/{agent.name}")
+        cache.Populate(UsdSkel.Root(prim), Usd.PrimDefaultPredicate)
+        skeleton = next(p for p in Usd.PrimRange(prim) if p.IsA(UsdSkel.Skeleton))
+        query = cache.GetSkelQuery(UsdSkel.Skeleton(skeleton))
+        layer = out / next(v for v in doc["variants"] if v["name"] == agent.variant)["character_inplace_layer"]
+        own = Usd.Stage.Open(str(layer))
+        own_skeleton = next(p for p in own.Traverse() if p.IsA(UsdSkel.Skeleton))
+        own_query = UsdSkel.Cache().GetSkelQuery(UsdSkel.Skeleton(own_skeleton))
+        frames = int(own.GetEndTimeCode()) + 1
+        t = 60
+        np.testing.assert_allclose(np.array(query.ComputeJointLocalTransforms(t)),
+                                   np.array(own_query.ComputeJointLocalTransforms((t + agent.offset) % frames)),
+                                   atol=1e-5)
+        assert any(p.GetTypeName() == "Mesh" for p in Usd.PrimRange(prim))  # the character's skin
 
 
 def test_a_stale_record_is_not_taken_for_this_runs_outcome(library, client, tmp_path):

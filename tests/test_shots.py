@@ -277,6 +277,8 @@ def test_bad_input_is_one_line_and_writes_nothing(library, tmp_path, run_cli):
     assert "asset root" in refused(tmp_path / "noroot", "--agents", 2, "--frames", "1:10")
     assert "empty frame range" in refused(library, "--agents", 2, "--frames", "10:1")
     assert "START:END" in refused(library, "--agents", 2, "--frames", "ten")
+    rc, _, err = run_cli("shot", library, "-o", tmp_path / "bad" / "shot.txt", "--agents", 2, "--frames", "1:10")
+    assert rc == 2 and ".usda" in err and not list((tmp_path / "bad").iterdir())
     err = refused(library, "--frames", "1:10", layout='[[group]]\ncount = 2\nvariant = "cheerful"\n')
     assert "unknown variant 'cheerful'" in err and "group[0].variants" in err
     err = refused(library, "--agents", 3, "--frames", "1:10", layout="[[group]]\ncount = 5\n")

@@ -14,7 +14,9 @@ walk) is built once into a temporary folder. For each agent count:
   agent at --frame, plus the agent's local-to-world transform. Beside it, the baseline: the same
   agents referencing the same asset root and variants, without the clips (each plays its travelling
   variant layer through the payload, as a hand-made reference would): the price of the value clips.
-  Sides alternate round by round; medians and the shot / baseline ratios.
+  Sides alternate round by round; medians and the shot / baseline ratios, of wall and of CPU time
+  (user + system: steadier than wall on a shared machine; the evaluation is one USD thread's work
+  or more, PXR_WORK_THREAD_LIMIT as the environment has it).
 
 Prints one JSON object.
 """
@@ -23,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import resource
 import statistics
 import subprocess
 import sys
@@ -38,19 +41,19 @@ import json, sys, time
 t0 = time.perf_counter()
 sys.path.insert(0, {pipeline!r})
 from impress.usd.shots import make_shot
-t1 = time.perf_counter()
+t1, c1 = time.perf_counter(), time.process_time()
 make_shot({lib!r}, {out!r}, agents={n}, frames={frames!r}, seed={seed})
-t2 = time.perf_counter()
-print(json.dumps({{"import_s": t1 - t0, "author_s": t2 - t1}}))
+t2, c2 = time.perf_counter(), time.process_time()
+print(json.dumps({{"import_s": t1 - t0, "author_s": t2 - t1, "author_cpu_s": c2 - c1}}))
 """
 
 EVALUATE = r"""
 import json, sys, time
 t0 = time.perf_counter()
 from pxr import Usd, UsdGeom, UsdSkel
-t1 = time.perf_counter()
+t1, c1 = time.perf_counter(), time.process_time()
 stage = Usd.Stage.Open(sys.argv[1])
-t2 = time.perf_counter()
+t2, c2 = time.perf_counter(), time.process_time()
 tc = Usd.TimeCode(float(sys.argv[2]))
 cache, xf = UsdSkel.Cache(), UsdGeom.XformCache(tc)
 joints = 0
@@ -59,15 +62,21 @@ for prim in stage.GetDefaultPrim().GetChildren():
     query = cache.GetSkelQuery(UsdSkel.Skeleton(prim.GetChild("Skeleton")))
     joints += len(query.ComputeJointSkelTransforms(tc))
     xf.GetLocalToWorldTransform(prim)
-t3 = time.perf_counter()
-print(json.dumps({"import_s": t1 - t0, "open_s": t2 - t1, "pose_s": t3 - t2, "joints": joints}))
+t3, c3 = time.perf_counter(), time.process_time()
+print(json.dumps({"import_s": t1 - t0, "open_s": t2 - t1, "pose_s": t3 - t2, "open_cpu_s": c2 - c1,
+                  "pose_cpu_s": c3 - c2, "joints": joints}))
 """
 
 
-def run_json(args: list[str]) -> tuple[dict, float]:
+def run_json(args: list[str]) -> tuple[dict, float, float]:
+    """The process's JSON line, its wall time and its CPU time (user + system)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     out = subprocess.run(args, capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1]), time.perf_counter() - t
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return json.loads(out.stdout.strip().splitlines()[-1]), wall, cpu
 
 
 def build_library(folder: Path) -> Path:
@@ -121,27 +130,28 @@ def main() -> None:
             for r in range(a.rounds):
                 code = AUTHOR.format(pipeline=str(ROOT / "pipeline"), lib=str(lib), out=str(out), n=n,
                                      frames=a.frames, seed=r)
-                row, wall = run_json([PY, "-c", code])
-                author.append({**row, "process_s": wall})
+                row, wall, cpu = run_json([PY, "-c", code])
+                author.append({**row, "process_s": wall, "process_cpu_s": cpu})
             base = without_clips(out, tmp / f"plain{n}.usda")
             sides: dict[str, list[dict]] = {"shot": [], "baseline": []}
             for r in range(a.rounds):
                 order = ("shot", "baseline") if r % 2 == 0 else ("baseline", "shot")
                 for side in order:
-                    row, wall = run_json([PY, "-c", EVALUATE, str(out if side == "shot" else base), str(a.frame)])
-                    sides[side].append({**row, "process_s": wall})
-            ev = {side: {k: round(median(rows, k), 4) for k in ("import_s", "open_s", "pose_s", "process_s")}
-                  for side, rows in sides.items()}
-            for k in ("open_s", "pose_s", "process_s"):
+                    row, wall, cpu = run_json([PY, "-c", EVALUATE, str(out if side == "shot" else base), str(a.frame)])
+                    sides[side].append({**row, "process_s": wall, "process_cpu_s": cpu})
+            keys = ("import_s", "open_s", "pose_s", "open_cpu_s", "pose_cpu_s", "process_s", "process_cpu_s")
+            ev = {side: {k: round(median(rows, k), 4) for k in keys} for side, rows in sides.items()}
+            for k in ("open_s", "pose_s", "open_cpu_s", "pose_cpu_s", "process_s", "process_cpu_s"):
                 ev[f"ratio_{k}"] = round(ev["shot"][k] / ev["baseline"][k], 3)
             ev["joints"] = sides["shot"][0]["joints"]
             report["counts"][n] = {
-                "author": {k: round(median(author, k), 4) for k in ("import_s", "author_s", "process_s")},
+                "author": {k: round(median(author, k), 4)
+                           for k in ("import_s", "author_s", "author_cpu_s", "process_s", "process_cpu_s")},
                 "author_rounds_s": [round(r["author_s"], 3) for r in author],
                 "bytes": {"shot": out.stat().st_size,
                           "manifest": out.with_name(f"{out.stem}.manifest.usda").stat().st_size},
                 "evaluate": ev,
-                "evaluate_rounds_s": {s: [round(r["open_s"] + r["pose_s"], 3) for r in rows]
+                "evaluate_rounds_cpu_s": {s: [round(r["open_cpu_s"] + r["pose_cpu_s"], 3) for r in rows]
                                       for s, rows in sides.items()},
             }
             print(json.dumps({n: report["counts"][n]}), file=sys.stderr)

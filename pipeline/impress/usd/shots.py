@@ -309,6 +309,8 @@ def make_shot(library_dir: str | os.PathLike, out: str | os.PathLike, *, agents:
     from impress.usd.layout import place_agents, read_layout
 
     start, end = parse_frames(frames)
+    if Path(out).suffix not in (".usda", ".usdc", ".usd"):
+        raise InputError("a shot is a USD layer: give it a .usda name (or .usdc, .usd)", out)
     if agents is not None and agents < 1:
         raise InputError(f"--agents must be >= 1, got {agents}")
     lib, loops = library_loops(library_dir)
