@@ -105,7 +105,7 @@ def test_separate_scheduler_and_workers_make_the_same_files(cluster, tmp_path, r
     assert out.strip() == str(farm / "walker.usda")
     a, b = layer_files(local), layer_files(farm)
     assert sorted(a) == sorted(b)
-    assert len([k for k in a if k.startswith("variants/") and k.count("/") == 1]) == 8
+    assert len([k for k in a if k.startswith("variants/") and k.count("/") == 1]) == 16  # 8, each in place too
     assert any("/clips/" in k for k in a)  # clipped variants travel the same way
     assert "features.csv" in a and "walker.usda" in a
     for name in a:
