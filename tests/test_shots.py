@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 from impress.batch.graph import dask_client
 from impress.batch.library import build_library
+from impress.rotations import qangle
 from impress.sample_data import PACKAGE_DATA
 from impress.usd import shots, skel
 from impress.usd.loops import read_loop
@@ -117,7 +118,7 @@ def test_variants_are_loops_with_in_place_forms_and_ranges(library):
         assert n == v["frames"] and moved.num_frames == n + 1  # the closing sample
         assert facts["velocity"] == pytest.approx(v["velocity_mps"])
         # seamless: the loop's last frame goes on into its first as its frames go on into each other
-        steps = np.abs(np.diff(moved.rotations, axis=0)).max(axis=(1, 2))
+        steps = qangle(moved.rotations[1:], moved.rotations[:-1]).max(axis=1)  # radians, q and -q alike
         assert steps[-1] <= 1.5 * np.median(steps)
         np.testing.assert_allclose(moved.rotations[-1], moved.rotations[0], atol=1e-6)
         # in place: the root's travel is out; the other joints are the variant's own
@@ -222,6 +223,25 @@ def test_the_shot_plays_in_usd_core_alone(shot):
     assert run.stdout.strip() == str(len(agents))
 
 
+def test_agents_feet_plant_with_their_loop(library, shot):
+    """The variant's foot contacts (ContactsAPI contacts:planted) loop with the pose: each agent's plants
+    at a shot frame are its in-place layer's at its phase, seams included."""
+    path, agents = shot
+    stage = Usd.Stage.Open(str(path))
+    checked = 0
+    for agent in agents:
+        layer = Usd.Stage.Open(str(library / "variants" / f"{agent.variant}.inplace.usdc"))
+        own = layer.GetPrimAtPath("/walker/Skeleton/Animation").GetAttribute("contacts:planted")
+        n = read_loop(library / "variants" / f"{agent.variant}.inplace.usdc")["frames"]
+        assert own.GetNumTimeSamples() == n + 1
+        planted = stage.GetPrimAtPath(f"/shot/{agent.name}/Skeleton/Animation").GetAttribute("contacts:planted")
+        for t in range(FRAMES[0], FRAMES[0] + 2 * n + 3):
+            phase = (t - FRAMES[0] + agent.offset) % n
+            assert list(planted.Get(t)) == list(own.Get(phase)), (agent.name, t)
+            checked += 1
+    assert checked > 5 * 200
+
+
 def test_agents_pose_without_the_library_payloads(shot):
     """Opened with LoadNone (no variant payload: the trap of value clips), every agent still poses its
     cycle: joints and scales come from the shot, the samples from the clips."""
@@ -311,11 +331,11 @@ def test_render_draws_every_agent_at_the_shots_rate(library, shot, tmp_path, run
     owner = np.array([n.split("/")[0] for n in crowd.skeleton.names])
     for agent in agents:
         cols, rows = px[owner == agent.name].astype(int).T
-        near = np.zeros_like(warm)
+        drawn = np.zeros(len(cols), bool)  # a capsule pixel within a pixel of the joint
         for dy in (-1, 0, 1):
             for dx in (-1, 0, 1):
-                near[np.clip(rows + dy, 0, h - 1), np.clip(cols + dx, 0, w - 1)] = True
-        assert warm[near].mean() > 0.3, agent.name
+                drawn |= warm[np.clip(rows + dy, 0, h - 1), np.clip(cols + dx, 0, w - 1)]
+        assert drawn.mean() > 0.8, agent.name
     short = tmp_path / "short.usda"
     shots.make_shot(library, short, agents=3, frames="1:12", seed=1)
     rc, out, err = run_cli("render", short, "-o", tmp_path / "all", "--size", "64x48")

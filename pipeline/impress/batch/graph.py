@@ -201,7 +201,7 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts:
             clips.remove_stale_bundles(layer)
         files = [layer]
     character_layer = _write_character_layer(job, motion, info) if job.character is not None else None
-    loops = _write_in_place(job, motion, info)
+    loops = _write_in_place(job, motion, info, contacts)
     v = job.variant
     lib = Path(job.library)
     record = {
@@ -240,14 +240,16 @@ def _write_character_layer(job: VariantJob, motion: Any, info: dict[str, Any]) -
                           annotate=lambda stage, skel, anim: apply_impression(anim, **fields))
 
 
-def _write_in_place(job: VariantJob, motion: Any, info: dict[str, Any]) -> list[tuple[Path, dict[str, Any]]]:
-    """The variant's in-place form (and, on a character, its character layer's), impress.usd.loops."""
+def _write_in_place(job: VariantJob, motion: Any, info: dict[str, Any],
+                    contacts: Any = None) -> list[tuple[Path, dict[str, Any]]]:
+    """The variant's in-place form, with its foot contacts (and, on a character, its character layer's),
+    impress.usd.loops."""
     from impress.usd.loops import write_in_place
 
     c = job.character
     return write_in_place(motion, info, job.layer, name=job.asset,
                           character=None if c is None else (c.asset, c.rest, c.plan),
-                          character_layer=job.character_layer)
+                          character_layer=job.character_layer, contacts=contacts)
 
 
 def _float(v: Any) -> float | None:

@@ -115,11 +115,14 @@ def read_loop(path: str | os.PathLike) -> dict[str, Any]:
 
 def write_in_place(motion: Motion, info: Mapping[str, Any], layer: str | os.PathLike, *, name: str,
                    character: tuple[Any, Any, Any] | None = None,
-                   character_layer: str | os.PathLike | None = None) -> list[tuple[Path, dict[str, Any]]]:
+                   character_layer: str | os.PathLike | None = None,
+                   contacts: Any = None) -> list[tuple[Path, dict[str, Any]]]:
     """Write the in-place form of the variant `motion` (a blend's seamless loop, with its `info`:
     loop_travel, root, the ImpressionAPI fields) beside its layer `layer` (in_place_path), and, with
     `character` (asset path, rest Motion, retargeting plan), its retargeted in-place form beside
-    `character_layer`. ImpressionAPI on each as on the variant. Returns [(path, loop facts)]."""
+    `character_layer`. ImpressionAPI on each as on the variant; the variant's foot `contacts`
+    (impress.spectral.feet.Contacts, L frames) as ContactsAPI on the in-place form, the closing sample
+    repeating the first, so a shot's clips loop the plants with the pose. Returns [(path, loop facts)]."""
     from impress.usd.impression import apply_impression, impression_fields
     from impress.usd.skel import write_capture_layer
 
@@ -130,13 +133,23 @@ def write_in_place(motion: Motion, info: Mapping[str, Any], layer: str | os.Path
     layer = Path(layer)
     out = [(in_place_path(layer), facts)]
 
-    def annotate(travelling: Path, loop: Mapping[str, Any]):
+    closed = None
+    if contacts is not None and contacts.num_frames == motion.num_frames:
+        from dataclasses import replace
+
+        closed = replace(contacts, planted=np.concatenate([contacts.planted, contacts.planted[:1]]))
+
+    def annotate(travelling: Path, loop: Mapping[str, Any], plants: Any = None):
         def run(stage: Any, skel_prim: Any, anim_prim: Any) -> None:
             apply_impression(anim_prim, **fields)
+            if plants is not None:
+                from impress.usd.contacts import author_contacts
+
+                author_contacts(stage, anim_prim, plants, str(info.get("feet") or "capture"))
             annotate_loop(stage, loop, "./" + travelling.name)
         return run
 
-    write_capture_layer(moved, out[0][0], name=name, annotate=annotate(layer, facts))
+    write_capture_layer(moved, out[0][0], name=name, annotate=annotate(layer, facts, closed))
     if character is not None:
         from impress.characters.retarget import retarget
         from impress.usd.character import write_animated
