@@ -135,7 +135,8 @@ def test_library_spec_feet_key(tmp_path):
     assert got is not None and got[1] == "keep"
     std_stage = Usd.Stage.Open(str(out / "variants" / "standard.usdc"))  # (held: its prims live with it)
     standard = read_contacts(_anim(std_stage), np.arange(5))
-    assert standard is not None and standard[1] == "capture" and standard[0].timing == "detected"
+    # the standard is a loop through the same synthesis at w = 0 (shots loop it): its feet as every variant's
+    assert standard is not None and standard[1] == "keep" and standard[0].joints == got[0].joints
     # [blend] foot_joints: the library's feet given by name (the heels alone here), on every variant
     heels = tmp_path / "heels.toml"
     heels.write_text(spec_path.read_text().replace('feet = "keep"', 'foot_joints = { L = ["Foot_L"], R = ["Foot_R"] }'))
