@@ -126,6 +126,9 @@ def test_demo_spec_copy_works_from_anywhere(tmp_path):
     assert a.character == b.character
     assert [v.name for v in a.variants] == [v.name for v in b.variants]
     assert len(load_spec(DATA / "library" / "small.toml").variants) == 8
+    quick = load_spec(demo_spec(tmp_path / "quick", fps=3, size=64))  # `impress demo --fps 3 --size 64`
+    assert (quick.render.fps, quick.render.size) == (3, (64, 64)) and a.render.size == (256, 256)
+    assert [v.name for v in quick.variants] == [v.name for v in a.variants]
 
 
 def test_relative_paths_and_per_impression_weights(tmp_path):

@@ -92,8 +92,10 @@ def test_beside_a_studio_package_called_pipeline(venv, tmp_path):
 
 def test_demo_from_an_empty_folder(venv, tmp_path):
     """`impress demo` from an empty folder: the whole pipeline on the package's bundled data, which it
-    names with its licenses; every variant of the demo library made, its review page written."""
-    got = run(venv, "impress", "demo", "-o", "demo", cwd=tmp_path)
+    names with its licenses; every variant of the demo library made, its review page written. The review
+    renders at 3 frames per second and 64 px (`--fps`, `--size`): the same code paths as the default
+    15 fps at 256 px, for a quarter of the suite's time less."""
+    got = run(venv, "impress", "demo", "-o", "demo", "--fps", "3", "--size", "64", cwd=tmp_path)
     assert got.returncode == 0, got.stderr[-2000:]
     assert "CC BY-NC 4.0" in got.stdout and "non-commercial" in got.stdout
     lib = tmp_path / "demo" / "library"
@@ -101,6 +103,13 @@ def test_demo_from_an_empty_folder(venv, tmp_path):
     assert doc["failed"] == [] and len(doc["variants"]) == 19
     assert all((lib / v["layer"]).is_file() for v in doc["variants"])
     assert (lib / "review" / "index.html").is_file() and (lib / "licenses").is_dir()
+    used = (lib / "walker.toml").read_text()  # the spec it built from, with the renders asked for
+    assert "fps = 3\n" in used and "size = [64, 64]\n" in used
+    frames = sorted((lib / "renders" / doc["variants"][0]["name"]).glob("*.png"))
+    import OpenImageIO as oiio
+
+    spec = oiio.ImageInput.open(str(frames[0])).spec()
+    assert (spec.width, spec.height) == (64, 64)
     assert sorted(p.name for p in (tmp_path / "demo" / "capture").glob("*.usdc")) == sorted(
         [f"{n}.usdc" for n in ("dataset-1_walk_angry_001", "dataset-1_walk_happy_001", "dataset-1_walk_normal_001",
                                "dataset-1_walk_sad_001", "dataset-1_walk_tired_001", "131_01", "walk_emulated")])

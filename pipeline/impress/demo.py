@@ -81,14 +81,15 @@ def step_solve(out: Path, calib: Path, take: Path) -> Path:
     return dest
 
 
-def step_library(out: Path, workers: int | None = None) -> Path:
+def step_library(out: Path, workers: int | None = None, fps: int | None = None, size: int | None = None) -> Path:
     """The impression library of the bundled Bandai walks on Cesium Man, rendered and reviewed, with features."""
     from impress.batch import build_demo_library
 
-    return build_demo_library(out / "library", workers=workers)
+    return build_demo_library(out / "library", workers=workers, fps=fps, size=size)
 
 
-def run_demo(output: str | Path, workers: int | None = None) -> None:
+def run_demo(output: str | Path, workers: int | None = None, fps: int | None = None,
+             size: int | None = None) -> None:
     out = Path(output).resolve()
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -105,7 +106,7 @@ def run_demo(output: str | Path, workers: int | None = None) -> None:
     stage(3, "solve: joint centres from the calibration take, then the performance's joint angles")
     emulated = step_solve(out, calib, take)
     stage(4, "impression library on Dask: blends on Cesium Man, renders at the motion's time, sheet, features, review")
-    root = step_library(out, workers=workers)
+    root = step_library(out, workers=workers, fps=fps, size=size)
     lib = root.parent
     print(f"\ndemo finished in {time.perf_counter() - t0:.1f} s. Where to look:")
     print(f"  capture layers     {out / 'capture'}   (impress inspect FILE)")

@@ -13,10 +13,13 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", default="build/demo", help="output folder (default build/demo)")
     p.add_argument("--workers", type=positive_int, metavar="N", help="LocalCluster workers for the library "
                    "(default: Dask's choice for this machine)")
+    p.add_argument("--fps", type=positive_int, metavar="N", help="review renders at N frames per second "
+                   "(default 15): fewer frames for a quicker demo on a slow machine; playback keeps the motion's time")
+    p.add_argument("--size", type=positive_int, metavar="PX", help="review renders PX pixels square (default 256)")
 
 
 def main(a: argparse.Namespace) -> int:
     from impress.demo import run_demo
 
-    run_demo(a.output, workers=a.workers)
+    run_demo(a.output, workers=a.workers, fps=a.fps, size=a.size)
     return 0
