@@ -22,7 +22,7 @@ demo: venv system
 
 test: venv system
 	$(VENV)/bin/ruff check pipeline tests tools
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto --maxprocesses 4 --dist loadfile  # a file's tests share one process and its fixtures
 
 clean:
 	rm -rf build .pytest_cache

@@ -100,6 +100,13 @@ class ReviewServer(ThreadingHTTPServer):
         super().__init__(address, Handler)
         self.library_doc = self._library_doc()
 
+    def handle_error(self, request: Any, client_address: Any) -> None:
+        """A browser that closes its connection mid-answer (a scrub, a reload) is not a server error:
+        only other exceptions get socketserver's report."""
+        if isinstance(sys.exc_info()[1], (ConnectionError, TimeoutError)):
+            return
+        super().handle_error(request, client_address)
+
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
