@@ -2,7 +2,7 @@
 
 A module of stage X imports only the shared modules and the stages at or before X on the data flow
 (DESIGN.md): formats < capture < solve < characters < spectral < usd < analysis < render < batch <
-console. The shared modules (motion, rotations, errors, atomic, sample_data, _schemas, units) and the
+console. The shared modules (motion, rotations, errors, atomic, outputs, sample_data, _schemas, units) and the
 contracts (batch.manifest, library.json's one reader and writer) import only each other. Top-level
 glue: ingest.py may import formats, solve and usd; demo.py and cli.py anything; console (the commands,
 last on the flow) may import the glue, no stage may. `runtime` (the environment of the Dask workers)
@@ -21,7 +21,8 @@ from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "pipeline" / "impress"
 STAGES = ("formats", "capture", "solve", "characters", "spectral", "usd", "analysis", "render", "batch", "console")
-SHARED = {"motion", "rotations", "errors", "atomic", "sample_data", "_schemas", "units"}
+# outputs: the file-safety rules every stage and command that writes follows (with atomic, its writes)
+SHARED = {"motion", "rotations", "errors", "atomic", "outputs", "sample_data", "_schemas", "units"}
 GLUE = {"ingest": {"formats", "solve", "usd"}, "demo": None, "cli": None}  # None: anything
 RUNTIME_FROM = STAGES.index("batch")
 # Contracts: modules that define a file format other stages read, with no dependency of their own but

@@ -1,6 +1,6 @@
 """The `impress` command: dispatch only. Each subcommand is a module of impress.console (its options and
-its `main`); a user's mistake (InputError, or OSError on a named file, or a bad option) is one line on
-stderr and exit status 2, never a traceback.
+its `main`); a user's mistake (InputError, or OSError on a named file, or a bad option) and a lack of
+resources (a full disk, not enough memory) are one line on stderr and exit status 2, never a traceback.
 """
 
 from __future__ import annotations
@@ -45,9 +45,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except InputError as exc:
         print(f"impress {args.command}: error: {exc}", file=sys.stderr)
         return 2
-    except (FileNotFoundError, IsADirectoryError, NotADirectoryError, PermissionError, FileExistsError) as exc:
+    except OSError as exc:  # a named file that cannot be read or written, a full disk, a quota
         where = f"{exc.filename}: " if exc.filename else ""
         print(f"impress {args.command}: error: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except MemoryError:
+        print(f"impress {args.command}: error: not enough memory for this (a smaller input, or fewer --frames)",
+              file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"impress {args.command}: interrupted", file=sys.stderr)

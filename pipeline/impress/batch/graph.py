@@ -188,7 +188,9 @@ def _write_variant(job: VariantJob, motion: Any, info: dict[str, Any], contacts:
     anim = f"/{job.asset}/Skeleton/Animation"
     clipped = bool(job.clip_frames and motion.num_frames > job.clip_frames)
     if clipped:
-        mono = layer.parent / f".{layer.stem}.mono-{job.key[:12]}{layer.suffix}"
+        from impress.atomic import temp_name
+
+        mono = layer.parent / temp_name(f"{layer.stem}.mono-{job.key[:12]}{layer.suffix}")
         try:
             write_blend_layer(motion, info, mono, name=job.asset, contacts=contacts)
             files = clips.write_clipped(mono, layer, anim, job.clip_frames, tag=job.key[:12])
@@ -259,10 +261,13 @@ def _float(v: Any) -> float | None:
 def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, Any]:
     """The review frames (PNG) of one variant layer under renders/<variant>/ and its preview
     renders/<variant>.gif: at the motion's own time over whole cycles (job.tempo), or a turntable of
-    job.turntable steps. Rendered into a temporary folder, then renamed into place (the GIF last)."""
+    job.turntable steps. Rendered into a temporary folder, then each file renamed into place (the GIF
+    last); the record, committed after, is what makes the render count as done. Nothing else in
+    renders/<variant>/ is touched (frames of an earlier render that this one has not are pruned through
+    their record)."""
     import shutil
-    import tempfile
 
+    from impress.atomic import make_folders, make_temp_folder, replace_into
     from impress.render.source import load_render_scene
     from impress.render.turntable import render_sequence, render_turntable
 
@@ -271,12 +276,11 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
         if variant_record is None:
             raise RuntimeError(f"variant {job.variant} was not made, nothing to render")
     lib = Path(job.library)
-    renders = lib / "renders"
-    renders.mkdir(parents=True, exist_ok=True)
+    renders = make_folders(lib / "renders", lib)
     layer = variant_record.get("character_layer") or variant_record["layer"]  # on the character, skinned
     motion, meta, skins = load_render_scene(lib / layer)
     meta.update(variant=job.variant, source=layer)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{job.variant}.", dir=renders))
+    tmp = make_temp_folder(renders, job.variant)
     try:
         timing: dict[str, Any] = {}
         if job.tempo:
@@ -287,11 +291,10 @@ def render_variant(job: RenderJob, variant_record: dict[str, Any]) -> dict[str, 
         else:
             pngs = render_turntable(motion, tmp / "frames", steps=job.turntable, size=job.size, meta=meta,
                                     gif=tmp / "turntable.gif", skins=skins)
-        final = renders / job.variant
-        if final.exists():
-            shutil.rmtree(final)
-        os.replace(tmp / "frames", final)
-        os.replace(tmp / "turntable.gif", renders / f"{job.variant}.gif")
+        final = make_folders(renders / job.variant, lib)
+        for p in pngs:
+            replace_into(p, final / p.name)
+        replace_into(tmp / "turntable.gif", renders / f"{job.variant}.gif")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     frames = [(final / p.name).relative_to(lib).as_posix() for p in pngs]
@@ -318,9 +321,24 @@ def review_library(library: str, key: str) -> dict[str, Any]:
     lib = Path(library)
     render = manifest.read_library(lib).doc.get("render") or {}
     steps = None if render.get("tempo", True) else int(render.get("turntable") or 12)  # as the renders are
+    before = _inodes(lib / "review")
     page = write_review(lib, lib / "review", steps=steps)
-    files = sorted(p for p in (lib / "review").rglob("*") if p.is_file() and not p.name.startswith("."))
+    # What the page wrote (every write is a rename of a new file, so a new inode), and nothing else
+    # there: a user's own file in review/ is not recorded, so never pruned.
+    files = sorted(p for p, ino in _inodes(lib / "review").items() if before.get(p) != ino)
     return TaskStore(lib).commit(key, {"stage": "review", "page": page.relative_to(lib).as_posix()}, files)
+
+
+def _inodes(folder: Path) -> dict[Path, tuple[int, int]]:
+    """Regular files under `folder` (no temporaries) -> (device, inode)."""
+    from impress.atomic import temp_owner
+
+    out = {}
+    for p in folder.rglob("*") if folder.is_dir() else []:
+        if temp_owner(p.name) is None and p.is_file() and not p.is_symlink():
+            st = p.stat()
+            out[p] = (st.st_dev, st.st_ino)
+    return out
 
 
 # ---- running a plan ---------------------------------------------------------------------------------

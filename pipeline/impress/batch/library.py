@@ -109,6 +109,7 @@ def build_library(
         raise InputError("LIBRARY_DIR exists and is not a folder", out)
     if workers is not None and workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
+    check_folder(spec, out, render=render and spec.render is not None, features=features)
     inputs = check_inputs(spec)  # every input loaded and analysed: refused here, before any work
     stream = progress if not isinstance(progress, bool) else sys.stderr
     show = progress is not False
@@ -174,6 +175,86 @@ def build_library(
     if failures:
         raise LibraryIncomplete(root, failures, made=made, total=len(spec.variants), log=log, reported=show)
     return root
+
+
+# ---- the library folder: what the build may write, and what it may remove ------------------------------
+OWN_FOLDERS = ("variants", "renders", "licenses", "review", STATE_DIR)  # the build's subfolders of LIB
+FEATURES_FILES = ("features.csv", "features.json")
+
+
+def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) -> None:
+    """Refuse (InputError, before any work) a LIBRARY_DIR the build would damage: a file, a take folder,
+    a symbolic link or a file where the build makes a folder of its own, an input of the spec lying where
+    the build writes, or a file at one of the build's output paths that an earlier build did not make
+    and record (a user's own walker.usda or variants/sad_p050.usdc). Anything else in the folder is the
+    user's, and the build leaves it alone (a .git, notes, other files)."""
+    from impress.outputs import OutputPlan
+
+    OutputPlan(inputs=[spec.path]).folder(out, "-o")
+    for sub in (*OWN_FOLDERS, f"{STATE_DIR}/done"):
+        p = out / sub
+        if p.is_symlink() or (p.exists() and not p.is_dir()):
+            raise InputError("is a symbolic link or a file where the library keeps a folder of its own; move it",
+                             p)
+    if (out / STATE_DIR / "lock").is_symlink():
+        raise InputError("is a symbolic link where impress keeps a file of its own; remove it",
+                         out / STATE_DIR / "lock")
+    lib = _own_manifest(out)
+    root = f"{spec.name}.usda"
+    writes = {root, manifest.FILE, *(f"variants/{v.name}.usdc" for v in spec.variants),
+              *(f"licenses/{lic.name}" for lic in spec.licenses)}
+    if features:
+        writes.update(FEATURES_FILES)
+    if render:
+        writes.update(f"renders/{v.name}.gif" for v in spec.variants)
+        if spec.render.review:
+            writes.add("review/index.html")
+    inputs = {"standard": spec.standard, **{f"impressions.{k}": p for k, p in spec.impressions.items()},
+              **{f"licenses[{i}]": p for i, p in enumerate(spec.licenses)}}
+    for key, path in inputs.items():
+        rel = _inside(path, out)
+        if rel is not None and (rel in writes or rel.split("/")[0] in OWN_FOLDERS):
+            raise InputError(f"{path} lies where the library writes ({out / rel}); keep the inputs outside "
+                             "LIBRARY_DIR's own files and folders", spec.path, key)
+    owned = TaskStore(out).owned_files()
+    if lib is not None:
+        owned.update({lib.root, manifest.FILE, *(x.get("path") for x in lib.doc.get("licenses") or [])})
+    for rel in sorted(writes):
+        p = out / rel
+        if p.is_symlink():
+            raise InputError("is a symbolic link where the library writes a file of its own; remove it", p)
+        if p.exists() and rel not in owned and not _same_license(p, spec):
+            raise InputError("exists and was not made by an impress library build; the build would replace it: "
+                             "move it, or build the library into another folder", p)
+
+
+def _own_manifest(out: Path) -> manifest.Library | None:
+    """LIB/library.json when it is one (an earlier build's), None when there is none; InputError when
+    something else has that name."""
+    if not (out / manifest.FILE).exists():
+        return None
+    try:
+        return manifest.read_library(out)
+    except InputError:
+        raise InputError("exists and is not a library.json an impress build wrote; the build would replace it: "
+                         "move it, or build the library into another folder", out / manifest.FILE) from None
+
+
+def _same_license(path: Path, spec: LibrarySpec) -> bool:
+    """A licenses/ file identical to the spec's (the build leaves it as it is)."""
+    src = next((lic for lic in spec.licenses if lic.name == path.name and path.parent.name == "licenses"), None)
+    try:
+        return src is not None and path.is_file() and path.read_bytes() == src.read_bytes()
+    except OSError:
+        return False
+
+
+def _inside(path: Path, folder: Path) -> str | None:
+    """`path` relative to `folder` (posix), when it lies inside it (links resolved), else None."""
+    try:
+        return Path(os.path.realpath(path)).relative_to(os.path.realpath(folder)).as_posix()
+    except ValueError:
+        return None
 
 
 def _write_log(out: Path, spec: LibrarySpec, traces: dict[str, str]) -> Path | None:

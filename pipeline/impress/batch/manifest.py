@@ -95,6 +95,18 @@ class Library:
     def variant(self, name: str) -> Variant | None:
         return next((v for v in self.variants if v.name == name), None)
 
+    def files(self) -> list[Path]:
+        """Every file of the library that library.json names (itself, the root, the layers and their
+        clips, the renders, the licenses, the features table): what a command reading the library
+        must never write over."""
+        names = [FILE, self.root, "features.csv", "features.json"]
+        for v in self.variants:
+            names += [v.layer, *(v.info.get("clip_files") or [])]
+            renders = v.info.get("renders") or {}
+            names += [*(renders.get("frames") or []), *([renders["gif"]] if renders.get("gif") else [])]
+        names += [x["path"] for x in self.doc.get("licenses") or [] if isinstance(x, dict) and x.get("path")]
+        return [self.dir / n for n in names]
+
 
 def is_library(folder: str | os.PathLike) -> bool:
     """Whether the folder holds a library.json (read_library then says whether it holds)."""

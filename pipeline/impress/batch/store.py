@@ -15,13 +15,13 @@ import fcntl
 import hashlib
 import json
 import os
-import shutil
 from collections.abc import Iterable, Iterator, Mapping
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
-from impress.atomic import write_text_atomic
+from impress.atomic import create_owned, make_folders, write_text_atomic
+from impress.atomic import sweep_temporaries as sweep_owned
 from impress.errors import InputError
 
 STATE_DIR = ".impress"
@@ -132,7 +132,9 @@ class TaskStore:
         removed = []
         for k in stale:
             for rel in (self.record(k) or {}).get("files", {}):
-                if rel not in kept_files and (self.root / rel).is_file():
+                if ".." in Path(rel).parts or Path(rel).is_absolute():  # not a record this store wrote
+                    continue
+                if rel not in kept_files and (self.root / rel).is_file() and not (self.root / rel).is_symlink():
                     (self.root / rel).unlink()
                     removed.append(rel)
             self.forget(k)
@@ -142,6 +144,18 @@ class TaskStore:
                 d.rmdir()
                 d = d.parent
         return sorted(removed)
+
+    def owned_files(self) -> set[str]:
+        """Every file (relative to the library, posix) that a committed record names: what the builds
+        made, and the only files a build may replace or prune."""
+        owned: set[str] = set()
+        try:
+            names = [e.name[:-5] for e in os.scandir(self.dir) if e.name.endswith(".json") and e.name[0] != "."]
+        except FileNotFoundError:
+            return owned
+        for k in names:
+            owned.update((self.record(k) or {}).get("files", {}))
+        return owned
 
     def commit(self, key: str, record: Mapping[str, Any], files: Iterable[str | os.PathLike]) -> dict[str, Any]:
         """Hash `files` (absolute, or relative to the library) into the record and write it atomically."""
@@ -165,10 +179,10 @@ class TaskStore:
 @contextlib.contextmanager
 def library_lock(library_dir: str | os.PathLike) -> Iterator[None]:
     """Hold an exclusive lock on LIBRARY_DIR for one build (released by the OS if the process dies);
-    InputError when another build holds it."""
-    state = Path(library_dir) / STATE_DIR
-    state.mkdir(parents=True, exist_ok=True)
-    fd = os.open(state / "lock", os.O_RDWR | os.O_CREAT, 0o644)
+    InputError when another build holds it. The lock file is the library's own: never opened through
+    a symbolic link (a link there is refused), created exclusively when absent."""
+    state = make_folders(Path(library_dir) / STATE_DIR, library_dir)
+    fd = create_owned(state / "lock", 0o644)
     try:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -183,29 +197,16 @@ def library_lock(library_dir: str | os.PathLike) -> Iterator[None]:
         os.close(fd)
 
 
-_OUTPUT_FOLDERS = ("", "variants", "renders", "licenses", "review", "review/turntables", "review/stills",
-                   "review/plots")
+# The folders a build writes into (temporaries appear only there); the state folder's records last.
+OUTPUT_FOLDERS = ("", "variants", "renders", "licenses", "review", "review/turntables", "review/stills",
+                  "review/strips", "review/plots")
 
 
-def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = _OUTPUT_FOLDERS) -> int:
-    """Remove temporary files and folders (dot-names, as impress.atomic makes them) that an interrupted
-    run left in the library's output folders. Call with the library lock held. Returns how many."""
-    n = 0
+def sweep_temporaries(library_dir: str | os.PathLike, folders: Iterable[str] = OUTPUT_FOLDERS) -> int:
+    """Remove the temporaries an interrupted run left in the library's output folders and its records'
+    folder: files and folders of impress.atomic's temporary name form only (a user's `.git` or other
+    dot-names there are not the build's and stay). Call with the library lock held (so temporaries
+    made on other hosts, by a cluster's workers, are stale too). Returns how many."""
     root = Path(library_dir)
-    for sub in folders:
-        d = root / sub
-        if not d.is_dir():
-            continue
-        for p in d.iterdir():
-            if not p.name.startswith(".") or p.name == STATE_DIR:
-                continue
-            if p.is_dir():
-                shutil.rmtree(p, ignore_errors=True)
-            else:
-                with contextlib.suppress(OSError):
-                    p.unlink()
-            n += 1
-    for p in (root / STATE_DIR / "done").glob(".*"):
-        with contextlib.suppress(OSError):
-            p.unlink()
-    return n
+    dirs = [root / sub for sub in folders] + [root / STATE_DIR / "done"]
+    return len(sweep_owned(dirs, other_hosts=True))

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from impress.console.options import add_units, finite_float, positive_float, positive_int
+from impress.console.options import USD_OUTPUTS, add_units, finite_float, positive_float, positive_int
 
 HELP = "interpolate/extrapolate motions in the frequency domain -> capture layer"
 DESCRIPTION = ("Blend a standard motion with comparison motions: F = F_std + sum w_i (F_i - F_std) per harmonic "
@@ -133,9 +133,14 @@ def main(a: argparse.Namespace) -> int:
     elif a.weight is not None:
         raise InputError("-w W needs a COMPARISON (or use --mix PATH=W)")
     rng = parse_range(a.frame_range) if a.frame_range else None
-    result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
-                         out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
-                         loop=not a.clip, names=a.names, name=a.name, map_path=a.map, feet=a.feet,
-                         feet_joints=parse_foot_joints(a.foot_joints))
+    from impress.outputs import OutputPlan
+
+    plan = OutputPlan(inputs=[a.standard, *(c[0] for c in comps), *([a.map] if a.map else [])])
+    plan.file(a.output, "-o", USD_OUTPUTS)
+    with plan.protected():
+        result = blend_files(a.standard, comps, a.output, units=a.units, cycles=a.cycles, frame_range=rng,
+                             out_cycles=a.out_cycles, frames=a.frames, harmonics=a.harmonics, fps=a.fps,
+                             loop=not a.clip, names=a.names, name=a.name, map_path=a.map, feet=a.feet,
+                             feet_joints=parse_foot_joints(a.foot_joints))
     print(json.dumps(result.info, indent=1) if a.json else summary(result.info, a.output))
     return 0

@@ -65,12 +65,18 @@ def main(a: argparse.Namespace) -> int:
         return 0
     if not a.body or not a.output:
         raise InputError("needs --body PORT and -o TAKE_DIR (or --replay TAKE_DIR)")
+    from impress.outputs import OutputPlan
+
     cal = glove_calibrations(a.glove_calibration)
+    plan = OutputPlan(inputs=list(cal.values()))
+    plan.folder(a.output, "-o")
     names = [n.strip() for n in a.names.split(",")] if a.names else None
     body = BodyOptions(a.body, a.protocol, a.sensors, a.baud, a.format, a.hemisphere, a.report_every,
                        pos_scale_in=a.scale_in, rate=a.rate, poll_hz=a.poll, names=names, settle_s=a.settle,
                        rts_reset=a.rts_reset, timeout=a.timeout)
     gloves = [GloveOptions(side, port, a.glove_baud, cal.get(side))
               for side, port in (("left", a.glove_left), ("right", a.glove_right)) if port]
-    print(summary(record_take(a.output, body, gloves, a.duration, progress=not a.quiet), a.output))
+    with plan.protected():
+        take = record_take(a.output, body, gloves, a.duration, progress=not a.quiet)
+    print(summary(take, a.output))
     return 0

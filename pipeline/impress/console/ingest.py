@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from impress.console.options import add_units
+from impress.console.options import USD_OUTPUTS, add_units
 
 HELP = "BVH file or take folder -> USD capture layer"
 
@@ -20,8 +20,11 @@ def configure(p: argparse.ArgumentParser) -> None:
 def main(a: argparse.Namespace) -> int:
     from impress.console.notices import printed_warnings
     from impress.ingest import ingest
+    from impress.outputs import OutputPlan
 
-    with printed_warnings("ingest"):
+    plan = OutputPlan(inputs=[a.input, *([a.calibration] if a.calibration else [])])
+    plan.file(a.output, "-o", USD_OUTPUTS)
+    with printed_warnings("ingest"), plan.protected():
         line = ingest(a.input, a.output, units=a.units, name=a.name, calibration=a.calibration)
     print(line)
     return 0

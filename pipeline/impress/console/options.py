@@ -6,6 +6,8 @@ import argparse
 
 from impress import units
 
+USD_OUTPUTS = (".usdc", ".usda")  # what a command that writes a layer writes
+
 
 def _units(value: str) -> str:
     """argparse type for --units: a unit name or a plain factor, checked now (one-line error)."""

@@ -12,7 +12,9 @@ HELP = "offscreen renders of a motion at its own time, or turntables: PNG (and E
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("input", help="a capture or impression layer, a BVH file, an asset root (with --variant), or "
                    "a shot (every agent, every frame at the shot's rate, or --frame F)")
-    p.add_argument("-o", "--output", required=True, help="output folder for frame_NNNN.png/.exr and turntable.gif")
+    p.add_argument("-o", "--output", required=True, metavar="DIR",
+                   help="output folder (created): frame_NNNN.png (and .exr) and turntable.gif; nothing else "
+                   "in it is touched")
     p.add_argument("--variant", metavar="SET=NAME", help="select variant NAME of variant set SET on the asset root")
     p.add_argument("--turntable", type=positive_int, metavar="N",
                    help="a turntable of N camera steps spread over the whole motion, whatever its tempo, "
@@ -31,10 +33,21 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def main(a: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from impress.outputs import OutputPlan
     from impress.render.source import render_input
 
-    frames = render_input(a.input, a.output, variant=a.variant, steps=a.turntable, size=a.size,
-                          frame=a.frame, exr=a.exr, gif=not a.no_gif, units=a.units, fps=a.fps,
-                          camera=a.camera, follow=a.follow)
+    plan = OutputPlan(inputs=[a.input])
+    out = plan.folder(a.output, "-o")
+    for k in range(a.turntable or 0):  # the files a turntable writes there: none may be a link or a folder
+        for ext in (".png", ".exr") if a.exr else (".png",):  # (frames at the motion's time: checked as written)
+            plan.file(Path(out) / f"frame_{k:04d}{ext}", "-o")
+    if not a.no_gif:
+        plan.file(Path(out) / "turntable.gif", "-o")
+    with plan.protected():
+        frames = render_input(a.input, a.output, variant=a.variant, steps=a.turntable, size=a.size,
+                              frame=a.frame, exr=a.exr, gif=not a.no_gif, units=a.units, fps=a.fps,
+                              camera=a.camera, follow=a.follow)
     print(f"{len(frames)} frames in {a.output}")
     return 0

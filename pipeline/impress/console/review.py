@@ -22,7 +22,8 @@ def _port(value: str) -> int:
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("library", help="LIBRARY_DIR (holds library.json)")
-    p.add_argument("-o", "--output", help="REVIEW_DIR (default LIBRARY_DIR/review)")
+    p.add_argument("-o", "--output", metavar="REVIEW_DIR", help="REVIEW_DIR (default LIBRARY_DIR/review): index.html, "
+                   "sheet.png, turntables/, stills/, strips/, plots/; nothing else in it is touched")
     p.add_argument("--size", default="256x256", metavar="WxH", help="size of frames rendered here (256x256)")
     p.add_argument("--steps", type=positive_int,
                    help="the page's previews as turntables of N camera steps over the whole variant, "
@@ -57,18 +58,31 @@ def main(a: argparse.Namespace) -> int:
 
         raise InputError("--blind is an option of the review server: give --serve too", "--blind")
     camera, follow = a.camera, a.follow
+    from impress.batch.manifest import read_library
+    from impress.outputs import OutputPlan
+
+    lib = read_library(a.library)  # (a library.json naming ../x is refused here, before anything)
+    plan = OutputPlan(inputs=[a.library], files=lib.files())
+    if not a.serve or a.otio:  # (the server writes its renders as they are asked for, each checked then)
+        plan.folder(a.output if a.output is not None else lib.dir / "review", "-o", inside_inputs=True)
+    if a.otio:
+        plan.file(a.otio, "--otio", (".otio",))
     if not a.serve and not a.otio:
         from impress.render.review import write_review
 
         joints = [j.strip() for j in a.joints.split(",") if j.strip()] if a.joints else None
-        print(write_review(a.library, a.output, size=size, steps=a.steps, joints=joints, strips=a.strips,
-                           fps=a.fps, camera=camera, follow=follow))
+        with plan.protected():
+            page = write_review(a.library, a.output, size=size, steps=a.steps, joints=joints, strips=a.strips,
+                                fps=a.fps, camera=camera, follow=follow)
+        print(page)
         return 0
     if a.otio:
         from impress.render.dailies import write_otio
 
-        print(write_otio(a.library, a.otio, review_dir=a.output, db=a.db, size=size, fps=a.fps, camera=camera,
-                         follow=follow))
+        with plan.protected():
+            text = write_otio(a.library, a.otio, review_dir=a.output, db=a.db, size=size, fps=a.fps, camera=camera,
+                              follow=follow)
+        print(text)
     if a.serve:
         from impress.render.server import serve
 
@@ -77,6 +91,7 @@ def main(a: argparse.Namespace) -> int:
             print(f"impress review: serving {server.lib.name} at {server.url} (database "
                   f"{server.db.target.display}{blind}); Ctrl-C stops", flush=True)
 
-        serve(a.library, ready=ready, review_dir=a.output, db=a.db, host=a.host, port=a.port, size=size,
-              fps=a.fps, camera=camera, follow=follow, blind=a.blind)
+        with plan.protected():
+            serve(a.library, ready=ready, review_dir=a.output, db=a.db, host=a.host, port=a.port, size=size,
+                  fps=a.fps, camera=camera, follow=follow, blind=a.blind)
     return 0

@@ -23,13 +23,12 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from pxr import Sdf, UsdUtils, Vt
 
-from impress.atomic import atomic_path
+from impress.atomic import atomic_path, make_temp_folder
 
 
 def split_time_samples(layer: Sdf.Layer, start: float, end: float) -> Sdf.Layer:
@@ -86,7 +85,7 @@ def write_clipped(
     bundle_name = f"{stem}.clips-{tag}"
     bundle = entry.parent / bundle_name
     entry.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{bundle_name}.", dir=entry.parent))
+    tmp = make_temp_folder(entry.parent, bundle_name)
     try:
         (tmp / "clips").mkdir()
         start, end = sample_range(src)
@@ -160,6 +159,24 @@ def remove_stale_bundles(entry: str | os.PathLike, keep: str | None = None) -> N
     """Delete clip bundles of `entry`'s stem other than `keep` (left by content that changed)."""
     entry = Path(entry)
     for p in entry.parent.glob(f"{entry.stem}.clips-*"):
-        if p.name != keep and p.is_dir():
+        if p.name != keep and _is_bundle(p, entry.stem):
             with contextlib.suppress(OSError):
                 shutil.rmtree(p)
+
+
+def _is_bundle(folder: Path, stem: str) -> bool:
+    """Whether `folder` holds a clip bundle as write_clipped makes it, and nothing else (so a folder of
+    someone else's that happens to be named like one is never removed)."""
+    if folder.is_symlink() or not folder.is_dir():
+        return False
+    for p in folder.rglob("*"):
+        rel = p.relative_to(folder)
+        if p.is_symlink():
+            return False
+        if p.is_dir():
+            if rel.as_posix() != "clips":
+                return False
+        elif not (len(rel.parts) == 1 and rel.name.startswith(f"{stem}.") or
+                  len(rel.parts) == 2 and rel.parts[0] == "clips" and rel.name.startswith(f"{stem}.")):
+            return False
+    return True
