@@ -4,7 +4,9 @@ A journal file is a magic line followed by blocks `kind (1 B) | time (float64 LE
 clock) | length (uint32 LE) | payload`. Kinds: R bytes received, W bytes written to the device, M a
 marker (utf-8 text: "stream", "stop", "disconnect: ..."). The file is opened unbuffered, so every block
 is one write() into the kernel as soon as its bytes arrived: a recorder killed with SIGKILL loses
-nothing it had read. A torn last block (power loss mid-write) is ignored by the reader.
+nothing it had read. A torn last block (power loss mid-write) is ignored by the reader; a damaged block
+in the middle (a flipped length or kind) is skipped, reading resumes at the next intact block, and the
+skipped bytes are reported (Stream.damaged).
 A sidecar `<name>.json` (written atomically once the device is configured) holds the settings that
 decoding needs, so `impress capture --replay` can rebuild the arrays from the journal alone.
 """
@@ -15,12 +17,12 @@ import json
 import os
 import struct
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from impress.atomic import write_text_atomic
+from impress.atomic import create_owned, write_text_atomic
 from impress.errors import InputError, read_json
 
 MAGIC = b"impress-journal/1\n"
@@ -34,7 +36,9 @@ class Journal:
     def __init__(self, path: str | os.PathLike, fsync_every_s: float = 1.0) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._fh = open(self.path, "ab", buffering=0)  # noqa: SIM115 (lives as long as the take)
+        # The journal is the take's own file: never opened through a link, created exclusively when new.
+        fd = create_owned(self.path, 0o644, flags=os.O_WRONLY | os.O_APPEND)
+        self._fh = open(fd, "ab", buffering=0)  # noqa: SIM115 (lives as long as the take)
         if self._fh.tell() == 0:
             self._fh.write(MAGIC)
         self._lock = threading.Lock()
@@ -73,6 +77,7 @@ class Stream:
     chunk_end: np.ndarray  # [C] cumulative byte offset one past each received chunk
     chunk_time: np.ndarray  # [C] receive time of each chunk (take clock, s)
     markers: list[tuple[float, str]]
+    damaged: list[tuple[int, int]] = field(default_factory=list)  # (journal byte offset, bytes) not readable
 
     def time_of(self, end_offsets: np.ndarray, spread: bool = False) -> np.ndarray:
         """Receive time of the byte just before each offset (the chunk that completed a record). With
@@ -90,32 +95,85 @@ class Stream:
         frac = (end_offsets - start) / np.maximum(self.chunk_end[idx] - start, 1)
         return t_prev + np.clip(frac, 0.0, 1.0) * (t - t_prev)
 
+    @property
+    def damaged_bytes(self) -> int:
+        return sum(n for _, n in self.damaged)
 
-def read_blocks(path: str | os.PathLike) -> list[tuple[bytes, float, bytes]]:
-    """All complete blocks of a journal; InputError if the file is not a journal."""
+
+_KINDS = (RECEIVED, WRITTEN, MARKER)
+MAX_BLOCK = 1 << 24  # no read or write of a port is anywhere near 16 MiB
+_BACKWARD_S = 1.0  # blocks of two threads may be appended a little out of time order
+
+
+def _plausible(raw: bytes, pos: int, t_last: float) -> int | None:
+    """The end of the block whose header is at `pos` when it is one a recorder could have written
+    (a known kind, a finite time not before the last good block's, a length that fits), else None."""
+    if pos + _HEAD.size > len(raw):
+        return None
+    kind, t, length = _HEAD.unpack_from(raw, pos)
+    end = pos + _HEAD.size + length
+    if kind not in _KINDS or not np.isfinite(t) or t < t_last - _BACKWARD_S or length > MAX_BLOCK or end > len(raw):
+        return None
+    return end
+
+
+def _resync(raw: bytes, pos: int, t_last: float) -> int | None:
+    """The first offset after `pos` where two plausible blocks follow each other (or one ends the
+    file): where reading resumes after damage. None when there is none (a torn tail)."""
+    n = len(raw)
+    for start in range(pos + 1, n - _HEAD.size + 1):
+        if raw[start:start + 1] not in _KINDS:
+            continue
+        end = _plausible(raw, start, t_last)
+        if end is None:
+            continue
+        if end == n or _plausible(raw, end, _HEAD.unpack_from(raw, start)[1]) is not None:
+            return start
+    return None
+
+
+def read_blocks(path: str | os.PathLike, damaged: list[tuple[int, int]] | None = None
+                ) -> list[tuple[bytes, float, bytes]]:
+    """All readable blocks of a journal; InputError if the file is not a journal at all.
+
+    A block whose header cannot be right (an unknown kind, a time that is not finite or goes back, a
+    length past the end while whole blocks follow) is damage: reading resumes at the next offset
+    where two plausible blocks follow each other, and the skipped byte range is appended to `damaged`
+    as (offset, bytes). A torn last block (power loss mid-write) ends the journal and is not damage."""
     path = Path(path)
     raw = path.read_bytes()
     if not raw.startswith(MAGIC):
         raise InputError("not an impress journal (bad magic)", path, "byte 0")
     out = []
-    pos, n = len(MAGIC), len(raw)
+    pos, n, t_last = len(MAGIC), len(raw), -np.inf
     while pos + _HEAD.size <= n:
-        kind, t, length = _HEAD.unpack_from(raw, pos)
-        if kind not in (RECEIVED, WRITTEN, MARKER):
-            raise InputError(f"corrupt journal block kind {kind!r}", path, f"byte {pos}")
-        end = pos + _HEAD.size + length
-        if end > n:
-            break  # torn last block
+        end = _plausible(raw, pos, t_last)
+        if end is None:
+            kind, _, length = _HEAD.unpack_from(raw, pos)
+            if kind in _KINDS and pos + _HEAD.size + length > n and length <= MAX_BLOCK \
+                    and _resync(raw, pos, t_last) is None:
+                break  # torn last block
+            nxt = _resync(raw, pos, t_last)
+            if damaged is not None:
+                damaged.append((pos, (nxt if nxt is not None else n) - pos))
+            if nxt is None:
+                break
+            pos = nxt
+            continue
+        kind, t, _ = _HEAD.unpack_from(raw, pos)
         out.append((kind, t, raw[pos + _HEAD.size : end]))
+        t_last = max(t_last, t)
         pos = end
     return out
 
 
 def read_stream(path: str | os.PathLike, after: str = "stream") -> Stream:
-    """The received bytes after the first `after` marker (all received bytes if after is None)."""
+    """The received bytes after the first `after` marker (all received bytes if after is None); the
+    journal's damaged byte ranges in `damaged` (see read_blocks)."""
     started = after is None
     chunks, times, markers = [], [], []
-    for kind, t, data in read_blocks(path):
+    damaged: list[tuple[int, int]] = []
+    for kind, t, data in read_blocks(path, damaged):
         if kind == MARKER:
             text = data.decode("utf-8", "replace")
             markers.append((t, text))
@@ -125,7 +183,7 @@ def read_stream(path: str | os.PathLike, after: str = "stream") -> Stream:
             chunks.append(data)
             times.append(t)
     ends = np.cumsum([len(c) for c in chunks], dtype=np.int64) if chunks else np.zeros(0, np.int64)
-    return Stream(b"".join(chunks), ends, np.asarray(times, dtype=np.float64), markers)
+    return Stream(b"".join(chunks), ends, np.asarray(times, dtype=np.float64), markers, damaged)
 
 
 def read_meta(path: str | os.PathLike) -> dict:

@@ -136,6 +136,8 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
     poller: threading.Thread | None = None
     if body.poll_hz is not None and not 0 < body.poll_hz <= 1000:
         raise InputError(f"--poll {body.poll_hz}: a rate in Hz above 0")
+    made = [p for p in (out, jdir) if not p.exists()]  # the folders this take creates (not the user's)
+    streamed = configured = False
     try:
         # ---- open and configure
         jb = Journal(jdir / "body.bin")
@@ -175,8 +177,10 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
             "ports": [r.name for r in readers], "duration_requested": duration,
         }, indent=2) + "\n")
 
+        configured = True
         # ---- stream (Ctrl-C and SIGTERM now end the take cleanly)
         old_handlers = _install_signals(stop)
+        streamed = True  # from here on the journal is the take: kept, whatever happens
         for i, (r, drv) in enumerate(zip(readers, drivers, strict=True)):
             r.port.journal.marker(clock.now(), "stream")
             if i == 0 and body.poll_hz:
@@ -213,9 +217,26 @@ def record_take(out_dir: str | Path, body: BodyOptions, gloves: Sequence[GloveOp
         for j in journals:
             j.close()
         _restore_signals(old_handlers)
+        if not streamed:  # nothing was recorded: leave no folder behind to block the name
+            _discard_unstarted(journals, jdir, made, configured)
     take = decode_take(out)
     write_take(take, out)
     return take
+
+
+def _discard_unstarted(journals: Sequence[Journal], jdir: Path, made: Sequence[Path], configured: bool) -> None:
+    """Remove what a take that failed before streaming wrote: its journals (configuration bytes only)
+    and their sidecars, the session file, and the folders it created when they are left empty. A
+    user's file in the folder is never touched."""
+    files = [j.path for j in journals] + [j.path.with_suffix(".json") for j in journals]
+    if configured:
+        files.append(jdir / SESSION)
+    for f in files:
+        with contextlib.suppress(FileNotFoundError):
+            f.unlink()
+    for d in sorted(made, key=lambda p: -len(p.parts)):  # the journal folder before the take's
+        with contextlib.suppress(OSError):
+            d.rmdir()  # only when empty
 
 
 def _stderr_line(text: str) -> None:
@@ -335,7 +356,7 @@ def decode_take(folder: str | Path) -> Take:
             gloves[side] = Glove(gs.time_of(batch.end, spread=True)[keep], batch.raw[keep], cal.angles(batch.raw[keep]))
             glove_info[f"glove_{side}"] = {"records": int(keep.sum()), "error_records": int((~keep).sum()),
                                           "errors": batch.errors, "bad_pieces": dec.bad, "garbage_bytes": dec.garbage,
-                                          "disconnect": _disconnect(gs.markers)}
+                                          "disconnect": _disconnect(gs.markers), **_damage(gs)}
             gloves_meta = {k: v for k, v in gmeta.items() if k != "calibration"}
             glove_info[f"glove_{side}"]["settings"] = gloves_meta
     if body["position"].shape[1] != n:
@@ -347,7 +368,7 @@ def decode_take(folder: str | Path) -> Take:
                     **{k: v["error_records"] + v["bad_pieces"] for k, v in glove_info.items()}},
         "capture": {
             "body": {"records": body["records"], "garbage_bytes": body["garbage"], "bad_records": body["bad"],
-                     "disconnect": _disconnect(stream.markers)},
+                     "disconnect": _disconnect(stream.markers), **_damage(stream)},
             **{k: {kk: vv for kk, vv in v.items() if kk != "settings"} for k, v in glove_info.items()},
         },
         "started": session.get("started"),
@@ -355,6 +376,14 @@ def decode_take(folder: str | Path) -> Take:
     }
     return Take(fps=float(meta["fps"]), sensors=names, time=body["time"], position=body["position"],
                 rotation=body["rotation"], valid=body["valid"], gloves=gloves, info=info)
+
+
+def _damage(stream) -> dict:
+    """The journal's unreadable byte ranges (skipped on replay), when it has any."""
+    if not stream.damaged:
+        return {}
+    return {"journal_damaged_bytes": stream.damaged_bytes,
+            "journal_damaged_at": [int(offset) for offset, _ in stream.damaged]}
 
 
 def _disconnect(markers) -> str | None:

@@ -25,8 +25,11 @@ def summary(take: Take, folder: str | Path) -> str:
     valid = take.valid.mean() * 100 if take.valid.size else 0.0
     gl = ", ".join(f"glove {s} {g.time.shape[0]} records" for s, g in take.gloves.items())
     drops = take.info.get("dropped", {})
+    damage = [f"{port} {c['journal_damaged_bytes']} bytes at byte {', '.join(map(str, c['journal_damaged_at']))}"
+              for port, c in (take.info.get("capture") or {}).items() if c.get("journal_damaged_bytes")]
     return (f"{folder}: {take.num_frames} frames at {take.fps:g} Hz x {len(take.sensors)} sensors "
-            f"({valid:.2f}% valid), dropped {drops}" + (f"; {gl}" if gl else ""))
+            f"({valid:.2f}% valid), dropped {drops}" + (f"; {gl}" if gl else "")
+            + (f"; journal damage skipped: {'; '.join(damage)}" if damage else ""))
 
 
 def stage_poses(motion: Motion, rate: float, sensors: int = 16, seed: int = 0, noise: bool = True,

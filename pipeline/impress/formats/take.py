@@ -96,6 +96,12 @@ def read_take(folder: str | Path) -> Take:
     for key in ("fps", "sensors"):
         if key not in meta:
             raise InputError(f"missing key {key!r}", meta_path, key)
+    fps = meta["fps"]
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not np.isfinite(fps) or fps <= 0:
+        raise InputError(f"fps must be a positive number, not {fps!r}", meta_path, "fps")
+    if not isinstance(meta["sensors"], list) or not all(isinstance(n, str) for n in meta["sensors"]) \
+            or len(set(meta["sensors"])) != len(meta["sensors"]):
+        raise InputError("sensors must be a list of distinct names", meta_path, "sensors")
     arrays = _load_npz(folder / "sensors.npz", ("time", "position", "rotation", "valid"))
     f = arrays["time"].shape[0]
     s = len(meta["sensors"])
@@ -103,11 +109,20 @@ def read_take(folder: str | Path) -> Take:
     for key, shape in expect.items():
         if arrays[key].shape != shape:
             raise InputError(f"{key} has shape {arrays[key].shape}, expected {shape}", folder / "sensors.npz", key)
+    if not np.isfinite(arrays["time"]).all():
+        raise InputError("time holds a value that is not finite", folder / "sensors.npz", "time")
+    valid = arrays["valid"].astype(bool)
+    if not (np.isfinite(arrays["position"]).all(-1)[valid].all() and np.isfinite(arrays["rotation"]).all((-1, -2))[valid].all()):
+        raise InputError("a sample marked valid holds a value that is not finite", folder / "sensors.npz", "valid")
     gloves = {}
     for side in ("left", "right"):
         path = folder / f"glove_{side}.npz"
         if path.exists():
             g = _load_npz(path, ("time", "raw", "angles"))
+            n = g["time"].shape[0] if g["time"].ndim == 1 else -1
+            for key, shape in {"time": (n,), "raw": (n, GLOVE_SENSORS), "angles": (n, GLOVE_SENSORS)}.items():
+                if g[key].shape != shape:
+                    raise InputError(f"{key} has shape {g[key].shape}, expected {shape}", path, key)
             gloves[side] = Glove(g["time"], g["raw"].astype(np.uint8), g["angles"])
     info = {k: v for k, v in meta.items() if k not in ("format", "fps", "sensors", "frames", "gloves")}
     return Take(
@@ -130,11 +145,20 @@ def _save_npz(path: Path, **arrays: np.ndarray) -> None:
 def _load_npz(path: Path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
     if not path.is_file():
         raise InputError("missing", path)
+    import zipfile
+
     try:
         with np.load(path, allow_pickle=False) as data:
+            if not hasattr(data, "files"):  # a bare .npy under the name
+                raise InputError("not an .npz archive of arrays", path)
             missing = [k for k in keys if k not in data.files]
             if missing:
                 raise InputError(f"missing array {missing[0]!r}", path, missing[0])
-            return {k: data[k] for k in keys}
-    except (OSError, ValueError) as exc:
-        raise InputError(f"unreadable: {exc}", path) from None
+            out = {k: data[k] for k in keys}
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zipfile.LargeZipFile) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise InputError(f"unreadable (truncated or not an .npz archive): {first}", path) from None
+    for k, v in out.items():
+        if v.dtype.kind not in "biuf":
+            raise InputError(f"array {k!r} holds {v.dtype}, not numbers", path, k)
+    return out
