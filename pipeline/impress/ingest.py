@@ -26,7 +26,7 @@ def figure_height(motion: Motion, samples: int = 64) -> float:
     translation moves, so a fixed parent above it (Bandai's `joint_Root` at the origin) is left out."""
     import numpy as np
 
-    frames = np.unique(np.linspace(0, motion.num_frames - 1, min(samples, motion.num_frames)).astype(int))
+    frames = _height_frames(motion.num_frames, samples)
     pos = motion.with_arrays(motion.translations[frames], motion.rotations[frames]).world_positions()
     moving = np.flatnonzero(np.ptp(motion.translations[frames], axis=0).max(axis=1) > 1e-9)
     top = int(moving[0]) if moving.size else 0
@@ -36,6 +36,13 @@ def figure_height(motion: Motion, samples: int = 64) -> float:
         body[j] |= p >= 0 and body[p]
     extent = pos[:, body].max(axis=1) - pos[:, body].min(axis=1)  # [K, 3]
     return float(np.median(extent.max(axis=1)))
+
+
+def _height_frames(num_frames: int, samples: int = 64):
+    """The frames figure_height looks at: up to `samples` spread over the take."""
+    import numpy as np
+
+    return np.unique(np.linspace(0, num_frames - 1, min(samples, num_frames)).astype(int))
 
 
 def check_height(motion: Motion, units: str, source: str | os.PathLike) -> float:
@@ -80,6 +87,8 @@ def ingest(
     else:
         if calibration is not None:
             raise InputError("--calibration applies to a take folder only", source)
+        # (a BVH is parsed a block at a time into the Motion's arrays, impress.formats.bvh; the whole
+        # Motion is needed here: its foot contacts are detected on the whole take)
         motion = load_motion(source, units=units)
         if source.suffix.lower() == ".bvh":
             check_height(motion, units, source)
@@ -108,23 +117,25 @@ def _capture_annotation(motion: Motion):
     return annotate
 
 
-def summary(motion: Motion) -> dict:
-    """Joints, frames, fps, duration and units of a Motion, as plain data."""
+def summary(motion: Motion, frames: int | None = None) -> dict:
+    """Joints, frames, fps, duration and units of a Motion (of `frames` frames, when it holds a sample
+    of a longer take's), as plain data."""
     meta = motion.metadata
+    frames = motion.num_frames if frames is None else frames
     return {
         "source": meta.get("source"),
         "format": meta.get("format"),
         "joints": motion.skeleton.num_joints,
         "joint_names": list(motion.skeleton.names),
-        "frames": motion.num_frames,
+        "frames": frames,
         "fps": motion.fps,
-        "duration_s": motion.duration,
+        "duration_s": max(frames - 1, 0) / motion.fps,
         "units": meta.get("units"),
     }
 
 
-def summary_line(motion: Motion) -> str:
-    s = summary(motion)
+def summary_line(motion: Motion, frames: int | None = None) -> str:
+    s = summary(motion, frames)
     return (f"{s['joints']} joints, {s['frames']} frames at {s['fps']:g} fps ({s['duration_s']:.2f} s), "
             f"source units {_units_text(s['units'])}")
 

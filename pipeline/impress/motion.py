@@ -19,6 +19,13 @@ from impress.rotations import matrix_from_quat, qslerp
 if TYPE_CHECKING:
     from scipy.spatial.transform import Rotation
 
+# The most frames a motion may have (2.3 hours at 120 fps; 10^6 frames of a 22-joint skeleton are 1.2 GB
+# of float64 arrays): a file or an option asking for more is refused, not attempted.
+MAX_FRAMES = 1_000_000
+# The largest joint translation a motion may hold, metres: a performance happens in a room, and a float32
+# USD layer holds positions beyond this with less than centimetre precision.
+MAX_TRANSLATION_M = 1e5
+
 # Channel names as BVH spells them; Skeleton.channels uses the same vocabulary for every source.
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
 ROTATION_CHANNELS = ("Xrotation", "Yrotation", "Zrotation")
@@ -238,9 +245,16 @@ class Motion:
                 pos[:, k] = pos[:, p] + np.einsum("fab,fb->fa", rot[:, p], self.translations[:, k])
         return rot, pos
 
-    def world_positions(self) -> np.ndarray:
-        """[F,J,3] joint positions in the world, metres."""
-        return self.world_transforms()[1]
+    def world_positions(self, block: int = 4096) -> np.ndarray:
+        """[F,J,3] joint positions in the world, metres: the forward kinematics of world_transforms a
+        block of frames at a time, so a long take's [F,J,3,3] rotation matrices are never all in memory
+        (the same values: every frame is computed on its own)."""
+        if self.num_frames <= block:
+            return self.world_transforms()[1]
+        out = np.empty((self.num_frames, self.skeleton.num_joints, 3))
+        for s in range(0, self.num_frames, block):
+            out[s:s + block] = self[s:s + block].world_transforms()[1]
+        return out
 
 
 def _lerp(src: np.ndarray, values: np.ndarray, times: np.ndarray) -> np.ndarray:

@@ -10,7 +10,10 @@ ends, tabs, several roots, and joint names with ':' (Mixamo rigs) or spaces. Con
 * Position channels *replace* the joint's OFFSET on the axes they name (Bandai's joints carry their
   offset in their position channels; CMU's root has a zero offset), as most DCC importers do.
 
-The MOTION block is parsed in one vectorised pass; anything malformed raises BVHError naming the line.
+The MOTION block is parsed a block of a few MB at a time by numpy's C text reader, each block converted
+to translations and quaternions at once (vectorised), so a long take never holds its text, its table
+and its arrays all at once (`iter_bvh` hands the blocks on without a whole Motion); anything malformed
+or out of range raises BVHError naming the line.
 """
 
 from __future__ import annotations
@@ -18,13 +21,16 @@ from __future__ import annotations
 import io
 import os
 import re
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
+from impress.motion import MAX_FRAMES, MAX_TRANSLATION_M, POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
 from impress.rotations import euler_from_quat, quat_from_euler
 from impress.units import metres_per_unit
 
@@ -38,41 +44,105 @@ class BVHError(InputError):
 
 
 # ---- reading --------------------------------------------------------------------------------------
+# What a frame may hold: positions within MAX_TRANSLATION_M (impress.motion) once in metres, angles within
+# MAX_ANGLE_DEG. Beyond them a file is damaged (a float32 USD layer would hold infinities), not a take.
+MAX_ANGLE_DEG = 1e6
+MIN_FRAME_TIME = 1e-6  # seconds: a megahertz frame rate; below it a frame time is a mistake
+BLOCK_BYTES = 1 << 22  # the MOTION block is read and converted this many bytes of frames at a time
+
+
+@dataclass(frozen=True)
+class BVHHeader:
+    """What the HIERARCHY block and the MOTION header say: the skeleton (metres), the frame count and
+    rate, and the facts a Motion's metadata carries."""
+
+    skeleton: Skeleton
+    num_frames: int
+    frame_time: float
+    source: str
+    units: str
+
+    @property
+    def fps(self) -> float:
+        return nominal_fps(self.frame_time)
+
+    @property
+    def metadata(self) -> dict:
+        return {"source": self.source, "units": self.units, "format": "bvh", "frame_time": self.frame_time}
+
+
 def read_bvh(path: str | os.PathLike, units: str = "cm") -> Motion:
     """Read a BVH file into a Motion in metres; BVHError (an InputError) names the line of any fault."""
     path = Path(path)
-    data = path.read_bytes()
-    return parse_bvh(data, units=units, source=str(path))
+    with open(path, "rb") as fh:
+        return _read_motion(fh, units, str(path))
 
 
 def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
     """Parse the bytes of a BVH file (see read_bvh)."""
-    scale = metres_per_unit(units)
-    m = re.search(rb"^[ \t]*MOTION[ \t]*\r?$", data, flags=re.MULTILINE)
-    if m is None:
-        last = data.count(b"\n") + 1
-        raise BVHError("no MOTION section (truncated or not a BVH file)", source, f"line {last}")
-    header = data[: m.start()].decode("utf-8", errors="replace")
-    header_lines = header.count("\n")
-    skeleton_raw = _parse_hierarchy(header, source)
-    names, parents, offsets, channels, end_sites = skeleton_raw
-    motion_line = header_lines + 1  # 1-based line number of "MOTION"
+    return _read_motion(io.BytesIO(data), units, source)
 
-    rest = data[m.end():]
-    lines_iter = iter(rest.split(b"\n", 3)[1:])  # drop the remainder of the MOTION line
-    num_frames = _header_value(next(lines_iter, b""), _FRAMES_RE, int, "Frames: N", source, motion_line + 1)
-    frame_time = _header_value(next(lines_iter, b""), _FRAME_TIME_RE, float, "Frame Time: T", source,
-                               motion_line + 2)
+
+def _read_motion(fh: BinaryIO, units: str, source: str) -> Motion:
+    header, frames = stream_bvh(fh, units, source)
+    f, j = header.num_frames, header.skeleton.num_joints
+    translations, rotations = np.empty((f, j, 3)), np.empty((f, j, 4))
+    for start, tr, rot in frames:  # converted a block at a time into the Motion's own arrays
+        translations[start:start + len(tr)] = tr
+        rotations[start:start + len(rot)] = rot
+    return Motion(header.skeleton, header.fps, translations, rotations, metadata=header.metadata)
+
+
+Blocks = Iterator[tuple[int, np.ndarray, np.ndarray]]  # (first frame, translations [k,J,3], rotations [k,J,4])
+
+
+def iter_bvh(path: str | os.PathLike, units: str = "cm") -> tuple[BVHHeader, Blocks]:
+    """A BVH file's header, and its frames as (first frame, translations [k,J,3] m, rotations [k,J,4])
+    blocks in order, read and converted a block at a time: a long take goes to a layer without its
+    whole Motion in memory (impress.ingest). The file stays open until the blocks are consumed; a fault
+    anywhere raises BVHError naming the line, from the header or from the block that meets it."""
+    path = Path(path)
+    fh = open(path, "rb")  # noqa: SIM115 (closed by the generator)
+    try:
+        header, frames = stream_bvh(fh, units, str(path))
+    except BaseException:
+        fh.close()
+        raise
+
+    def blocks() -> Blocks:
+        with fh:
+            yield from frames
+
+    return header, blocks()
+
+
+def stream_bvh(fh: BinaryIO, units: str, source: str) -> tuple[BVHHeader, Blocks]:
+    """The header of the BVH file open in `fh` (read up to the first frame), and a generator of its
+    converted frame blocks (see iter_bvh)."""
+    scale = metres_per_unit(units)
+    header_lines: list[bytes] = []
+    while True:
+        line = fh.readline()
+        if not line:
+            last = sum(ln.count(b"\n") for ln in header_lines) + 1
+            raise BVHError("no MOTION section (truncated or not a BVH file)", source, f"line {last}")
+        if line.strip(b" \t\r\n") == b"MOTION":
+            break
+        header_lines.append(line)
+    header = b"".join(header_lines).decode("utf-8", errors="replace")
+    motion_line = len(header_lines) + 1  # 1-based line number of "MOTION"
+    names, parents, offsets, channels, end_sites = _parse_hierarchy(header, source, scale)
+    num_frames = _header_value(fh.readline(), _FRAMES_RE, int, "Frames: N", source, motion_line + 1)
+    frame_time = _header_value(fh.readline(), _FRAME_TIME_RE, float, "Frame Time: T", source, motion_line + 2)
     if num_frames <= 0:
         raise BVHError(f"frame count is {num_frames}; a motion needs at least one frame", source,
                        f"line {motion_line + 1}")
-    if not np.isfinite(frame_time) or frame_time <= 0:
-        raise BVHError(f"frame time {frame_time!r} is not a positive number", source, f"line {motion_line + 2}")
-    body = next(lines_iter, b"")
-    first_data_line = motion_line + 3
-    num_channels = sum(len(c) for c in channels)
-    values = _parse_frames(body, num_frames, num_channels, source, first_data_line)
-
+    if num_frames > MAX_FRAMES:
+        raise BVHError(f"frame count {num_frames} is more than the {MAX_FRAMES} frames a motion may have", source,
+                       f"line {motion_line + 1}")
+    if not np.isfinite(frame_time) or frame_time < MIN_FRAME_TIME:
+        raise BVHError(f"frame time {frame_time!r} is not a positive number of seconds (at least {MIN_FRAME_TIME:g})",
+                       source, f"line {motion_line + 2}")
     skeleton = Skeleton(
         names=names,
         parents=np.array(parents),
@@ -80,15 +150,58 @@ def parse_bvh(data: bytes, units: str = "cm", source: str = "<bvh>") -> Motion:
         channels=channels,
         end_sites={j: np.asarray(o) * scale for j, o in end_sites.items()},
     )
-    translations, rotations = _channels_to_arrays(skeleton, values, scale)
-    fps = nominal_fps(frame_time)
-    return Motion(
-        skeleton,
-        fps,
-        translations,
-        rotations,
-        metadata={"source": source, "units": units, "format": "bvh", "frame_time": frame_time},
-    )
+    limits = np.array([MAX_TRANSLATION_M / scale if c in POSITION_CHANNELS else MAX_ANGLE_DEG
+                       for chans in channels for c in chans])
+    body = _MotionBody(fh, fh.tell(), num_frames, limits, source, motion_line + 3)
+
+    def frames() -> Blocks:
+        for start, values in body.blocks():
+            translations, rotations = _channels_to_arrays(skeleton, values, scale)
+            yield start, translations, rotations
+
+    return BVHHeader(skeleton, num_frames, frame_time, source, units), frames()
+
+
+class _MotionBody:
+    """The MOTION block's frames, parsed a block of bytes at a time by numpy's C text reader; anything it
+    refuses, a table of the wrong shape, or a value out of range sends the whole block to _diagnose,
+    which names the line."""
+
+    def __init__(self, fh: BinaryIO, offset: int, num_frames: int, limits: np.ndarray, source: str,
+                 first_line: int) -> None:
+        self.fh, self.offset, self.num_frames, self.limits = fh, offset, num_frames, limits
+        self.source, self.first_line = source, first_line
+
+    def blocks(self) -> Iterator[tuple[int, np.ndarray]]:
+        seen, carry, c = 0, b"", len(self.limits)
+        while True:
+            data = self.fh.read(BLOCK_BYTES)
+            block = carry + data
+            cut = len(block) if not data else block.rfind(b"\n") + 1
+            piece, carry = block[:cut], block[cut:]
+            if _HAS_DATA.search(piece):
+                try:
+                    values = np.loadtxt(io.BytesIO(piece), dtype=np.float64, ndmin=2, comments=None)
+                except ValueError:
+                    values = None
+                if (values is None or values.shape[1] != c or seen + len(values) > self.num_frames
+                        or not (np.abs(values) <= self.limits).all()):
+                    self.fail()
+                yield seen, values
+                seen += len(values)
+            if not data:
+                break
+        if seen != self.num_frames:
+            self.fail()
+
+    def fail(self) -> None:
+        """Raise the BVHError naming the line where the block goes wrong (the whole block read again)."""
+        self.fh.seek(self.offset)
+        _diagnose(self.fh.read(), self.num_frames, self.limits, self.source, self.first_line)
+        raise BVHError("MOTION data could not be read as numbers", self.source, f"line {self.first_line}")
+
+
+_HAS_DATA = re.compile(rb"\S")
 
 
 def _header_value(line: bytes, pattern: re.Pattern, kind: type, expected: str, source: str, lineno: int):
@@ -105,8 +218,9 @@ def _header_value(line: bytes, pattern: re.Pattern, kind: type, expected: str, s
         raise BVHError(f"{expected.split(':')[0].lower()} {text!r} is not {what}", source, f"line {lineno}") from None
 
 
-def _parse_hierarchy(header: str, source: str):
-    """Joints of the HIERARCHY block: names, parents, offsets (file units), channels, end sites."""
+def _parse_hierarchy(header: str, source: str, scale: float | None = None):
+    """Joints of the HIERARCHY block: names, parents, offsets (file units), channels, end sites; with
+    `scale` (metres per unit), an OFFSET farther than MAX_TRANSLATION_M is refused."""
     names: list[str] = []
     parents: list[int] = []
     offsets: list[list[float]] = []
@@ -195,6 +309,8 @@ def _parse_hierarchy(header: str, source: str):
                     off = []
                 if len(off) != 3 or not np.all(np.isfinite(off)):
                     raise err(f"OFFSET needs three numbers, found {' '.join(vals)!r}", lineno)
+                if scale is not None and max(abs(v) for v in off) * scale > MAX_TRANSLATION_M:
+                    raise err(f"OFFSET {' '.join(vals)!r} is out of range (at most {MAX_TRANSLATION_M:g} m)", lineno)
                 if stack[-1] == -2:
                     end_sites[stack[-2]] = off
                 else:
@@ -232,24 +348,21 @@ def _parse_hierarchy(header: str, source: str):
 
 
 def _parse_frames(body: bytes, num_frames: int, num_channels: int, source: str, first_line: int) -> np.ndarray:
-    """[F, C] floats of the MOTION block. The fast path is numpy's C text reader; anything it refuses, or
-    a table of the wrong shape or with non-finite values, goes to _diagnose, which names the line."""
+    """[F, C] floats of a whole MOTION block at once (what _MotionBody does a block at a time)."""
     try:
         values = np.loadtxt(io.BytesIO(body), dtype=np.float64, ndmin=2, comments=None)
     except ValueError:
         values = None
-    if (
-        values is None
-        or values.shape != (num_frames, num_channels)
-        or not np.isfinite(values).all()
-    ):
-        _diagnose(body, num_frames, num_channels, source, first_line)
+    if values is None or values.shape != (num_frames, num_channels) or not np.isfinite(values).all():
+        _diagnose(body, num_frames, np.full(num_channels, np.inf), source, first_line)
         raise BVHError("MOTION data could not be read as numbers", source, f"line {first_line}")
     return values
 
 
-def _diagnose(body: bytes, num_frames: int, num_channels: int, source: str, first_line: int) -> None:
-    """Raise the BVHError that says where the MOTION block goes wrong (vectorised, error path only)."""
+def _diagnose(body: bytes, num_frames: int, limits: np.ndarray, source: str, first_line: int) -> None:
+    """Raise the BVHError that says where the MOTION block goes wrong (vectorised, error path only);
+    `limits`: the largest magnitude each channel may hold, in the file's units."""
+    num_channels = len(limits)
     buf = np.frombuffer(body, dtype=np.uint8)
     # A token starts where a non-space follows a space (or the start); its line is the number of
     # newlines before it.
@@ -271,13 +384,27 @@ def _diagnose(body: bytes, num_frames: int, num_channels: int, source: str, firs
         line = int(data_lines[wrong[0]])
         raise BVHError(f"frame {wrong[0]} has {counts[line]} values, the hierarchy declares {num_channels} channels",
                        source, f"line {first_line + line}")
-    for k, tok in enumerate(body.split()):
-        try:
-            ok = np.isfinite(float(tok))
-        except ValueError:
-            ok = False
-        if not ok:
-            raise BVHError(f"value {tok[:24].decode(errors='replace')!r} is not a finite number", source,
+    tokens = body.split()
+    try:
+        values = np.array(tokens, dtype=np.float64)
+    except ValueError:
+        values = None
+    if values is None or not np.isfinite(values).all():
+        for k, tok in enumerate(tokens):
+            try:
+                ok = np.isfinite(float(tok))
+            except ValueError:
+                ok = False
+            if not ok:
+                raise BVHError(f"value {tok[:24].decode(errors='replace')!r} is not a finite number", source,
+                               f"line {first_line + int(token_lines[k])}")
+    if values is not None and num_channels:
+        over = np.flatnonzero(~(np.abs(values) <= np.tile(limits, len(values) // num_channels)))
+        if over.size:
+            k = int(over[0])
+            what = "angle" if np.isclose(limits[k % num_channels], MAX_ANGLE_DEG) else "position"
+            raise BVHError(f"value {tokens[k][:24].decode(errors='replace')!r} is out of range for a {what} (at most "
+                           f"{MAX_TRANSLATION_M:g} m from the origin, {MAX_ANGLE_DEG:g} degrees)", source,
                            f"line {first_line + int(token_lines[k])}")
 
 

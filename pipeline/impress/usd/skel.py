@@ -17,8 +17,9 @@ times faster than Usd.Attribute.Set per frame.
 
 from __future__ import annotations
 
+import contextlib
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import Motion, Skeleton, unique_names
+from impress.motion import MAX_FRAMES, MAX_TRANSLATION_M, Motion, Skeleton, unique_names
 from impress.rotations import qcanonical
 from impress.usd.load import USD_SUFFIXES
 
@@ -119,25 +120,50 @@ def author_skeleton(stage: Usd.Stage, skeleton: Skeleton, skel_path: str, rest_r
     return skel
 
 
+Blocks = Iterable[tuple[int, np.ndarray, np.ndarray]]  # (first frame, translations [k,J,3], rotations [k,J,4])
+BLOCK_FRAMES = 4096  # frames converted to float32 at a time while a layer is authored
+
+
+def motion_blocks(motion: Motion, size: int = BLOCK_FRAMES) -> Iterator[tuple[int, np.ndarray, np.ndarray]]:
+    """A Motion's frames as the blocks author_animation_blocks takes (views, no copies)."""
+    for s in range(0, motion.num_frames, size):
+        yield s, motion.translations[s:s + size], motion.rotations[s:s + size]
+
+
 def author_animation(stage: Usd.Stage, motion: Motion, anim_path: str,
                      joints: list[str] | None = None) -> UsdSkel.Animation:
     """Define a SkelAnimation with translations and rotations sampled at 0..F-1 and unit scales. `joints`:
     the joint tokens of the Skeleton it animates, when that Skeleton was not written from these names
     (default: joint_paths of the motion's skeleton)."""
+    return author_animation_blocks(stage, motion.skeleton, motion_blocks(motion), anim_path, joints=joints)
+
+
+def author_animation_blocks(stage: Usd.Stage, skeleton: Skeleton, blocks: Blocks, anim_path: str,
+                            source: object = None, joints: list[str] | None = None) -> UsdSkel.Animation:
+    """author_animation from frame blocks in order (impress.formats.bvh.iter_bvh's, or motion_blocks):
+    each block is converted to float32 and authored before the next is read, so a long take is never
+    in memory twice. InputError (naming `source`) for a value that is not finite or out of range."""
     anim = UsdSkel.Animation.Define(stage, anim_path)
-    anim.CreateJointsAttr(Vt.TokenArray(joints or joint_paths(motion.skeleton)))
+    anim.CreateJointsAttr(Vt.TokenArray(joints or joint_paths(skeleton)))
     t_attr = anim.CreateTranslationsAttr()
     r_attr = anim.CreateRotationsAttr()
-    anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((motion.skeleton.num_joints, 3), dtype=np.float16)))
-    trans = motion.translations.astype(np.float32)
-    # Vt.QuatfArray's memory order is (i, j, k, real): scipy's (x, y, z, w), no reordering needed.
-    quats = qcanonical(motion.rotations).astype(np.float32)  # stable signs for comparisons
+    anim.CreateScalesAttr(Vt.Vec3hArray.FromNumpy(np.ones((skeleton.num_joints, 3), dtype=np.float16)))
     layer = stage.GetEditTarget().GetLayer()
     t_path, r_path = t_attr.GetPath(), r_attr.GetPath()
     with Sdf.ChangeBlock():
-        for f in range(motion.num_frames):
-            layer.SetTimeSample(t_path, float(f), Vt.Vec3fArray.FromNumpy(trans[f]))
-            layer.SetTimeSample(r_path, float(f), Vt.QuatfArray.FromNumpy(quats[f]))
+        for start, translations, rotations in blocks:
+            for s in range(0, len(translations), BLOCK_FRAMES):
+                tr, rot = translations[s:s + BLOCK_FRAMES], rotations[s:s + BLOCK_FRAMES]
+                if not (np.abs(tr) <= MAX_TRANSLATION_M).all() or not np.isfinite(rot).all():
+                    raise InputError(f"frames {start + s}..{start + s + len(tr) - 1} hold a value that is not finite "
+                                     f"or farther than {MAX_TRANSLATION_M:g} m; nothing written", source)
+                trans = tr.astype(np.float32)
+                # Vt.QuatfArray's memory order is (i, j, k, real): scipy's (x, y, z, w), no reordering needed.
+                quats = qcanonical(rot).astype(np.float32)  # stable signs for comparisons
+                for f in range(len(trans)):
+                    t = float(start + s + f)
+                    layer.SetTimeSample(t_path, t, Vt.Vec3fArray.FromNumpy(trans[f]))
+                    layer.SetTimeSample(r_path, t, Vt.QuatfArray.FromNumpy(quats[f]))
     return anim
 
 
@@ -145,12 +171,17 @@ def author_capture(
     stage: Usd.Stage, motion: Motion, root_path: str
 ) -> tuple[UsdSkel.Skeleton, UsdSkel.Animation]:
     """Author SkelRoot `root_path` > Skeleton > SkelAnimation for `motion` into `stage`."""
+    return _author_capture(stage, motion.skeleton, motion.metadata, motion_blocks(motion), root_path)
+
+
+def _author_capture(stage: Usd.Stage, skeleton: Skeleton, metadata: dict, blocks: Blocks, root_path: str,
+                    source: object = None) -> tuple[UsdSkel.Skeleton, UsdSkel.Animation]:
     root = UsdSkel.Root.Define(stage, root_path)
-    skel = author_skeleton(stage, motion.skeleton, f"{root_path}/{SKELETON}")
-    anim = author_animation(stage, motion, f"{root_path}/{SKELETON}/{ANIMATION}")
+    skel = author_skeleton(stage, skeleton, f"{root_path}/{SKELETON}")
+    anim = author_animation_blocks(stage, skeleton, blocks, f"{root_path}/{SKELETON}/{ANIMATION}", source)
     binding = UsdSkel.BindingAPI.Apply(skel.GetPrim())
     binding.CreateAnimationSourceRel().SetTargets([anim.GetPath()])
-    facts = {k: v for k, v in motion.metadata.items() if isinstance(v, str | int | float | bool)}
+    facts = {k: v for k, v in metadata.items() if isinstance(v, str | int | float | bool)}
     if facts:
         root.GetPrim().SetCustomDataByKey("impress", facts)
     return skel, anim
@@ -166,35 +197,101 @@ def write_capture_layer(
 
     `annotate(stage, skeleton_prim, animation_prim)`, when given, runs before the one save (to apply
     ImpressionAPI or CaptureAPI without writing the layer twice)."""
+    return write_capture_blocks(motion.skeleton, motion.fps, motion.num_frames, motion_blocks(motion), path,
+                                name=name, metadata=motion.metadata, annotate=annotate)
+
+
+def write_capture_blocks(
+    skeleton: Skeleton,
+    fps: float,
+    num_frames: int,
+    blocks: Blocks,
+    path: str | os.PathLike,
+    name: str | None = None,
+    metadata: dict | None = None,
+    annotate: Callable[[Usd.Stage, Usd.Prim, Usd.Prim], None] | None = None,
+) -> Path:
+    """write_capture_layer from a skeleton and its frame blocks (impress.formats.bvh.iter_bvh), for a
+    take too long to hold as a Motion and a layer at once. The blocks must hold `num_frames` frames."""
     path = Path(path)
     if path.suffix not in (".usdc", ".usda", ".usd"):
         raise InputError(f"output must end in .usdc or .usda, not {path.suffix or 'nothing'!r}", path)
     root_path = "/" + prim_name(name or path.stem)
     with atomic_path(path) as tmp:
         stage = Usd.Stage.CreateNew(str(tmp))
-        set_stage_metadata(stage, motion.fps, motion.num_frames)
-        skel, anim = author_capture(stage, motion, root_path)
+        set_stage_metadata(stage, fps, num_frames)
+        skel, anim = _author_capture(stage, skeleton, metadata or {}, blocks, root_path, source=path)
         if annotate is not None:
             annotate(stage, skel.GetPrim(), anim.GetPrim())
         stage.SetDefaultPrim(stage.GetPrimAtPath(root_path))
-        stage.GetRootLayer().Save()
+        save_layer(stage.GetRootLayer(), path)
         del stage
     return path
 
 
+def save_layer(layer: Sdf.Layer, dest: str | os.PathLike, export_to: str | os.PathLike | None = None) -> None:
+    """Save (or Export to `export_to`, a temporary of `dest`) a layer; a failure (a full disk, no
+    permission) is an OSError naming `dest`, the user's name for the file, not USD's multi-line error."""
+    import errno
+
+    try:
+        ok = layer.Export(os.fspath(export_to)) if export_to is not None else layer.Save()
+    except Tf.ErrorException as exc:
+        text = str(exc)
+        for reason, code in (("No space left on device", errno.ENOSPC), ("Disk quota exceeded", errno.EDQUOT),
+                             ("File too large", errno.EFBIG), ("Permission denied", errno.EACCES)):
+            if reason in text:
+                raise OSError(code, f"could not write the layer: {reason}", os.fspath(dest)) from None
+        raise OSError(errno.EIO, f"could not write the layer ({_usd_error(exc)})", os.fspath(dest)) from None
+    if not ok:
+        raise OSError(errno.EIO, "USD could not write the layer", os.fspath(dest))
+
+
 # ---- reading ----------------------------------------------------------------------------------------
+@contextlib.contextmanager
+def quiet_composition() -> Iterator[None]:
+    """USD's own warnings while the block composes a stage (a payload or sublayer that cannot be opened)
+    collected instead of printed on stderr: `check_composition` turns them into the command's one line."""
+    from pxr import UsdUtils
+
+    delegate = UsdUtils.CoalescingDiagnosticDelegate()
+    try:
+        yield
+    finally:
+        delegate.TakeUncoalescedDiagnostics()
+        del delegate
+
+
+def check_composition(stage: Usd.Stage) -> None:
+    """InputError (the first composition error: a missing payload, sublayer or reference) when the
+    stage did not compose whole."""
+    errors = stage.GetCompositionErrors()
+    if errors:
+        text = " ".join(str(errors[0]).split())
+        raise InputError(text + (f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""),
+                         stage.GetRootLayer().identifier)
+
+
+def _usd_error(exc: Exception) -> str:
+    """The last line of a Tf error, without USD's source locations."""
+    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    last = lines[-1] if lines else "unreadable"
+    return last.rsplit(" : ", 1)[-1].strip("'")
+
+
 def open_stage(path: str | os.PathLike, load_all: bool = True) -> Usd.Stage:
-    """Open a USD file, InputError naming it when USD cannot."""
+    """Open a USD file, InputError naming it when USD cannot (or when it does not compose whole)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", path)
     try:
-        stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
+        with quiet_composition():
+            stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
     except Tf.ErrorException as exc:
-        first = str(exc).strip().splitlines()[-1] if str(exc).strip() else "unreadable"
-        raise InputError(f"not a readable USD layer ({first.strip()})", path) from None
+        raise InputError(f"not a readable USD layer ({_usd_error(exc)})", path) from None
     if stage is None:
         raise InputError("not a readable USD layer", path)
+    check_composition(stage)
     return stage
 
 
@@ -270,6 +367,12 @@ def _frame_times(stage: Usd.Stage, attrs: list[Usd.Attribute]) -> np.ndarray:
     """Whole time codes of the stage's authored range, else the attributes' own time samples."""
     if stage.HasAuthoredTimeCodeRange():
         start, end = stage.GetStartTimeCode(), stage.GetEndTimeCode()
+        ident = stage.GetRootLayer().identifier
+        if not (np.isfinite(start) and np.isfinite(end) and end >= start):
+            raise InputError(f"time range {start:g} .. {end:g} is not a range of frames", ident, "endTimeCode")
+        if end - start + 1 > MAX_FRAMES:
+            raise InputError(f"time range {start:g} .. {end:g} holds more than the {MAX_FRAMES} frames a motion may "
+                             "have", ident, "endTimeCode")
         n = int(round(end - start)) + 1
         return start + np.arange(n, dtype=np.float64)
     samples = sorted(set().union(*[a.GetTimeSamples() for a in attrs if a]))
@@ -284,6 +387,7 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
     """
     stage = source if isinstance(source, Usd.Stage) else open_stage(source)
     ident = stage.GetRootLayer().identifier
+    check_composition(stage)
     skel = find_skeleton(stage, root_path)
     skeleton, joints = _skeleton_from_usd(skel, ident)
     anim_prim = UsdSkel.BindingAPI(skel.GetPrim()).GetInheritedAnimationSource()
@@ -297,6 +401,10 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
     if not (t_attr.HasValue() or r_attr.HasValue()):
         raise InputError(f"SkelAnimation {anim_prim.GetPath()} has no translations or rotations", ident)
     times = _frame_times(stage, [t_attr, r_attr])
+    fps = stage.GetTimeCodesPerSecond()
+    if not np.isfinite(fps) or fps <= 0:
+        raise InputError(f"timeCodesPerSecond is {fps:g}; a motion needs a positive frame rate", ident,
+                         "timeCodesPerSecond")
     f, j = len(times), skeleton.num_joints
     translations = np.broadcast_to(skeleton.offsets, (f, j, 3)).copy()
     rotations = np.broadcast_to(rest_rotations(skel, j), (f, j, 4)).copy()  # UsdSkel: unanimated joints rest
@@ -309,12 +417,17 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
         r = np.stack([np.asarray(r_attr.Get(float(tc)), dtype=np.float64) for tc in times])
         _check_width(r, len(anim_joints), "rotations", anim_prim, ident)
         rotations[:, have] = r[:, mapping[have]]
+    if not (np.isfinite(translations).all() and np.isfinite(rotations).all()):
+        raise InputError(f"SkelAnimation {anim_prim.GetPath()} holds a value that is not finite (NaN or infinity)",
+                         ident)
     norms = np.linalg.norm(rotations, axis=-1, keepdims=True)
     if np.any(norms < 1e-6):
         raise InputError(f"SkelAnimation {anim_prim.GetPath()} has a zero rotation quaternion", ident)
     if np.any(np.abs(norms - 1.0) > 1e-4):  # only renormalise what is really off: keeps float32 values exact
         rotations /= norms
     mpu = UsdGeom.GetStageMetersPerUnit(stage)
+    if not np.isfinite(mpu) or mpu <= 0:
+        raise InputError(f"metersPerUnit is {mpu:g}; it must be a positive number", ident, "metersPerUnit")
     if mpu != 1.0:
         skeleton = skeleton.scaled(mpu)
         translations *= mpu
@@ -322,7 +435,6 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
     meta = dict(root.GetCustomDataByKey("impress") or {}) if root else {}
     meta.update({"source": str(ident), "format": "usd", "prim": str(root.GetPath()) if root else "/"})
     meta.setdefault("units", "m")
-    fps = stage.GetTimeCodesPerSecond()
     return Motion(skeleton, fps, translations, rotations, metadata=meta)
 
 
@@ -359,6 +471,7 @@ __all__ = [
     "author_capture",
     "author_skeleton",
     "author_animation",
+    "author_animation_blocks",
     "find_skeleton",
     "is_usd_path",
     "joint_paths",
@@ -367,6 +480,9 @@ __all__ = [
     "rest_rotations",
     "set_stage_metadata",
     "usd_world_positions",
+    "motion_blocks",
+    "save_layer",
     "valid_identifiers",
+    "write_capture_blocks",
     "write_capture_layer",
 ]
