@@ -42,7 +42,7 @@ from scipy.signal import butter, sosfiltfilt
 
 from impress.analysis.footskate import FOOT_FEATURES, GLOBAL_FEET_FEATURES, empty_feet_features, feet_features
 from impress.analysis.joints import EFFECTORS, BodyMap, body_map
-from impress.analysis.kinematics import angular_velocity, derivative, peak, time_mean
+from impress.analysis.kinematics import angular_speed, derivative, peak, time_mean
 from impress.analysis.periodicity import measure_periodicity
 from impress.motion import Motion
 from impress.rotations import qangle
@@ -122,12 +122,14 @@ def features_of(
     f, j = motion.num_frames, sk.num_joints
     dt = 1.0 / motion.fps
     bm = body_map(sk)
-    q = motion.rotations / np.linalg.norm(motion.rotations, axis=-1, keepdims=True)
-    _, pos = motion.world_transforms()
+    norms = np.linalg.norm(motion.rotations, axis=-1, keepdims=True)
+    q = motion.rotations if np.all(np.abs(norms - 1.0) < 1e-12) else motion.rotations / norms  # (no copy if unit)
+    del norms
     out: dict[str, float] = dict.fromkeys(GLOBAL_FEATURES, math.nan)
 
     # ---- periodicity -----------------------------------------------------------------------------
     per = measure_periodicity(q, motion.fps, harmonics=HARMONICS)
+    pos = motion.world_positions()  # (after the periodicity's arrays are gone: a long take's peak is lower)
     f0 = per.fundamental_hz
     out["fundamental_hz"] = f0
     out["periodicity"] = per.score
@@ -191,8 +193,9 @@ def features_of(
                 eff_cols[f"jerk_dimless:{lab}"] = float(jerk[e] / cyc_hz**3 / (mean_speed[e] / cyc_hz))
 
     # ---- joints ---------------------------------------------------------------------------------------------
+    del pos, body  # (the positions are done with: a long take's joint features have their memory)
     rom = np.degrees(_rom(q))
-    ang_speed = np.degrees(np.linalg.norm(angular_velocity(q, dt), axis=-1))  # [F,J]
+    ang_speed = np.degrees(angular_speed(q, dt))  # [F,J]
     ang_mean, ang_peak = time_mean(ang_speed), peak(ang_speed)
 
     # ---- symmetry --------------------------------------------------------------------------------------------
@@ -250,8 +253,11 @@ def _heading_frame(pos: np.ndarray, bm: BodyMap) -> np.ndarray:
     lat = pos[:, bm.hips[0], [0, 2]] - pos[:, bm.hips[1], [0, 2]]
     n = np.linalg.norm(lat, axis=-1, keepdims=True)
     c, s = np.moveaxis(np.where(n > 1e-9, lat / np.maximum(n, 1e-300), [1.0, 0.0]), -1, 0)
-    x, z = rel[..., 0], rel[..., 2]
-    return np.stack([c[:, None] * x + s[:, None] * z, rel[..., 1], -s[:, None] * x + c[:, None] * z], axis=-1)
+    x = rel[..., 0].copy()  # turned in place, in rel itself: a long take's [F,J,3] once, not three times
+    z = rel[..., 2]
+    rel[..., 0] = c[:, None] * x + s[:, None] * z
+    rel[..., 2] = -s[:, None] * x + c[:, None] * z
+    return rel
 
 
 def _travel_speed(xz: np.ndarray, fps: float, cycle_hz: float) -> float:
@@ -326,12 +332,11 @@ def _rom(q: np.ndarray, full_search: int = 4000, candidates: int = 64) -> np.nda
         c = len(qc)
         rows = np.arange(c)
         qs = qc[:, ::step]
-        dots = np.abs(qs @ np.swapaxes(qs, 1, 2)).reshape(c, -1)  # [c,Fs*Fs]
         if step == 1:
-            a, b = np.divmod(dots.argmin(axis=1), fs)
+            a, b = np.divmod(_smallest_dots(qs, 1)[:, 0], fs)
         else:  # exhaustive search within one step of each of the best coarse pairs
-            k = min(candidates, dots.shape[1])
-            ca, cb = np.divmod(np.argpartition(dots, k - 1, axis=1)[:, :k], fs)  # [c,k]
+            k = min(candidates, fs * fs)
+            ca, cb = np.divmod(_smallest_dots(qs, k), fs)  # [c,k]
             wa = np.clip((ca * step)[..., None] + off, 0, f - 1)  # [c,k,W]
             wb = np.clip((cb * step)[..., None] + off, 0, f - 1)
             qa = qc[rows[:, None, None], wa]  # [c,k,W,4]
@@ -344,6 +349,30 @@ def _rom(q: np.ndarray, full_search: int = 4000, candidates: int = 64) -> np.nda
         base = qangle(qc[rows, a], qc[rows, b])
         out[s : s + c] = base + _end_gain(qc, a, b) + _end_gain(qc, b, a)
     return out
+
+
+def _smallest_dots(qs: np.ndarray, k: int, budget: int = 1 << 21) -> np.ndarray:
+    """[c,k] flat indices (row * Fs + column) of the k smallest |q_r . q_s| over all pairs of frames of
+    each of the c joints' rotations qs [c,Fs,4], ascending for k = 1 (the first of equal ones, as
+    argmin): rows of the [Fs,Fs] dot matrix a block at a time (about `budget` dots), so that a long
+    take's matrix is never in memory whole; the best of the blocks' best are the best of all."""
+    c, fs = qs.shape[:2]
+    rows = max(1, budget // max(1, c * fs))
+    qt = np.swapaxes(qs, 1, 2)
+    best_v = np.empty((c, 0))
+    best_i = np.empty((c, 0), dtype=np.intp)
+    for r0 in range(0, fs, rows):
+        dots = np.abs(qs[:, r0:r0 + rows] @ qt).reshape(c, -1)  # [c,R*Fs]
+        kk = min(k, dots.shape[1])
+        idx = dots.argmin(axis=1)[:, None] if k == 1 else np.argpartition(dots, kk - 1, axis=1)[:, :kk]
+        best_v = np.concatenate([best_v, np.take_along_axis(dots, idx, axis=1)], axis=1)
+        best_i = np.concatenate([best_i, idx + r0 * fs], axis=1)
+        if k == 1:  # keep the first smallest so far (an earlier block wins a tie, as argmin would)
+            pick = np.argmin(best_v, axis=1)[:, None]
+        else:
+            pick = np.argpartition(best_v, min(k, best_v.shape[1]) - 1, axis=1)[:, :k]
+        best_v, best_i = np.take_along_axis(best_v, pick, axis=1), np.take_along_axis(best_i, pick, axis=1)
+    return best_i
 
 
 def _end_gain(qc: np.ndarray, moving: np.ndarray, fixed: np.ndarray) -> np.ndarray:

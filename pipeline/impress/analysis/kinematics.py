@@ -28,25 +28,52 @@ def derivative(x: np.ndarray, dt: float) -> np.ndarray:
     return out / dt
 
 
-def angular_velocity(q: np.ndarray, dt: float) -> np.ndarray:
+def angular_velocity(q: np.ndarray, dt: float, block: int = 4096) -> np.ndarray:
     """Body-frame angular velocity [F,J,3] (rad/s) of rotations q [F,J,4], fourth-order accurate: the
-    stencil is applied in the log chart centred on each frame, log(q_t^-1 q_{t+k})."""
+    stencil is applied in the log chart centred on each frame, log(q_t^-1 q_{t+k}) (`block` frames at
+    a time)."""
+    out = np.zeros(q.shape[:-1] + (3,))
+    for a, b, v in _velocity_blocks(q, block):
+        out[a:b] = v
+    out /= dt
+    return out
+
+
+def angular_speed(q: np.ndarray, dt: float, block: int = 4096) -> np.ndarray:
+    """[F,J] |angular_velocity| (rad/s), without the [F,J,3] velocities of a long take in memory."""
+    out = np.zeros(q.shape[:-1])
+    for a, b, v in _velocity_blocks(q, block):
+        v /= dt
+        out[a:b] = np.linalg.norm(v, axis=-1)
+    return out
+
+
+def _velocity_blocks(q: np.ndarray, block: int):
+    """(first, end, dt x angular velocity [end-first,J,3]) of q [F,J,4] over every frame, in blocks."""
     f = q.shape[0]
     if f < 2:
-        return np.zeros(q.shape[:-1] + (3,))
+        yield 0, f, np.zeros(q.shape[:-1] + (3,))
+        return
     if f < 5:
-        rel = qlog(qmul(qconj(q[:-1]), q[1:])) / dt
-        return np.concatenate([rel, rel[-1:]], axis=0)
-    inv = qconj(q)
-    out = np.zeros(q.shape[:-1] + (3,))
-    for k, c in zip((-2, -1, 1, 2), _D_MID[[0, 1, 3, 4]], strict=True):
-        out[2 : f - 2] += c * qlog(qmul(inv[2 : f - 2], q[2 + k : f - 2 + k]))
+        rel = qlog(qmul(qconj(q[:-1]), q[1:]))
+        yield 0, f, np.concatenate([rel, rel[-1:]], axis=0)
+        return
+    for a in range(2, f - 2, block):  # the interior, a block of frames at a time
+        b = min(a + block, f - 2)
+        inv = qconj(q[a:b])
+        v = np.zeros((b - a,) + q.shape[1:-1] + (3,))
+        for k, c in zip((-2, -1, 1, 2), _D_MID[[0, 1, 3, 4]], strict=True):
+            v += c * qlog(qmul(inv, q[a + k : b + k]))
+        yield a, b, v
+    head, tail = qconj(q[:5]), qconj(q[-5:])
+    start, end = np.zeros((2,) + q.shape[1:-1] + (3,)), np.zeros((2,) + q.shape[1:-1] + (3,))
     for i, row in enumerate(_D_START):
         for k in range(5):
             if k != i:
-                out[i] += row[k] * qlog(qmul(inv[i], q[k]))
-                out[f - 1 - i] -= row[k] * qlog(qmul(inv[f - 1 - i], q[f - 1 - k]))
-    return out / dt
+                start[i] += row[k] * qlog(qmul(head[i], q[k]))
+                end[1 - i] -= row[k] * qlog(qmul(tail[4 - i], q[f - 1 - k]))
+    yield 0, 2, start
+    yield f - 2, f, end
 
 
 def time_mean(x: np.ndarray) -> np.ndarray:

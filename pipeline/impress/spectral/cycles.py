@@ -31,6 +31,7 @@ from impress.errors import InputError
 MIN_SCORE = 0.5  # normalised autocorrelation at the period below which a motion "does not repeat"
 MIN_PERIOD_S = 0.2  # shortest period considered (seconds), and at least 3 frames
 REFINE_GRID = 256  # points of the period search within its span (then Newton steps from the best)
+REFINE_BLOCK = 8192  # frames of the refinement's residuals held at once (a long take's, in blocks)
 
 # Anti-diagonals of a 4x4 Gram matrix of cubic coefficients ordered w^3, w^2, w, 1 -> the 7 coefficients
 # of w^6 .. w^0 of the squared residual.
@@ -231,10 +232,13 @@ def refine_period(
     ks = np.arange(int(math.floor(p[0])), int(math.floor(p[-1])) + 1)
     table = np.empty((ks.size, 7))
     for row, k in enumerate(ks):
-        head = spline.c[:, :, first + k : first + k + count].copy()  # [4,C,count]
-        head[3] -= xt
-        head = head.reshape(4, -1)
-        table[row] = (head @ head.T).reshape(16) @ _ANTI_DIAGONALS
+        gram = np.zeros((4, 4))
+        for s in range(0, count, REFINE_BLOCK):  # (one block but for long takes: theirs stay small)
+            head = spline.c[:, :, first + k + s : first + k + min(s + REFINE_BLOCK, count)].copy()  # [4,C,n]
+            head[3] -= xt[:, s : s + REFINE_BLOCK]
+            head = head.reshape(4, -1)
+            gram += head @ head.T
+        table[row] = gram.reshape(16) @ _ANTI_DIAGONALS
     # The minimum over [a, b]: the cost on the grid, then Newton steps within the best point's k.
     piece = np.floor(p).astype(np.intp) - ks[0]
     coef = table[piece].T  # [7,grid]
