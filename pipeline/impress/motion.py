@@ -19,9 +19,18 @@ from impress.rotations import matrix_from_quat, qslerp
 if TYPE_CHECKING:
     from scipy.spatial.transform import Rotation
 
+def fps_problem(fps: float) -> str | None:
+    """Why `fps` cannot be a motion's frame rate (not finite, or outside FPS_RANGE), or None."""
+    if not np.isfinite(fps) or not FPS_RANGE[0] <= fps <= FPS_RANGE[1]:
+        return f"a frame rate of {fps:g} fps is outside {FPS_RANGE[0]:g} .. {FPS_RANGE[1]:g}"
+    return None
+
+
 # The most frames a motion may have (2.3 hours at 120 fps; 10^6 frames of a 22-joint skeleton are 1.2 GB
 # of float64 arrays): a file or an option asking for more is refused, not attempted.
 MAX_FRAMES = 1_000_000
+# The frame rates a motion may have (a BVH frame time of 1 us .. 1000 s; a USD timeCodesPerSecond).
+FPS_RANGE = (1e-3, 1e6)
 # The largest joint translation a motion may hold, metres: a performance happens in a room, and a float32
 # USD layer holds positions beyond this with less than centimetre precision.
 MAX_TRANSLATION_M = 1e5

@@ -5,10 +5,11 @@ protected input or a link at the last moment too).
 
 * An output has one of the extensions its option documents (`-o FEATURES.csv` is a .csv).
 * An output is never one of the command's inputs: the same file by device and inode, so another
-  spelling, a symbolic link to it or a hard link counts; nor anything inside a take folder (a
-  capture's record: take.json, sensors.npz, journal/), nor inside a folder the command reads as a
-  whole unless the command declares that (the review page under LIBRARY_DIR/review).
-* An output is not a symbolic link, and a folder output is a folder (or absent): impress neither
+  spelling, a symbolic link to it or a hard link counts; of a folder input, its files the command
+  reads are inputs (a library's library.json, layers and renders: `files`), and a take folder (a
+  capture's record: take.json, sensors.npz, journal/) is an input as a whole: nothing is written
+  anywhere inside a take.
+* A file output is not a symbolic link, and a folder output is a folder (or absent): impress neither
   writes through a link (that writes elsewhere) nor replaces one (that loses the user's link).
 * Outputs written beside the named one (FEATURES.json beside FEATURES.csv) are declared (`Beside`),
   listed in the option's --help (`beside_help`), and replace only a file that is recognisably the
@@ -96,13 +97,12 @@ def _same_file(a: os.stat_result, b: os.stat_result) -> bool:
 class OutputPlan:
     """A command's inputs and the outputs it declares, each checked as it is declared (see the module).
 
-    inputs: files the command reads (a folder among them is read as a whole: a take folder is
-    protected entirely, another folder's files are protected one by one when given in `files`).
+    inputs: files and folders the command reads (a take folder among them is protected entirely,
+    another folder's files one by one when they are given in `files`).
     files: further files the command reads (a library's layers and renders)."""
 
     def __init__(self, inputs: Iterable[str | os.PathLike] = (), files: Iterable[str | os.PathLike] = ()) -> None:
         self.inputs: list[tuple[Path, os.stat_result]] = []
-        self.folders: list[Path] = []
         self.takes: list[Path] = []
         for p in [*inputs, *files]:
             p = Path(p)
@@ -111,12 +111,12 @@ class OutputPlan:
             except OSError:
                 continue  # the stage says what is wrong with a missing input
             if stat.S_ISDIR(st.st_mode):
-                self.folders.append(Path(os.path.realpath(p)))
                 if is_take_folder(p):
                     self.takes.append(Path(os.path.realpath(p)))
             else:
                 self.inputs.append((p, st))
         self.outputs: list[tuple[Path, str]] = []
+        self._written: list[tuple[Path, bool]] = []  # (resolved path, is a folder output)
 
     # ---- declaring outputs --------------------------------------------------------------------------
     def file(self, path: str | os.PathLike, option: str, suffixes: Sequence[str] | None = None,
@@ -130,18 +130,17 @@ class OutputPlan:
             other = b.path(path)
             self._check(other, f"{option} (beside it: {b.what})", folder=False)
             if other.exists() and not b.recognise(other):
-                raise InputError(f"exists and is not {b.what} that impress wrote; {option} {path.name} writes "
+                raise InputError(f"exists and is not {b.what} written by impress; {option} {path.name} writes "
                                  f"{other.name} beside it: move that file or name another {option}", other)
         return path
 
-    def folder(self, path: str | os.PathLike, option: str, *, inside_inputs: bool = False) -> Path:
-        """Check a folder output (created later by the stage); `inside_inputs`: it may lie inside a folder
-        the command reads (the command's own subfolder there)."""
+    def folder(self, path: str | os.PathLike, option: str) -> Path:
+        """Check a folder output (created by the stage if absent)."""
         path = Path(path)
-        self._check(path, option, folder=True, inside_inputs=inside_inputs)
+        self._check(path, option, folder=True)
         return path
 
-    def _check(self, path: Path, option: str, *, folder: bool, inside_inputs: bool = False) -> None:
+    def _check(self, path: Path, option: str, *, folder: bool) -> None:
         try:
             st = os.lstat(path)
         except FileNotFoundError:
@@ -168,38 +167,26 @@ class OutputPlan:
             where = take or next(t for t in self.takes if real == t or t in real.parents)
             raise InputError(f"{option} is inside the take folder {where}; impress writes nothing into a take "
                              "(write it elsewhere)", path)
-        if not inside_inputs:
-            for d in self.folders:
-                if real == d or d in real.parents:
-                    raise InputError(f"{option} is inside {d}, which this command reads; write it elsewhere", path)
-        if folder:
-            for inp, _ in self.inputs:
-                rin = Path(os.path.realpath(inp))
-                if real == rin:
-                    raise InputError(f"{option} is one of this command's inputs", path)
         for other, other_option in self.outputs:
             if other == real:
                 raise InputError(f"{option} is also {other_option}: name two different files", path)
         self.outputs.append((real, option))
+        self._written.append((real, folder))
 
     # ---- while the stage runs -----------------------------------------------------------------------
     @contextlib.contextmanager
     def protected(self) -> Iterator[None]:
-        """The inputs refused as destinations of any atomic write (and take folders as places) while the
-        block runs."""
-        from impress.atomic import protect
+        """Run the command's stage: first the temporaries an interrupted earlier run (SIGKILL) left in
+        the output folders are swept (impress.atomic's name form only, of processes no longer alive),
+        then the inputs are refused as destinations of any atomic write (and take folders as places)
+        while the block runs."""
+        from impress.atomic import protect, sweep_temporaries
 
+        sweep_temporaries(dict.fromkeys(self.folders_written))
         with protect([p for p, _ in self.inputs], self.takes):
             yield
 
-
-def sweep_output_folders(paths: Iterable[str | os.PathLike]) -> list[Path]:
-    """Sweep the temporaries an interrupted earlier run (SIGKILL) left in the folders of these outputs
-    (each output's folder for a file; the folder itself for a folder output)."""
-    from impress.atomic import sweep_temporaries
-
-    folders = []
-    for p in paths:
-        p = Path(p)
-        folders.append(p if p.is_dir() else p.parent)
-    return sweep_temporaries(dict.fromkeys(folders))
+    @property
+    def folders_written(self) -> list[Path]:
+        """The folders the declared outputs are written into."""
+        return [p if is_folder else p.parent for p, is_folder in self._written]

@@ -193,7 +193,7 @@ def features_of(
                 eff_cols[f"jerk_dimless:{lab}"] = float(jerk[e] / cyc_hz**3 / (mean_speed[e] / cyc_hz))
 
     # ---- joints ---------------------------------------------------------------------------------------------
-    del pos, body  # (the positions are done with: a long take's joint features have their memory)
+    del body  # (the feet's features, last, still need the positions)
     rom = np.degrees(_rom(q))
     ang_speed = np.degrees(angular_speed(q, dt))  # [F,J]
     ang_mean, ang_peak = time_mean(ang_speed), peak(ang_speed)

@@ -38,9 +38,11 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def main(a: argparse.Namespace) -> int:
     from impress.analysis.command import run_analyze
+    from impress.console.options import library_files
     from impress.outputs import OutputPlan
 
-    plan = OutputPlan(inputs=[*a.inputs, *([a.db] if a.db and "://" not in a.db else [])])
+    plan = OutputPlan(inputs=[*a.inputs, *([a.db] if a.db and "://" not in a.db else [])],
+                      files=library_files(a.inputs))
     if a.output:
         plan.file(a.output, "-o", (".csv",), beside=[FEATURES_JSON])
     if a.plot:

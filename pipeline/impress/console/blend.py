@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from impress.console.options import USD_OUTPUTS, add_units, finite_float, positive_float, positive_int
+from impress.console.options import USD_OUTPUTS, add_units, finite_float, frame_rate, positive_int
 
 HELP = "interpolate/extrapolate motions in the frequency domain -> capture layer"
 DESCRIPTION = ("Blend a standard motion with comparison motions: F = F_std + sum w_i (F_i - F_std) per harmonic "
@@ -36,7 +36,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--foot-joints", nargs=2, metavar="SIDE=HEEL[,TOE]", help="the feet's joints, e.g. "
                    "L=Foot_L,Toes_L R=Foot_R,Toes_R (default: found by name; a foot given without a toe is "
                    "planted by its heel alone)")
-    p.add_argument("--fps", type=positive_float, help="output frame rate (default the standard's)")
+    p.add_argument("--fps", type=frame_rate, help="output frame rate (default the standard's)")
     p.add_argument("--names", nargs="+", metavar="NAME", help="impression name of each comparison (default: stems)")
     p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
     p.add_argument("--map", metavar="MAP.toml", help="joint map for comparisons on another skeleton ([joints] "

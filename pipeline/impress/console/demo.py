@@ -20,6 +20,10 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 def main(a: argparse.Namespace) -> int:
     from impress.demo import run_demo
+    from impress.outputs import OutputPlan
 
-    run_demo(a.output, workers=a.workers, fps=a.fps, size=a.size)
+    plan = OutputPlan()
+    plan.folder(a.output, "-o")
+    with plan.protected():
+        run_demo(a.output, workers=a.workers, fps=a.fps, size=a.size)
     return 0

@@ -64,3 +64,28 @@ def add_camera(p: argparse.ArgumentParser, default: str | None = "orbit") -> Non
     p.add_argument("--no-follow", dest="follow", action="store_const", const=False,
                    default=True if default else None,
                    help="the camera stays put instead of following the figure's root")
+def frame_rate(value: str) -> float:
+    """argparse type for a frame rate: a number within impress.motion.FPS_RANGE."""
+    from impress.motion import fps_problem
+
+    x = positive_float(value)
+    if fps_problem(x):
+        raise argparse.ArgumentTypeError(f"{value!r}: {fps_problem(x)}")
+    return x
+
+
+def library_files(paths: list[str]) -> list:
+    """The files that the library folders among `paths` name in their library.json (what a command
+    reading them must not write over: impress.outputs.OutputPlan's `files`); none for a folder whose
+    library.json does not read (the stage then says what is wrong with it)."""
+    from impress.batch import manifest
+    from impress.errors import InputError
+
+    out = []
+    for p in paths:
+        if manifest.is_library(p):
+            try:
+                out += manifest.read_library(p).files()
+            except InputError:
+                pass
+    return out

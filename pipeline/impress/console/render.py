@@ -37,7 +37,10 @@ def main(a: argparse.Namespace) -> int:
 
     from impress.outputs import OutputPlan
     from impress.render.source import render_input
+    from impress.render.turntable import check_steps
 
+    if a.turntable:
+        check_steps(a.turntable, a.size, not a.no_gif)
     plan = OutputPlan(inputs=[a.input])
     out = plan.folder(a.output, "-o")
     for k in range(a.turntable or 0):  # the files a turntable writes there: none may be a link or a folder

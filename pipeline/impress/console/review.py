@@ -60,16 +60,15 @@ def main(a: argparse.Namespace) -> int:
     camera, follow = a.camera, a.follow
     from impress.batch.manifest import read_library
     from impress.outputs import OutputPlan
+    from impress.render.review import write_review
 
     lib = read_library(a.library)  # (a library.json naming ../x is refused here, before anything)
     plan = OutputPlan(inputs=[a.library], files=lib.files())
     if not a.serve or a.otio:  # (the server writes its renders as they are asked for, each checked then)
-        plan.folder(a.output if a.output is not None else lib.dir / "review", "-o", inside_inputs=True)
+        plan.folder(a.output if a.output is not None else lib.dir / "review", "-o")
     if a.otio:
         plan.file(a.otio, "--otio", (".otio",))
     if not a.serve and not a.otio:
-        from impress.render.review import write_review
-
         joints = [j.strip() for j in a.joints.split(",") if j.strip()] if a.joints else None
         with plan.protected():
             page = write_review(a.library, a.output, size=size, steps=a.steps, joints=joints, strips=a.strips,

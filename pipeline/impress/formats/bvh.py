@@ -30,7 +30,15 @@ import numpy as np
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import MAX_FRAMES, MAX_TRANSLATION_M, POSITION_CHANNELS, ROTATION_CHANNELS, Motion, Skeleton
+from impress.motion import (
+    MAX_FRAMES,
+    MAX_TRANSLATION_M,
+    POSITION_CHANNELS,
+    ROTATION_CHANNELS,
+    Motion,
+    Skeleton,
+    fps_problem,
+)
 from impress.rotations import euler_from_quat, quat_from_euler
 from impress.units import metres_per_unit
 
@@ -47,7 +55,6 @@ class BVHError(InputError):
 # What a frame may hold: positions within MAX_TRANSLATION_M (impress.motion) once in metres, angles within
 # MAX_ANGLE_DEG. Beyond them a file is damaged (a float32 USD layer would hold infinities), not a take.
 MAX_ANGLE_DEG = 1e6
-MIN_FRAME_TIME = 1e-6  # seconds: a megahertz frame rate; below it a frame time is a mistake
 BLOCK_BYTES = 1 << 22  # the MOTION block is read and converted this many bytes of frames at a time
 
 
@@ -140,9 +147,11 @@ def stream_bvh(fh: BinaryIO, units: str, source: str) -> tuple[BVHHeader, Blocks
     if num_frames > MAX_FRAMES:
         raise BVHError(f"frame count {num_frames} is more than the {MAX_FRAMES} frames a motion may have", source,
                        f"line {motion_line + 1}")
-    if not np.isfinite(frame_time) or frame_time < MIN_FRAME_TIME:
-        raise BVHError(f"frame time {frame_time!r} is not a positive number of seconds (at least {MIN_FRAME_TIME:g})",
-                       source, f"line {motion_line + 2}")
+    if not np.isfinite(frame_time) or frame_time <= 0:
+        raise BVHError(f"frame time {frame_time!r} is not a positive number", source, f"line {motion_line + 2}")
+    why = fps_problem(1.0 / frame_time)
+    if why:
+        raise BVHError(f"frame time {frame_time!r} s: {why}", source, f"line {motion_line + 2}")
     skeleton = Skeleton(
         names=names,
         parents=np.array(parents),

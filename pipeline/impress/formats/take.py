@@ -21,6 +21,7 @@ import numpy as np
 
 from impress.atomic import atomic_path, write_text_atomic
 from impress.errors import InputError, read_format_json
+from impress.motion import fps_problem
 
 FORMAT = "impress-take/1"
 GLOVE_SENSORS = 18
@@ -97,8 +98,9 @@ def read_take(folder: str | Path) -> Take:
         if key not in meta:
             raise InputError(f"missing key {key!r}", meta_path, key)
     fps = meta["fps"]
-    if isinstance(fps, bool) or not isinstance(fps, int | float) or not np.isfinite(fps) or fps <= 0:
-        raise InputError(f"fps must be a positive number, not {fps!r}", meta_path, "fps")
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or fps_problem(fps):
+        why = fps_problem(fps) if isinstance(fps, int | float) and not isinstance(fps, bool) else "not a number"
+        raise InputError(f"fps {fps!r}: {why}", meta_path, "fps")
     if not isinstance(meta["sensors"], list) or not all(isinstance(n, str) for n in meta["sensors"]) \
             or len(set(meta["sensors"])) != len(meta["sensors"]):
         raise InputError("sensors must be a list of distinct names", meta_path, "sensors")
@@ -112,7 +114,8 @@ def read_take(folder: str | Path) -> Take:
     if not np.isfinite(arrays["time"]).all():
         raise InputError("time holds a value that is not finite", folder / "sensors.npz", "time")
     valid = arrays["valid"].astype(bool)
-    if not (np.isfinite(arrays["position"]).all(-1)[valid].all() and np.isfinite(arrays["rotation"]).all((-1, -2))[valid].all()):
+    finite = np.isfinite(arrays["position"]).all(-1) & np.isfinite(arrays["rotation"]).all((-1, -2))
+    if not finite[valid].all():
         raise InputError("a sample marked valid holds a value that is not finite", folder / "sensors.npz", "valid")
     gloves = {}
     for side in ("left", "right"):

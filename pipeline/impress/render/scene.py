@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from impress.errors import InputError
 from impress.motion import Motion
 from impress.render import gl  # noqa: F401  (PYOPENGL_PLATFORM=egl and np.infty before pyrender)
 from impress.rotations import matrix_from_euler
@@ -86,7 +87,7 @@ def figure_geometry(motion: Motion, frames: np.ndarray | None = None) -> FigureG
     rigid = (length.max(axis=0) - length.min(axis=0)) <= np.maximum(0.02, 0.1 * mean)
     pairs = pairs[rigid & (mean > 0.01)]
     if len(pairs) == 0:
-        raise ValueError("the skeleton has no bones to draw")
+        raise InputError("the skeleton has no bones to draw (no two joints a steady distance apart)")
     joint_ids = np.unique(pairs)
 
     # Size by the figure: its standing height and the bone lengths.

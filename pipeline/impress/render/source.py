@@ -85,9 +85,12 @@ def _load(path: str | os.PathLike, variant: str | None, units: str):
                          path)
     from pxr import Usd
 
-    with Usd.EditContext(stage, stage.GetSessionLayer()):
+    from impress.usd.skel import check_composition, quiet_composition
+
+    with quiet_composition(), Usd.EditContext(stage, stage.GetSessionLayer()):
         vset.SetVariantSelection(name)
-    stage.Load()  # payloads the selection brings in
+        stage.Load()  # payloads the selection brings in
+    check_composition(stage)
     from impress.usd.variants import use_variant_range
 
     use_variant_range(stage, prim)  # the selection's own frames, not the root's default's
@@ -165,11 +168,16 @@ def render_input(path: str | os.PathLike, out_dir: str | os.PathLike, *, variant
         review_timing(motion.num_frames, motion.fps, hz, fps)  # a bad --fps before any file is written
     out_dir = Path(out_dir)
     preview = out_dir / "turntable.gif" if gif else None
-    if steps is None and frame is None:
-        return render_sequence(motion, out_dir, fps=fps, fundamental_hz=hz, camera=camera, follow=follow, size=dims,
-                               exr=exr, meta=meta, preview=preview, skins=skins).frames
-    return render_turntable(motion, out_dir, steps=steps or 24, size=dims, frame=frame, play=frame is None,
-                            exr=exr, meta=meta, gif=preview, skins=skins)
+    try:
+        if steps is None and frame is None:
+            return render_sequence(motion, out_dir, fps=fps, fundamental_hz=hz, camera=camera, follow=follow,
+                                   size=dims, exr=exr, meta=meta, preview=preview, skins=skins).frames
+        return render_turntable(motion, out_dir, steps=steps or 24, size=dims, frame=frame, play=frame is None,
+                                exr=exr, meta=meta, gif=preview, skins=skins)
+    except InputError as exc:  # about the motion (no bones to draw, a frame it lacks): name the input
+        if exc.path is None:
+            raise InputError(exc.detail, path) from None
+        raise
 
 
 def _fundamental(motion: Motion) -> float | None:

@@ -31,6 +31,19 @@ from impress.render.scene import SkeletonScene
 from impress.render.tempo import Timing
 
 Size = int | tuple[int, int]
+MAX_STEPS = 3600  # camera steps of a turntable (a tenth of a degree each)
+GIF_BYTES = 1 << 31  # the frames a turntable's GIF holds in memory while it is written
+
+
+def check_steps(steps: int, size: Size | str, gif: bool) -> None:
+    """InputError for a turntable that cannot be made: more than MAX_STEPS steps, or a GIF whose frames
+    would not fit in GIF_BYTES of memory."""
+    w, h = parse_size(size)
+    if not 1 <= steps <= MAX_STEPS:
+        raise InputError(f"a turntable has 1 to {MAX_STEPS} steps, not {steps}")
+    if gif and steps * w * h * 3 > GIF_BYTES:
+        raise InputError(f"a GIF of {steps} steps at {w}x{h} would hold {steps * w * h * 3 / 2**30:.1f} GB of frames; "
+                         f"use fewer steps, a smaller size or --no-gif")
 
 
 def parse_size(size: Size | str) -> tuple[int, int]:
@@ -72,8 +85,8 @@ class Turntable:
                  camera_poses: np.ndarray | None = None) -> None:
         if motion.num_frames < 1:
             raise InputError("the motion has no frames to render")
-        if steps < 1:
-            raise InputError(f"a turntable needs at least one step, got {steps}")
+        if not 1 <= steps <= MAX_STEPS:
+            raise InputError(f"a turntable needs 1 to {MAX_STEPS} steps, got {steps}")
         self.width, self.height = parse_size(size)
         self.motion = motion
         self.steps = int(steps)
@@ -177,6 +190,8 @@ def render_turntable(motion: Motion, out_dir: str | os.PathLike, *, steps: int =
     `skins`: skinned meshes to draw instead of the capsules (impress.render.skin.read_skins);
     `frames`, `camera_poses`, `path`: as Turntable takes them (a shot's frames, from its camera).
     Returns the PNG paths in step order. GLContextError when no GL context can be made."""
+    check_steps(steps, size, gif is not None)
+    out_dir = Path(out_dir)
     base = dict(meta or {})
     with Turntable(motion, size=size, steps=steps, frame=frame, play=play, skins=skins, frames=frames,
                    camera_poses=camera_poses, path=path) as tt:

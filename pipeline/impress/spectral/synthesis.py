@@ -41,7 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from impress.errors import InputError
-from impress.motion import Motion, Skeleton
+from impress.motion import MAX_FRAMES, Motion, Skeleton
 from impress.rotations import qmul, quat_from_axis_angle
 from impress.spectral.channels import (
     UP,
@@ -160,6 +160,21 @@ def _length(
         raise InputError("give the output length as frames or as cycles, not both")
     if frames is not None and int(frames) < 1:
         raise InputError(f"frames must be at least 1, not {frames}")
+    if frames is not None and int(frames) > MAX_FRAMES:
+        raise InputError(f"frames {frames}: more than the {MAX_FRAMES} frames a motion may have")
+    try:
+        n_frames, f_used, out_cycles, whole = _length_of(f_blend, fps_out, n_cyc, frames, cycles, loop)
+    except (OverflowError, ValueError):  # a length that is no number of frames at all (infinite)
+        n_frames, f_used, out_cycles, whole = MAX_FRAMES + 1, f_blend, float(cycles or n_cyc), False
+    if n_frames > MAX_FRAMES:
+        raise InputError(f"{out_cycles:g} cycles at {fps_out:g} fps are {float(n_frames):.3g} frames, more than the "
+                         f"{MAX_FRAMES} a motion may have")
+    return n_frames, f_used, out_cycles, whole
+
+
+def _length_of(
+    f_blend: float, fps_out: float, n_cyc: int, frames: int | None, cycles: int | None, loop: bool
+) -> tuple[int, float, float, bool]:
     if cycles is not None and int(cycles) < 1:
         raise InputError(f"cycles must be at least 1, not {cycles}")
     if frames is not None:

@@ -29,6 +29,7 @@ import numpy as np
 from pxr import Sdf, UsdUtils, Vt
 
 from impress.atomic import atomic_path, make_temp_folder
+from impress.usd.skel import save_layer
 
 
 def split_time_samples(layer: Sdf.Layer, start: float, end: float) -> Sdf.Layer:
@@ -92,8 +93,7 @@ def write_clipped(
         clip_files = []
         for i, (a, b) in enumerate(clip_bounds(start, end, clip_frames)):
             path = tmp / "clips" / f"{stem}.{i:03d}{ext}"
-            if not split_time_samples(src, a, b).Export(os.fspath(path)):
-                raise RuntimeError(f"cannot write {path}")
+            save_layer(split_time_samples(src, a, b), entry, export_to=path)
             clip_files.append(os.fspath(path))
         stitched = Sdf.Layer.CreateNew(os.fspath(tmp / f"{stem}{ext}"))
         UsdUtils.StitchClips(stitched, clip_files, Sdf.Path(clip_prim), start, end)
@@ -104,7 +104,7 @@ def write_clipped(
                 stitched.pseudoRoot.SetInfo(key, src.pseudoRoot.GetInfo(key))
         stitched.timeCodesPerSecond, stitched.framesPerSecond = src.timeCodesPerSecond, src.framesPerSecond
         stitched.defaultPrim = src.defaultPrim
-        stitched.Save()
+        save_layer(stitched, entry)
         if bundle.exists():  # an interrupted earlier run of the very same content: replace it
             shutil.rmtree(bundle)
         os.replace(tmp, bundle)
@@ -120,8 +120,7 @@ def write_clipped(
     entry_layer.startTimeCode, entry_layer.endTimeCode = start, end
     entry_layer.defaultPrim = src.defaultPrim
     with atomic_path(entry) as t:
-        if not entry_layer.Export(os.fspath(t)):
-            raise RuntimeError(f"cannot write {entry}")
+        save_layer(entry_layer, entry, export_to=t)
     remove_stale_bundles(entry, keep=bundle_name)
     return sorted(p for p in bundle.rglob("*") if p.is_file()) + [entry]
 

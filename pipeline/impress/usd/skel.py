@@ -27,7 +27,7 @@ from pxr import Sdf, Tf, Usd, UsdGeom, UsdSkel, Vt
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
-from impress.motion import MAX_FRAMES, MAX_TRANSLATION_M, Motion, Skeleton, unique_names
+from impress.motion import MAX_FRAMES, MAX_TRANSLATION_M, Motion, Skeleton, fps_problem, unique_names
 from impress.rotations import qcanonical
 from impress.usd.load import USD_SUFFIXES
 
@@ -402,9 +402,8 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
         raise InputError(f"SkelAnimation {anim_prim.GetPath()} has no translations or rotations", ident)
     times = _frame_times(stage, [t_attr, r_attr])
     fps = stage.GetTimeCodesPerSecond()
-    if not np.isfinite(fps) or fps <= 0:
-        raise InputError(f"timeCodesPerSecond is {fps:g}; a motion needs a positive frame rate", ident,
-                         "timeCodesPerSecond")
+    if fps_problem(fps):
+        raise InputError(f"timeCodesPerSecond: {fps_problem(fps)}", ident, "timeCodesPerSecond")
     f, j = len(times), skeleton.num_joints
     translations = np.broadcast_to(skeleton.offsets, (f, j, 3)).copy()
     rotations = np.broadcast_to(rest_rotations(skel, j), (f, j, 4)).copy()  # UsdSkel: unanimated joints rest

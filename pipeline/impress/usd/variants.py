@@ -24,6 +24,7 @@ from pxr import Sdf, Usd, UsdSkel
 
 from impress.atomic import atomic_path
 from impress.errors import InputError
+from impress.usd.skel import quiet_composition, save_layer
 
 VARIANT_SET = "impression"
 DEFAULT_VARIANT = "standard"
@@ -106,8 +107,7 @@ def write_asset_root(
         root.variantSetNameList.Prepend(VARIANT_SET)
         root.variantSelections[VARIANT_SET] = default
     with atomic_path(path) as tmp:
-        if not layer.Export(os.fspath(tmp)):
-            raise RuntimeError(f"cannot write {path}")
+        save_layer(layer, path, export_to=tmp)
     return path
 
 
@@ -212,7 +212,8 @@ def _default_root(layer: Sdf.Layer) -> str:
 def open_root(path: str | os.PathLike, variant: str | None = None, load: bool = True) -> Usd.Stage:
     """Open an asset root, optionally selecting `variant` (in the session layer, the file is untouched);
     `load=False` opens with LoadNone (no payload, no animation data)."""
-    stage = Usd.Stage.Open(os.fspath(path), Usd.Stage.LoadAll if load else Usd.Stage.LoadNone)
+    with quiet_composition():
+        stage = Usd.Stage.Open(os.fspath(path), Usd.Stage.LoadAll if load else Usd.Stage.LoadNone)
     if stage is None:
         raise InputError("not a readable USD layer", path)
     if variant is not None:
@@ -246,8 +247,8 @@ def select_variant(stage: Usd.Stage, variant: str) -> None:
     if variant not in names:
         raise InputError(f"no variant {variant!r} in set {VARIANT_SET!r} (have: {', '.join(names)})",
                          stage.GetRootLayer().identifier)
-    with Usd.EditContext(stage, stage.GetSessionLayer()):
-        asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(variant)
+    with quiet_composition(), Usd.EditContext(stage, stage.GetSessionLayer()):  # (a missing payload: said by
+        asset_prim(stage).GetVariantSets().GetVariantSet(VARIANT_SET).SetVariantSelection(variant)  # the reader)
     use_variant_range(stage)
 
 
