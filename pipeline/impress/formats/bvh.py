@@ -411,9 +411,10 @@ def _diagnose(body: bytes, num_frames: int, limits: np.ndarray, source: str, fir
         over = np.flatnonzero(~(np.abs(values) <= np.tile(limits, len(values) // num_channels)))
         if over.size:
             k = int(over[0])
-            what = "angle" if np.isclose(limits[k % num_channels], MAX_ANGLE_DEG) else "position"
-            raise BVHError(f"value {tokens[k][:24].decode(errors='replace')!r} is out of range for a {what} (at most "
-                           f"{MAX_TRANSLATION_M:g} m from the origin, {MAX_ANGLE_DEG:g} degrees)", source,
+            angle = limits[k % num_channels] == MAX_ANGLE_DEG
+            what = f"an angle (at most {MAX_ANGLE_DEG:g} degrees)" if angle else \
+                f"a position (at most {MAX_TRANSLATION_M:g} m from the origin)"
+            raise BVHError(f"value {tokens[k][:24].decode(errors='replace')!r} is out of range for {what}", source,
                            f"line {first_line + int(token_lines[k])}")
 
 
