@@ -104,6 +104,10 @@ class OutputPlan:
     def __init__(self, inputs: Iterable[str | os.PathLike] = (), files: Iterable[str | os.PathLike] = ()) -> None:
         self.inputs: list[tuple[Path, os.stat_result]] = []
         self.takes: list[Path] = []
+        files = list(files)
+        # A folder input's files are its by name, present or not (a library's features.csv, made by its
+        # next build): no output may take one of those names either.
+        self.reserved = {os.path.realpath(p) for p in files}
         for p in [*inputs, *files]:
             p = Path(p)
             try:
@@ -162,6 +166,9 @@ class OutputPlan:
                     raise InputError(f"{option} is one of this command's inputs{same}; impress never writes over "
                                      "an input", path)
         real = Path(os.path.realpath(path))
+        if str(real) in self.reserved:
+            raise InputError(f"{option} is one of the files of a folder this command reads; impress never writes "
+                             "over an input", path)
         take = enclosing_take(real if folder and st is not None else real.parent)
         if take is not None or any(real == t or t in real.parents for t in self.takes):
             where = take or next(t for t in self.takes if real == t or t in real.parents)
