@@ -194,7 +194,7 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
             raise fail(f"{where}.weights", f"weights of {name!r} are not numbers")
         if len(weights) != len(impressions):
             raise fail(f"{where}.weights", f"{len(weights)} weights for {len(impressions)} impressions")
-        for j, f in enumerate(v.get("clip_files") or []):
+        for j, f in enumerate(_array(v.get("clip_files"), f"{where}.clip_files", fail)):
             inside(f, f"{where}.clip_files[{j}]", fail)
         for key in ("character_layer", "inplace_layer", "character_inplace_layer"):
             if v.get(key) is not None:
@@ -203,7 +203,7 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
         if renders is not None:
             if not isinstance(renders, Mapping):
                 raise fail(f"{where}.renders", "must be an object {frames, gif}")
-            for j, f in enumerate(renders.get("frames") or []):
+            for j, f in enumerate(_array(renders.get("frames"), f"{where}.renders.frames", fail)):
                 inside(f, f"{where}.renders.frames[{j}]", fail)
             if renders.get("gif") is not None:
                 inside(renders["gif"], f"{where}.renders.gif", fail)
@@ -211,7 +211,7 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
                 raise fail(f"{where}.renders.fps", f"{renders['fps']!r} is not a frame rate")
         variants.append(Variant(name, str(v.get("kind", "impression")), list(impressions),
                                 [float(w) for w in weights], layer, dict(v)))
-    for i, lic in enumerate(doc.get("licenses") or []):
+    for i, lic in enumerate(_array(doc.get("licenses"), "licenses", fail)):
         if not isinstance(lic, Mapping):
             raise fail(f"licenses[{i}]", "must be an object {path, source}")
         inside(lic.get("path"), f"licenses[{i}].path", fail)
@@ -231,6 +231,15 @@ def inside(value: Any, key: str, fail) -> str:
 def _identifier(value: Any, key: str, fail) -> str:
     if not isinstance(value, str) or not _IDENT.match(value):
         raise fail(key, f"{value!r} is not a name (letters, digits and _, not starting with a digit)")
+    return value
+
+
+def _array(value: Any, key: str, fail) -> list:
+    """An optional array (absent or null: empty)."""
+    if value is None:
+        return []
+    if not isinstance(value, list):
+        raise fail(key, f"must be an array, not {type(value).__name__}")
     return value
 
 

@@ -334,7 +334,7 @@ def decode_take(folder: str | Path) -> Take:
     if (jdir / SESSION).is_file():
         with contextlib.suppress(json.JSONDecodeError, UnicodeDecodeError):
             session = json.loads((jdir / SESSION).read_text())
-    meta = read_meta(body_path)
+    meta = check_body_settings(read_meta(body_path), body_path.with_suffix(".json"))
     stream = read_stream(body_path)
     names = list(meta["names"])
     n = int(meta["sensors"])
@@ -349,6 +349,8 @@ def decode_take(folder: str | Path) -> Take:
         path = jdir / f"glove_{side}.bin"
         if path.is_file():
             gmeta = read_meta(path)
+            if not isinstance(gmeta, dict) or not isinstance(gmeta.get("calibration"), dict):
+                raise InputError("not a glove's settings (no calibration)", path.with_suffix(".json"), "calibration")
             gs = read_stream(path)
             batch, dec = cyberglove.decode_stream(gs.data)
             cal = cyberglove.Calibration.from_dict(gmeta["calibration"], path.with_suffix(".json"))
@@ -376,6 +378,43 @@ def decode_take(folder: str | Path) -> Take:
     }
     return Take(fps=float(meta["fps"]), sensors=names, time=body["time"], position=body["position"],
                 rotation=body["rotation"], valid=body["valid"], gloves=gloves, info=info)
+
+
+def check_body_settings(meta: object, path: Path) -> dict:
+    """The body journal's settings sidecar as decoding needs it (what the recorder wrote); InputError
+    naming the file and key for anything else (an edited or damaged sidecar)."""
+    import math
+
+    from impress.motion import fps_problem
+
+    if not isinstance(meta, dict):
+        raise InputError("not a journal's settings (a JSON object)", path)
+
+    def need(key: str, ok, what: str) -> None:
+        v = meta.get(key)
+        good = False
+        with contextlib.suppress(TypeError, ValueError):
+            good = key in meta and bool(ok(v))
+        if not good:
+            raise InputError(f"{key} must be {what}, not {v!r}", path, key)
+
+    def number(v) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    need("protocol", lambda v: v in ("flock", "birdnet"), "flock or birdnet")
+    need("sensors", lambda v: isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= 126, "1 to 126")
+    need("names", lambda v: isinstance(v, list) and len(v) == meta["sensors"] and all(isinstance(x, str) for x in v)
+         and len(set(v)) == len(v), "a name for each sensor")
+    need("fps", lambda v: number(v) and not fps_problem(v), "a frame rate")
+    need("format", lambda v: isinstance(v, str) and v in FORMATS, f"one of {', '.join(FORMATS)}")
+    need("pos_scale_in", lambda v: number(v) and v > 0, "a positive number of inches")
+    if meta["protocol"] == "flock":
+        need("group", lambda v: isinstance(v, bool), "true or false")
+        need("hemisphere", lambda v: v in flock.HEMISPHERES, "a hemisphere")
+        need("report_every", lambda v: v in (1, 2, 8, 32), "1, 2, 8 or 32")
+        for key in ("measurement_rate", "crystal_mhz", "baud"):
+            need(key, lambda v: number(v) and v > 0, "a positive number")
+    return meta
 
 
 def _damage(stream) -> dict:

@@ -97,6 +97,12 @@ def read_take(folder: str | Path) -> Take:
     for key in ("fps", "sensors"):
         if key not in meta:
             raise InputError(f"missing key {key!r}", meta_path, key)
+    # the recorder's tables, which other stages read into: devices and capture of tables, drop counts
+    for key, kind in (("devices", dict), ("capture", dict), ("dropped", int)):
+        table = meta.get(key, {})
+        if not isinstance(table, dict) or not all(isinstance(v, kind) and not isinstance(v, bool)
+                                                  for v in table.values()):
+            raise InputError(f"{key} must be a table of {'tables' if kind is dict else 'counts'}", meta_path, key)
     fps = meta["fps"]
     if isinstance(fps, bool) or not isinstance(fps, int | float) or fps_problem(fps):
         why = fps_problem(fps) if isinstance(fps, int | float) and not isinstance(fps, bool) else "not a number"

@@ -228,6 +228,21 @@ def calibrate(
     }
 
 
+def _finite_number(v: object) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and bool(np.isfinite(v))
+
+
+def _numbers(v: object, shape: tuple[int, ...], source: str, key: str) -> np.ndarray:
+    """v as a finite float array of `shape`, or InputError naming the key."""
+    try:
+        a = np.array(v, dtype=np.float64)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != shape or not np.isfinite(a).all() or isinstance(v, bool):
+        raise InputError(f"must be {' x '.join(map(str, shape))} numbers", source, key)
+    return a
+
+
 def write_calibration(cal: Mapping, path: str | os.PathLike) -> Path:
     """Write CAL.json atomically."""
     path = Path(path)
@@ -246,21 +261,58 @@ def load_calibration(cal: Mapping | str | os.PathLike) -> tuple[dict, Rig]:
         cal = read_json(path)
     if not isinstance(cal, Mapping) or cal.get("format") != FORMAT:
         raise InputError(f"not a calibration (format must be {FORMAT!r})", source, "format")
-    for key in ("rig", "joints", "segments", "root"):
-        if key not in cal:
-            raise InputError(f"missing key {key!r}", source, key)
+    for key in ("rig", "joints", "segments", "root", "skeleton"):
+        if not isinstance(cal.get(key), Mapping):
+            raise InputError(f"missing key {key!r} (a table)" if key not in cal else f"{key} must be a table",
+                             source, key)
     rig = parse_rig(dict(cal["rig"]), source)
+    for name, c in cal["joints"].items():
+        if not isinstance(c, Mapping) or not _finite_number(c.get("rms_residual")):
+            raise InputError("each joint needs its rms_residual (a number)", source, f"joints.{name}")
     for j in rig.joints[1:]:
         c = cal["joints"].get(j.name)
         if c is None:
             raise InputError(f"no centre for joint {j.name!r}", source, f"joints.{j.name}")
         for key in ("center_in_parent", "center_in_child"):
-            if np.asarray(c.get(key, ())).shape != (3,):
-                raise InputError(f"{key} must be 3 numbers", source, f"joints.{j.name}.{key}")
+            _numbers(c.get(key), (3,), source, f"joints.{j.name}.{key}")
+    for name, seg in cal["segments"].items():
+        if not isinstance(seg, Mapping) or not isinstance(seg.get("sensor"), str):
+            raise InputError("each segment needs its sensor's name", source, f"segments.{name}")
     for name in rig.segments:
-        a = np.asarray(cal["segments"].get(name, {}).get("alignment", ()), dtype=np.float64)
-        if a.shape != (3, 3) or not np.allclose(a @ a.T, np.eye(3), atol=1e-6):
+        a = _numbers(cal["segments"].get(name, {}).get("alignment"), (3, 3), source, f"segments.{name}.alignment")
+        if not np.allclose(a @ a.T, np.eye(3), atol=1e-6):
             raise InputError("alignment must be a 3x3 rotation", source, f"segments.{name}.alignment")
+    _numbers(cal["root"].get("center_in_segment"), (3,), source, "root.center_in_segment")
+    world = cal.get("world", {})
+    if not isinstance(world, Mapping):
+        raise InputError("must be a table", source, "world")
+    if "rotation" in world:
+        w = _numbers(world["rotation"], (3, 3), source, "world.rotation")
+        if not np.allclose(w @ w.T, np.eye(3), atol=1e-6):
+            raise InputError("must be a 3x3 rotation", source, "world.rotation")
+    sk = cal["skeleton"]
+    names = sk.get("names")
+    if names != [j.name for j in rig.joints]:
+        raise InputError("the skeleton's joints must be the rig's, in its order", source, "skeleton.names")
+    j = len(names)
+    parents = _numbers(sk.get("parents"), (j,), source, "skeleton.parents")
+    if not (np.all(parents == np.round(parents)) and all(-1 <= p < k for k, p in enumerate(parents))):
+        raise InputError("parents must be whole joint indices, each before its joint", source, "skeleton.parents")
+    _numbers(sk.get("offsets"), (j, 3), source, "skeleton.offsets")
+    from impress.motion import POSITION_CHANNELS, ROTATION_CHANNELS
+
+    chans = sk.get("channels")
+    if not (isinstance(chans, list) and len(chans) == j and all(
+            isinstance(c, list) and all(x in ROTATION_CHANNELS + POSITION_CHANNELS for x in c) for c in chans)):
+        raise InputError("channels must list each joint's BVH channels", source, "skeleton.channels")
+    limits = sk.get("limits_deg")
+    if limits is not None:
+        try:
+            lim = np.array(limits, dtype=np.float64)  # (null: no limit -> NaN)
+        except (TypeError, ValueError):
+            lim = None
+        if lim is None or lim.shape != (j, 3, 2) or np.isinf(lim).any():
+            raise InputError(f"limits_deg must be [{j}][3][2] degrees (or null)", source, "skeleton.limits_deg")
     return dict(cal), rig
 
 

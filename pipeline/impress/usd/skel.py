@@ -273,8 +273,13 @@ def check_composition(stage: Usd.Stage) -> None:
 
 
 def _usd_error(exc: Exception) -> str:
-    """The last line of a Tf error, without USD's source locations."""
-    lines = [ln.strip() for ln in str(exc).strip().splitlines() if ln.strip()]
+    """The last line of a Tf error, without USD's source locations (and whatever bytes of the file it
+    quotes that are not UTF-8 shown as escapes)."""
+    try:
+        text = str(exc)
+    except UnicodeDecodeError:  # Tf quotes the file's own bytes, which are not text
+        text = "the file holds bytes that are not UTF-8 text where USD reads text"
+    lines = [ln.strip() for ln in text.strip().splitlines() if ln.strip()]
     last = lines[-1] if lines else "unreadable"
     return last.rsplit(" : ", 1)[-1].strip("'")
 

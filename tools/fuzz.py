@@ -1,0 +1,80 @@
+"""The long fuzzing run: tests/test_fuzz.py's table (every row, the slow ones too: renders and review
+pages), for as many minutes as given, round-robin over the rows, with fresh random examples each round.
+Each failure is shrunk by hypothesis and reported as the row's name and the Mutation that shows it:
+fix the cause, then add the Mutation to the row's `examples` so every `make test` replays it.
+
+    .venv/bin/python tools/fuzz.py --minutes 10 [--rows ingest-bvh,replay-journal] [--per-round 25]
+                                   [--findings build/fuzz-findings.txt]
+
+Prints one line per round and row (examples run, seconds, failures) and the findings at the end; exit
+status 1 when anything was found.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import traceback
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "pipeline"))
+sys.path.insert(0, str(ROOT / "tests"))
+
+import test_fuzz  # noqa: E402  (tests/test_fuzz.py: the table, the checks, the material)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=5.0)
+    ap.add_argument("--rows", help="comma-separated row names (default: every row)")
+    ap.add_argument("--per-round", type=int, default=25, help="examples per row and round (default 25)")
+    ap.add_argument("--findings", type=Path, help="also write the findings to this file")
+    a = ap.parse_args(argv)
+    rows = test_fuzz.ROWS
+    if a.rows:
+        wanted = set(a.rows.split(","))
+        unknown = wanted - {r.name for r in rows}
+        if unknown:
+            ap.error(f"no row named {', '.join(sorted(unknown))} (have: {', '.join(r.name for r in rows)})")
+        rows = [r for r in rows if r.name in wanted]
+    findings: list[str] = []
+    end = time.monotonic() + 60 * a.minutes
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        material = test_fuzz.make_material(Path(tmp) / "material")
+        print(f"material made in {time.monotonic() - t0:.1f} s", flush=True)
+        rnd = 0
+        while time.monotonic() < end:
+            rnd += 1
+            for row in rows:
+                if time.monotonic() >= end:
+                    break
+                t = time.monotonic()
+                test = test_fuzz.row_test(row, material, a.per_round, derandomize=False, database=None)
+                try:
+                    test()
+                    status = "ok"
+                except BaseException as exc:  # a failure (or several): hypothesis has shrunk each
+                    if isinstance(exc, KeyboardInterrupt):
+                        raise
+                    status = f"FOUND {type(exc).__name__}"
+                    last = test.failures[-1] if test.failures else None
+                    detail = "".join(traceback.format_exception_only(type(exc), exc)).strip().splitlines()[-1]
+                    findings.append(f"{row.name}: {last!r}  # {detail[:200]}")
+                    print(f"  finding: {findings[-1]}", flush=True)
+                    if a.findings is not None:
+                        a.findings.parent.mkdir(parents=True, exist_ok=True)
+                        a.findings.write_text("".join(f + "\n" for f in findings))
+                print(f"round {rnd} {row.name:26s} {a.per_round} examples {time.monotonic() - t:6.1f} s  {status}",
+                      flush=True)
+    print(f"\n{len(findings)} finding(s)" + (": add each Mutation to its row's examples" if findings else ""))
+    for f in findings:
+        print("  " + f)
+    return 1 if findings else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
