@@ -48,6 +48,8 @@ def material(tmp_path_factory):
     shutil.copy(WALK, base / "walk.bvh")
     shutil.copy(SAD, base / "sad.bvh")
     ingest(base / "walk.bvh", base / "walk.usda")
+    shutil.copy(PACKAGE_DATA / "characters" / "CesiumMan" / "CesiumMan.gltf", base / "char.gltf")
+    (base / "map.toml").write_text('[joints]\n"Hips" = "Hips"\n')
     calib, take = write_demo_takes(base / "takes", WALK, calibration_seconds=4.0, gloves=False)
     write_calibration(calibrate(calib), base / "cal.json")
     (base / "spec.toml").write_text(f'name = "walker"\nstandard = "{base / "walk.bvh"}"\nweights = [0.5]\n'
@@ -69,6 +71,7 @@ class Command:
     suffix: str = ""
     folder: bool = False
     ok: int = 0
+    beside: Callable[[Path], tuple[Path, ...]] = lambda out: ()  # what it writes beside its output
 
 
 COMMANDS = [
@@ -90,6 +93,13 @@ COMMANDS = [
             ("lib/library.json", "lib/variants/sad_p050.usdc"), folder=True),
     Command("library", lambda m, o: ["library", m / "spec.toml", "-o", o, "--scheduler", "serial", "--quiet",
                                      "--no-features"], ("spec.toml", "walk.bvh"), folder=True),
+    Command("character-import", lambda m, o: ["character", "import", m / "char.gltf", "-o", o], ("char.gltf",),
+            ".usda", beside=lambda o: (o.with_name(o.stem + ".animation_0.usdc"), o.parent / "textures")),
+    Command("character-mannequin", lambda m, o: ["character", "mannequin", m / "walk.usda", "-o", o], ("walk.usda",),
+            ".usda", beside=lambda o: (o.with_name(o.stem + ".walk.usdc"),)),
+    Command("retarget", lambda m, o: ["retarget", m / "walk.bvh", "--to", m / "walk.usda", "--map", m / "map.toml",
+                                      "-o", o], ("walk.bvh", "walk.usda", "map.toml"), ".usdc",
+            beside=lambda o: (o.with_name(o.stem + ".map.toml"),)),
     Command("capture", lambda m, o: ["capture", "--body", "socket://127.0.0.1:1", "--timeout", "0.2", "-o", o],
             ("cal.json",), folder=True, ok=2),
 ]
@@ -170,6 +180,7 @@ def test_a_folder_of_the_users_keeps_its_files(cmd, sandbox, run_cli):
     else:
         out = mine / f"out{cmd.suffix}"
         outputs = (out, out.with_suffix(".json")) if cmd.name in ("analyze", "analyze-trends") else (out,)
+        outputs += cmd.beside(out)
     run_case(run_cli, box, outside, cmd, out, cmd.ok, outputs)
     for p in outputs:
         assert cmd.ok != 0 or p.exists(), p

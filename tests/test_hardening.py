@@ -161,6 +161,57 @@ def test_2_beside_outputs_replace_only_their_own_and_are_listed(tmp_path, run_cl
     assert "FEATURES.json beside it" in out and "TRENDS.json beside it" in out
 
 
+CESIUM = PACKAGE_DATA / "characters" / "CesiumMan" / "CesiumMan.gltf"
+
+
+def test_2_a_character_replaces_only_its_own_textures_and_animation_layers(tmp_path, run_cli):
+    gltf = shutil.copy(CESIUM, tmp_path / "CesiumMan.gltf")
+    out = tmp_path / "C.usda"
+    rc, _, err = run_cli("character", "import", gltf, "-o", out)
+    assert rc == 0, err
+    made = tree(tmp_path)
+    anim, [texture] = tmp_path / "C.animation_0.usdc", list((tmp_path / "textures").iterdir())
+    assert anim.is_file()
+    rc, _, err = run_cli("character", "import", gltf, "-o", out)  # its own files: replaced (the same)
+    assert rc == 0, err
+    assert tree(tmp_path) == made
+    for theirs in (anim, texture):  # a file of the user's at one of those names: refused, nothing written
+        saved = theirs.read_bytes()
+        theirs.write_bytes(b"the user's own\n")
+        out.unlink(missing_ok=True)  # (no asset there that records them as its own)
+        line = one_error_line(*run_cli("character", "import", gltf, "-o", out)[::2], "character")
+        assert theirs.name in line and "not written by impress" in line
+        assert theirs.read_bytes() == b"the user's own\n" and not out.exists()
+        theirs.write_bytes(saved)
+    rc, _, err = run_cli("character", "import", gltf, "-o", out)
+    assert rc == 0, err
+    mannequin_anim = tmp_path / "M.walk.usdc"  # the mannequin's motion layer: the same rule
+    mannequin_anim.write_text("mine\n")
+    walk = shutil.copy(WALK, tmp_path / "walk.bvh")
+    line = one_error_line(*run_cli("character", "mannequin", walk, "-o", tmp_path / "M.usda")[::2], "character")
+    assert "M.walk.usdc" in line and mannequin_anim.read_text() == "mine\n"
+    rc, out_text, _ = run_cli("character", "import", "--help")
+    assert "animation>.usdc beside it" in " ".join(out_text.split())
+
+
+def test_2_retarget_keeps_the_map_it_was_given_and_a_users_file_beside(tmp_path, run_cli):
+    walk, sad = shutil.copy(WALK, tmp_path / "walk.bvh"), shutil.copy(SAD, tmp_path / "sad.bvh")
+    out = tmp_path / "R.usdc"
+    rc, _, err = run_cli("retarget", walk, "--to", sad, "-o", out)
+    assert rc == 0, err
+    edited = out.with_name("R.map.toml")
+    edited.write_text(edited.read_text() + "# the user's note\n")
+    before = edited.read_bytes()
+    rc, _, err = run_cli("retarget", walk, "--to", sad, "--map", edited, "-o", out)  # edited, passed back
+    assert rc == 0, err
+    assert edited.read_bytes() == before
+    edited.write_text("[joints]\n")  # a map of the user's that impress did not write, at OUT.map.toml
+    line = one_error_line(*run_cli("retarget", walk, "--to", sad, "-o", out)[::2], "retarget")
+    assert "R.map.toml" in line and edited.read_text() == "[joints]\n"
+    rc, out_text, _ = run_cli("retarget", "--help")
+    assert "OUT.map.toml beside it" in " ".join(out_text.split())
+
+
 def test_2_outputs_must_have_their_documented_extension(tmp_path, run_cli):
     walk = shutil.copy(WALK, tmp_path / "walk.bvh")
     for argv, word in ((("analyze", walk, "-o", tmp_path / "f.txt"), ".csv"),

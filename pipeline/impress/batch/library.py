@@ -203,6 +203,10 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
     root = f"{spec.name}.usda"
     writes = {root, manifest.FILE, *(f"variants/{v.name}.usdc" for v in spec.variants),
               *(f"licenses/{lic.name}" for lic in spec.licenses)}
+    if spec.character is not None:
+        writes.update(f"variants/{v.name}.character.usdc" for v in spec.variants)
+        if spec.character.asset.suffix.lower() in (".gltf", ".glb"):  # imported into LIB/character/
+            writes.add(f"character/{spec.character.asset.stem}.usda")  # (its textures: write_character checks)
     if features:
         writes.update(FEATURES_FILES)
     if render:
@@ -210,7 +214,12 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
         if spec.render.review:
             writes.add("review/index.html")
     inputs = {"standard": spec.standard, **{f"impressions.{k}": p for k, p in spec.impressions.items()},
-              **{f"licenses[{i}]": p for i, p in enumerate(spec.licenses)}}
+              **{f"licenses[{i}]": p for i, p in enumerate(spec.licenses)},
+              **{f"impressions.{k}.map": p for k, p in spec.maps.items()}}
+    if spec.character is not None:
+        inputs["character.asset"] = spec.character.asset
+        if spec.character.map is not None:
+            inputs["character.map"] = spec.character.map
     for key, path in inputs.items():
         rel = _inside(path, out)
         if rel is not None and (rel in writes or rel.split("/")[0] in OWN_FOLDERS):
@@ -219,6 +228,9 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
     owned = TaskStore(out).owned_files()
     if lib is not None:
         owned.update({lib.root, manifest.FILE, *(x.get("path") for x in lib.doc.get("licenses") or [])})
+        char = lib.doc.get("character")
+        if isinstance(char, dict) and isinstance(char.get("asset"), str):
+            owned.add(char["asset"])  # (a character imported into the library; a studio's own is outside)
     for rel in sorted(writes):
         p = out / rel
         if p.is_symlink():

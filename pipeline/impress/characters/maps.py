@@ -53,9 +53,22 @@ def read_map(path: str | os.PathLike, target: Skeleton, source: Skeleton, target
     return out
 
 
+MAP_HEADER = "# impress joint map: target joint = source joint"
+
+
+def is_written_map(path: str | os.PathLike) -> bool:
+    """Whether the file at `path` is a joint map that write_map wrote (its first line), so a later run may
+    replace it."""
+    try:
+        with open(path, "rb") as fh:
+            return fh.readline().decode("utf-8", "replace").startswith(MAP_HEADER)
+    except OSError:
+        return False
+
+
 def map_text(mapping: dict[str, str], target: Skeleton, target_label: str = "", source_label: str = "") -> str:
     """MAP.toml text for `mapping` (target joints in skeleton order), the unmapped ones as comments."""
-    lines = ["# impress joint map: target joint = source joint (names as the files spell them)"]
+    lines = [f"{MAP_HEADER} (names as the files spell them)"]
     if target_label or source_label:
         lines.append(f"# target: {target_label}")
         lines.append(f"# source: {source_label}")
@@ -83,4 +96,4 @@ def map_path_for(out: str | os.PathLike) -> Path:
     return out.with_name(out.stem + ".map.toml")
 
 
-__all__ = ["map_path_for", "map_text", "read_map", "write_map"]
+__all__ = ["MAP_HEADER", "is_written_map", "map_path_for", "map_text", "read_map", "write_map"]

@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from impress.console.options import add_units
+from impress.console.options import USD_OUTPUTS, add_units
+from impress.outputs import Beside, beside_help
+
+
+def _written_map(path) -> bool:
+    from impress.characters.maps import is_written_map
+
+    return is_written_map(path)
+
+
+MAP_TOML = Beside(".map.toml", "the joint map used", _written_map)
 
 HELP = "retarget a motion onto a character or another skeleton"
 DESCRIPTION = ("Retarget MOTION (BVH, capture or variant layer) onto CHARACTER (a character asset from `impress "
@@ -19,19 +29,28 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--to", required=True, metavar="CHARACTER", help="character asset (.usda/.usdc), or a BVH / USD "
                    "motion file whose skeleton to retarget onto")
     p.add_argument("--map", metavar="MAP.toml", help="joint map (default: matched automatically)")
-    p.add_argument("-o", "--output", required=True, metavar="OUT.usdc", help="OUT.usdc or OUT.usda")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.usdc", help=beside_help(
+        "OUT.usdc or OUT.usda", [MAP_TOML], "OUT.usdc") + " (unless --map names that file: it is left as it is)")
     p.add_argument("--name", help="asset name: the SkelRoot prim's name (default: the output's stem)")
     add_units(p, "a BVH motion")
     p.add_argument("--to-units", metavar="UNIT|FACTOR", help="length unit of a BVH target (default: --units)")
 
 
 def main(a: argparse.Namespace) -> int:
+    import os
+
     from impress import units
+    from impress.outputs import OutputPlan
     from impress.usd.retargets import retarget_files
 
     to_units = units.check_units(a.to_units) if a.to_units else None
-    info = retarget_files(a.motion, a.to, a.output, map_path=a.map, units=a.units, target_units=to_units,
-                          name=a.name)
+    plan = OutputPlan(inputs=[a.motion, a.to, *([a.map] if a.map else [])])
+    given_map = a.map is not None and os.path.exists(a.map) and os.path.exists(MAP_TOML.path(a.output)) and \
+        os.path.samefile(a.map, MAP_TOML.path(a.output))
+    plan.file(a.output, "-o", USD_OUTPUTS, beside=[] if given_map else [MAP_TOML])
+    with plan.protected():
+        info = retarget_files(a.motion, a.to, a.output, map_path=a.map, units=a.units, target_units=to_units,
+                              name=a.name)
     what = "plays the character" if info["character"] else "a capture layer of the target's skeleton"
     print(f"{info['output']}: {info['frames']} frames at {info['fps']:g} fps ({what}); {info['mapped']} of "
           f"{info['target_joints']} joints mapped, leg ratio {info['leg_ratio']:.3f}; reference poses: source "

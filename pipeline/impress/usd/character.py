@@ -3,7 +3,8 @@
 A character asset written here (`write_character`):
 
     /<name>                         SkelRoot (defaultPrim, kind component), customData impress = {source,
-                                    format, animations: the layers of its own motions}
+                                    format, animations: the layers of its own motions, textures: the
+                                    texture files written for it}
     /<name>/Skeleton                Skeleton: joints (valid path tokens), jointNames (the originals),
                                     bindTransforms (world, at bind), restTransforms (local rest)
     /<name>/Geom/<mesh>             Mesh + SkelBindingAPI: points at bind in skeleton space, triangles,
@@ -19,6 +20,11 @@ An animation layer (`write_animated`; what `impress retarget` writes, and each o
 animations beside its asset): SkelRoot `/<name>` referencing the character's default prim, an over
 of its Skeleton binding a SkelAnimation defined in this layer. Opening it plays the character;
 impress.usd.load reads it back as the Motion. Writes are atomic, one file at a time, inputs checked first.
+
+The files written beside an asset (its textures and animation layers) replace only what is the tool's
+own: a file the asset already at that path records, an animation layer of this asset, a texture holding
+the same bytes (then left as it is). Any other file at one of those names is the user's: the write is
+refused before anything is written (InputError naming it).
 """
 
 from __future__ import annotations
@@ -29,7 +35,7 @@ from pathlib import Path
 import numpy as np
 from pxr import Gf, Kind, Sdf, Usd, UsdGeom, UsdShade, UsdSkel, Vt
 
-from impress.atomic import atomic_path, write_bytes_atomic
+from impress.atomic import atomic_path, check_destination, make_folders, write_bytes_atomic
 from impress.characters.model import Character, CharacterMesh, Material, file_part, rest_pose
 from impress.errors import InputError
 from impress.motion import Motion, unique_names
@@ -74,8 +80,13 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
         raise InputError("two animations have the same name once made a file name; rename one",
                          character.metadata.get("source"))
     textures = _texture_files(character, folder, path.stem)
-    for mat, (dest, _) in textures.items():
-        write_bytes_atomic(dest, character.materials[mat].texture.data)
+    texture_data = {dest: character.materials[mat].texture.data for mat, (dest, _) in textures.items()}
+    keep = _check_beside(path, texture_data, anim_paths)
+    if texture_data:
+        make_folders(folder / "textures", folder)
+    for dest, data in texture_data.items():
+        if dest not in keep:
+            write_bytes_atomic(dest, data)
     fps = character.animations[0][1].fps if character.animations else 24.0
     root_path = "/" + name
     with atomic_path(path) as tmp:
@@ -88,6 +99,8 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
         facts = {k: v for k, v in character.metadata.items() if isinstance(v, str | int | float | bool)}
         if anim_paths:
             facts["animations"] = Vt.StringArray([_relative(p, folder) for p in anim_paths])
+        if texture_data:
+            facts["textures"] = Vt.StringArray([_relative(p, folder) for p in texture_data])
         root.GetPrim().SetCustomDataByKey("impress", facts)
         materials = [_author_material(stage, f"{root_path}/{MATERIALS}", m, textures.get(i), folder)
                      for i, m in enumerate(character.materials)]
@@ -103,6 +116,62 @@ def write_character(character: Character, path: str | os.PathLike, animations: b
     for (anim_name, motion), dest in zip(character.animations, anim_paths, strict=False):
         write_animated(path, motion, dest, name=name, doc=f"{character.name}: its own animation {anim_name!r}")
     return path, anim_paths
+
+
+def _check_beside(asset: Path, textures: dict[Path, bytes], animations: list[Path]) -> set[Path]:
+    """Refuse (InputError, before anything is written) a file at one of the names written beside `asset`
+    that is not the tool's own (see the module). Returns the textures already there as they would be
+    written (left alone)."""
+    recorded = _recorded_beside(asset)
+    same: set[Path] = set()
+    for dest in [*textures, *animations]:
+        check_destination(dest)  # not a link, a folder or an input
+        if not dest.exists() or os.path.realpath(dest) in recorded:
+            continue
+        if dest in textures:
+            if dest.stat().st_size == len(textures[dest]) and dest.read_bytes() == textures[dest]:
+                same.add(dest)
+                continue
+        elif _animates(dest, asset):
+            continue
+        raise InputError(f"exists and was not written by impress for {asset.name}, which writes "
+                         f"{'a texture' if dest in textures else 'an animation layer'} of that name beside it: "
+                         "move that file or name another -o", dest)
+    return same
+
+
+def _recorded_beside(asset: Path) -> set[str]:
+    """The files (real paths) that the character asset already at `asset` records as its own."""
+    facts = _default_prim_facts(asset)
+    return {os.path.realpath(asset.parent / str(f)) for key in ("animations", "textures")
+            for f in (facts.get(key) or ()) if isinstance(f, str)}
+
+
+def _animates(layer: Path, asset: Path) -> bool:
+    """Whether `layer` is an animation layer of the character asset at `asset` (write_animated's)."""
+    character = _default_prim_facts(layer).get("character")
+    return isinstance(character, str) and os.path.realpath(layer.parent / character) == os.path.realpath(asset)
+
+
+def _default_prim_facts(path: Path) -> dict:
+    """customData impress of a USD file's default prim, read from its root layer alone ({} for anything
+    that is not such a file)."""
+    if not path.is_file():
+        return {}
+    from pxr import Tf
+
+    from impress.usd.skel import quiet_composition
+
+    try:
+        with quiet_composition():
+            layer = Sdf.Layer.OpenAsAnonymous(str(path))
+    except (Tf.ErrorException, UnicodeDecodeError):  # not a USD file, so not one of ours
+        return {}
+    if layer is None or not layer.defaultPrim:
+        return {}
+    spec = layer.GetPrimAtPath("/" + layer.defaultPrim)
+    facts = spec.customData.get("impress") if spec is not None else None
+    return dict(facts) if isinstance(facts, dict) else {}
 
 
 def _texture_files(character: Character, folder: Path, stem: str) -> dict[int, tuple[Path, str]]:

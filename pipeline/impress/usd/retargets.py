@@ -72,7 +72,8 @@ def retarget_files(motion_path: str | os.PathLike, target_path: str | os.PathLik
                    map_path: str | os.PathLike | None = None, units: str = "cm", target_units: str | None = None,
                    name: str | None = None) -> dict:
     """Retarget the motion in `motion_path` onto `target_path` and write `output` (.usdc/.usda) and
-    OUT.map.toml beside it. Returns facts for the summary: frames, fps, leg_ratio, map, map_path..."""
+    OUT.map.toml beside it (unless `map_path` is that file: the map given is left as it is). Returns facts for the
+    summary: frames, fps, leg_ratio, map, map_path..."""
     output = Path(output)
     if output.suffix not in (".usda", ".usdc", ".usd"):
         raise InputError(f"output must end in .usdc or .usda, not {output.suffix or 'nothing'!r}", output)
@@ -94,12 +95,23 @@ def retarget_files(motion_path: str | os.PathLike, target_path: str | os.PathLik
         from impress.usd.skel import write_capture_layer
 
         write_capture_layer(out, output, name=name)
-    mp = write_map(map_path_for(output), mapping, target.rest.skeleton, str(target.path), str(motion_path))
+    mp = map_path_for(output)
+    if map_path is not None and _same_file(map_path, mp):
+        pass  # the map given is the one beside OUT (edited and passed back): it is an input, left as it is
+    else:
+        write_map(mp, mapping, target.rest.skeleton, str(target.path), str(motion_path))
     tsk = target.rest.skeleton
     return {"output": str(output), "frames": out.num_frames, "fps": out.fps, "leg_ratio": pl.leg_ratio,
             "mapped": len(mapping), "target_joints": tsk.num_joints, "map_path": str(mp),
             "map": map_text(mapping, tsk, str(target.path), str(motion_path)), "reference_poses": pl.reference,
             "character": target.character, "unmapped": [n for n in tsk.names if n not in mapping]}
+
+
+def _same_file(a: str | os.PathLike, b: str | os.PathLike) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
 
 
 def rest_of(path: str | os.PathLike, motion: Motion) -> Motion:
