@@ -1,5 +1,6 @@
 """Fuzzing every command's inputs: BVH text, USD layers (.usda text, corrupted .usdc bytes), library spec
-TOML, rig TOML, take folders (take.json, sensors.npz), calibrations, journals and library.json, each
+TOML, rig TOML, joint map TOML, glTF characters, take folders (take.json, sensors.npz), calibrations,
+journals and library.json, each
 mutated by hypothesis (bytes flipped, cut, spliced; numbers replaced by nan, inf, 1e300...; lines
 dropped or doubled) and given to the real command, run in-process through impress.cli.main. Every run
 must hold what the pipeline promises a user:
@@ -61,7 +62,8 @@ def short_bvh(path: Path, frames: int) -> bytes:
 def make_material(folder: Path) -> Path:
     """Valid inputs of every kind, in `folder`: walk.bvh, sad.bvh, walk.usda, walk.usdc, spec.toml,
     rig.toml, the calibration take calib/ and the performance take/ (a journal of a real recorder run
-    under take/journal/), cal.json, and a small library lib/ (serial build, no renders)."""
+    under take/journal/), cal.json, a small library lib/ (serial build, no renders), the bundled glTF
+    character char.gltf, its asset char.usda and the joint map ret.map.toml of walk.bvh onto it."""
     from impress.batch.library import build_library
     from impress.capture.simulate import write_demo_takes
     from impress.formats.rig import default_rig_path
@@ -82,6 +84,13 @@ def make_material(folder: Path) -> Path:
         'name = "walker"\nstandard = "walk.bvh"\nweights = [0.5, -1.0]\n[impressions]\nsad = "sad.bvh"\n'
         '[blend]\ncycles = 1\n')
     build_library(folder / "spec.toml", folder / "lib", scheduler="serial", render=False, progress=False)
+    from impress.usd.character import import_character
+    from impress.usd.retargets import retarget_files
+
+    shutil.copy(PACKAGE_DATA / "characters" / "CesiumMan" / "CesiumMan.gltf", folder / "char.gltf")
+    import_character(folder / "char.gltf", folder / "char.usda", animations=False)
+    retarget_files(folder / "walk.bvh", folder / "char.usda", folder / "ret.usdc")
+    (folder / "ret.usdc").unlink()  # (its map stays: ret.map.toml)
     return folder
 
 
@@ -322,6 +331,11 @@ ROWS: list[Row] = [
         lambda i, o: ["capture", "--replay", i / "recorded"], writes=_take_outputs),
     Row("replay-journal-settings", "recorded/journal/body.json", json_mutations,
         lambda i, o: ["capture", "--replay", i / "recorded"], writes=_take_outputs),
+    Row("character-import-gltf", "char.gltf", json_mutations,
+        lambda i, o: ["character", "import", i / "char.gltf", "-o", o / "c.usda"]),
+    Row("retarget-map", "ret.map.toml", text_mutations,
+        lambda i, o: ["retarget", i / "walk.bvh", "--to", i / "char.usda", "--map", i / "ret.map.toml",
+                      "-o", o / "r.usdc"]),
     Row("analyze-library-json", "lib/library.json", json_mutations,
         lambda i, o: ["analyze", i / "lib", "-o", o / "f.csv"]),
     Row("review-library-json", "lib/library.json", json_mutations,
