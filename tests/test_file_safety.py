@@ -9,7 +9,6 @@ folder); a new command (`impress character import`, `impress retarget`, `impress
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 from collections.abc import Callable
@@ -17,22 +16,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from filetree import tree
 from impress.sample_data import PACKAGE_DATA
 
 BANDAI = PACKAGE_DATA / "bvh" / "bandai"
 WALK = BANDAI / "dataset-1_walk_normal_001.bvh"
 SAD = BANDAI / "dataset-1_walk_sad_001.bvh"
-
-
-def tree(folder: Path) -> dict[str, str]:
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder).as_posix()
-        if p.is_symlink():
-            out[rel] = f"link -> {os.readlink(p)}"
-        elif p.is_file():
-            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 @pytest.fixture(scope="module")

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import hashlib
 import io
 import json
 import math
@@ -42,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from filetree import tree
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from impress.sample_data import PACKAGE_DATA
@@ -386,17 +386,6 @@ def run_cli(argv: list) -> Outcome:
         except SystemExit as exc:  # argparse
             res.rc = exc.code if isinstance(exc.code, int) else 2
     return res
-
-
-def tree(folder: Path) -> dict[str, str]:
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder).as_posix()
-        if p.is_symlink():
-            out[rel] = f"link -> {os.readlink(p)}"
-        elif p.is_file():
-            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 def nonfinite(path: Path) -> str | None:

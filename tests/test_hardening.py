@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from filetree import tree
 from impress.atomic import temp_name
 from impress.sample_data import PACKAGE_DATA, bvh_file
 
@@ -25,18 +26,6 @@ BANDAI = PACKAGE_DATA / "bvh" / "bandai"
 WALK = BANDAI / "dataset-1_walk_normal_001.bvh"
 SAD = BANDAI / "dataset-1_walk_sad_001.bvh"
 HAPPY = BANDAI / "dataset-1_walk_happy_001.bvh"
-
-
-def tree(folder: Path) -> dict[str, str]:
-    """relative path -> sha256 of every file under `folder` (links as 'link -> target')."""
-    out = {}
-    for p in sorted(folder.rglob("*")):
-        rel = p.relative_to(folder).as_posix()
-        if p.is_symlink():
-            out[rel] = f"link -> {os.readlink(p)}"
-        elif p.is_file():
-            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
-    return out
 
 
 def one_error_line(rc: int, err: str, command: str) -> str:
