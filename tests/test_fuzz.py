@@ -311,7 +311,8 @@ ROWS: list[Row] = [
     Row("analyze-usda", "walk.usda", text_mutations, lambda i, o: ["analyze", i / "walk.usda", "-o", o / "f.csv"]),
     Row("inspect-usdc", "walk.usdc", byte_mutations, lambda i, o: ["inspect", i / "walk.usdc"]),
     Row("blend-usdc", "walk.usdc", byte_mutations,
-        lambda i, o: ["blend", i / "walk.usdc", i / "sad.bvh", "-w", "-0.5", "--cycles", "1", "-o", o / "b.usdc"]),
+        lambda i, o: ["blend", i / "walk.usdc", i / "sad.bvh", "-w", "-0.5", "--cycles", "1", "-o", o / "b.usdc"],
+        examples=(Mutation("bytes", (("flip", 212, 0),)),)),  # a value USD unpacks late, and prints about
     Row("render-usdc", "walk.usdc", byte_mutations,
         lambda i, o: ["render", i / "walk.usdc", "-o", o / "r", "--turntable", "1", "--size", "16x16"], slow=True),
     Row("library-spec", "spec.toml", text_mutations,
@@ -322,9 +323,13 @@ ROWS: list[Row] = [
     Row("calibrate-take-json", "takes/calib/take.json", json_mutations,
         lambda i, o: ["calibrate", i / "takes" / "calib", "-o", o / "cal.json"]),
     Row("calibrate-sensors-npz", "takes/calib/sensors.npz", npz_mutations,
-        lambda i, o: ["calibrate", i / "takes" / "calib", "-o", o / "cal.json"]),
+        lambda i, o: ["calibrate", i / "takes" / "calib", "-o", o / "cal.json"],
+        examples=(Mutation("npz", (("rotation", "huge", 0),)), Mutation("npz", (("position", "huge", 237),)),
+                  Mutation("npz", (("position", "huge", 0),)))),  # finite, but no tracker's sample
     Row("ingest-take-cal", "cal.json", json_mutations,
-        lambda i, o: ["ingest", i / "takes" / "take", "--calibration", i / "cal.json", "-o", o / "t.usdc"]),
+        lambda i, o: ["ingest", i / "takes" / "take", "--calibration", i / "cal.json", "-o", o / "t.usdc"],
+        examples=(Mutation("lines", (("drop", 325, 0),)), Mutation("json", ((209, None),)),  # a rig's limits
+                  Mutation("json", ((13, None),)))),  # the calibration's rig with null where a list goes
     Row("ingest-take-gloves", "takes/take/glove_left.npz", npz_mutations,
         lambda i, o: ["ingest", i / "takes" / "take", "--calibration", i / "cal.json", "-o", o / "t.usdc"]),
     Row("replay-journal", "recorded/journal/body.bin", byte_mutations,

@@ -13,6 +13,7 @@ status 1 when anything was found.
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import tempfile
 import time
@@ -24,6 +25,19 @@ sys.path.insert(0, str(ROOT / "pipeline"))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import test_fuzz  # noqa: E402  (tests/test_fuzz.py: the table, the checks, the material)
+
+
+def falsifying(exc: BaseException, failures: list) -> list[tuple[str, str]]:
+    """(the Mutation, as written, and the first line of what failed) of each distinct failure hypothesis
+    reports: one, or several in an ExceptionGroup, each with its shrunk example in its notes."""
+    out = []
+    for e in exc.exceptions if isinstance(exc, BaseExceptionGroup) else [exc]:
+        notes = "\n".join(getattr(e, "__notes__", []))
+        m = re.search(r"mutation=(.*?),\n\)", notes, re.S)
+        mutation = m.group(1) if m else repr(failures[-1] if failures else None)
+        lines = "".join(traceback.format_exception_only(type(e), e)).strip().splitlines()
+        out.append((mutation, lines[0] if lines else type(e).__name__))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,11 +55,11 @@ def main(argv: list[str] | None = None) -> int:
             ap.error(f"no row named {', '.join(sorted(unknown))} (have: {', '.join(r.name for r in rows)})")
         rows = [r for r in rows if r.name in wanted]
     findings: list[str] = []
-    end = time.monotonic() + 60 * a.minutes
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.monotonic()
         material = test_fuzz.make_material(Path(tmp) / "material")
         print(f"material made in {time.monotonic() - t0:.1f} s", flush=True)
+        end = time.monotonic() + 60 * a.minutes  # (the minutes are fuzzing's, not the material's)
         rnd = 0
         while time.monotonic() < end:
             rnd += 1
@@ -61,10 +75,9 @@ def main(argv: list[str] | None = None) -> int:
                     if isinstance(exc, KeyboardInterrupt):
                         raise
                     status = f"FOUND {type(exc).__name__}"
-                    last = test.failures[-1] if test.failures else None
-                    detail = "".join(traceback.format_exception_only(type(exc), exc)).strip().splitlines()[-1]
-                    findings.append(f"{row.name}: {last!r}  # {detail[:200]}")
-                    print(f"  finding: {findings[-1]}", flush=True)
+                    for mutation, detail in falsifying(exc, test.failures):
+                        findings.append(f"{row.name}: {mutation}  # {detail[:200]}")
+                        print(f"  finding: {findings[-1]}", flush=True)
                     if a.findings is not None:
                         a.findings.parent.mkdir(parents=True, exist_ok=True)
                         a.findings.write_text("".join(f + "\n" for f in findings))

@@ -53,6 +53,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"impress {args.command}: error: not enough memory for this (a smaller input, or fewer --frames)",
               file=sys.stderr)
         return 2
+    except Exception as exc:
+        tf = sys.modules.get("pxr.Tf")  # (loaded only where USD was: then a damaged file USD reads lazily)
+        if tf is None or not isinstance(exc, tf.ErrorException):
+            raise
+        from impress.usd.skel import usd_error_text
+
+        print(f"impress {args.command}: error: a USD file could not be read ({usd_error_text(exc)})", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"impress {args.command}: interrupted", file=sys.stderr)
         return 130

@@ -152,8 +152,28 @@ def _axis(text: str, where: str, source: str) -> np.ndarray:
     return v
 
 
+def _names(value: object, source: str, key: str, default: tuple = ()) -> tuple[str, ...]:
+    """An optional list of names (absent: `default`)."""
+    if value is None:
+        return default
+    if isinstance(value, str):
+        value = [value]
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        raise InputError(f"must be a list of names, not {value!r}"[:200], source, key)
+    return tuple(value)
+
+
+def _number(value: object, source: str, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(f"must be a number, not {value!r}"[:200], source, key)
+    return float(value)
+
+
 def parse_rig(data: dict, source: str = "<rig>") -> Rig:
-    """A Rig from the TOML's parsed tables; InputError naming the file and key for anything wrong."""
+    """A Rig from the TOML's parsed tables (or the same tables inside CAL.json); InputError naming the
+    file and key for anything wrong."""
+    if not isinstance(data, dict):
+        raise InputError("a rig is a table", source)
     segs_in = data.get("segments")
     joints_in = data.get("joints")
     if not isinstance(segs_in, dict) or not segs_in:
@@ -164,15 +184,15 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
     used: dict[str, str] = {}
     for name, s in segs_in.items():
         where = f"segments.{name}"
-        if not isinstance(s, dict) or "sensor" not in s:
+        if not isinstance(s, dict) or not isinstance(s.get("sensor"), str):
             raise InputError("needs a sensor name", source, where)
         sensor = str(s["sensor"])
         if sensor in used:
             raise InputError(f"sensor {sensor!r} is already on segment {used[sensor]!r}", source, where)
         used[sensor] = name
-        radius = s.get("radius")
+        radius = None if s.get("radius") is None else _number(s["radius"], source, f"{where}.radius")
         if radius is None and "strap" in s:
-            radius = float(s["strap"]) / (2 * math.pi)
+            radius = _number(s["strap"], source, f"{where}.strap") / (2 * math.pi)
         if radius is not None and not (0 <= float(radius) < 1):
             raise InputError(f"radius {radius} m is not plausible", source, where)
         inward, along = _axis(s.get("inward", "-z"), where + ".inward", source), _axis(
@@ -184,24 +204,28 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
     joints: list[Joint] = []
     for name, j in joints_in.items():
         where = f"joints.{name}"
-        if not isinstance(j, dict) or "child" not in j:
+        if not isinstance(j, dict) or not isinstance(j.get("child"), str):
             raise InputError("needs a child segment", source, where)
         parent, child = j.get("parent"), str(j["child"])
         for seg in (parent, child):
-            if seg is not None and seg not in segments:
+            if seg is not None and (not isinstance(seg, str) or seg not in segments):
                 raise InputError(f"no segment named {seg!r}", source, where)
-        dof = str(j.get("dof", "ZXY")).upper()
+        dof = j.get("dof", "ZXY")
+        dof = dof.upper() if isinstance(dof, str) else ""
         if not dof or len(set(dof)) != len(dof) or set(dof) - set("XYZ"):
             raise InputError(f"dof must be distinct axis letters from XYZ, not {dof!r}", source, where)
         limits = j.get("limits")
         if limits is not None:
-            lim = np.asarray(limits, dtype=np.float64)
-            if lim.shape != (len(dof), 2) or np.any(lim[:, 0] > lim[:, 1]):
+            try:
+                lim = np.asarray(limits, dtype=np.float64)
+            except (TypeError, ValueError):
+                lim = np.zeros(0)
+            if lim.shape != (len(dof), 2) or not np.isfinite(lim).all() or np.any(lim[:, 0] > lim[:, 1]):
                 raise InputError(f"limits must be {len(dof)} [low, high] pairs in degrees", source, where)
             limits = np.deg2rad(lim)
         prior = j.get("prior")
         if prior is not None:
-            prior = (prior,) if isinstance(prior, str) else tuple(prior)
+            prior = _names(prior, source, f"{where}.prior")
             if set(prior) - {"parent", "child"}:
                 raise InputError(f"prior lists sides 'parent' and/or 'child', not {list(prior)}", source,
                                  f"{where}.prior")
@@ -230,17 +254,20 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
         lost = next(j for j in joints if j not in ordered)
         raise InputError(f"joint {lost.name!r} is not connected to the root", source, f"joints.{lost.name}")
     names = {j.name: j for j in joints}
-    root_at = tuple(str(n) for n in data.get("root_at", ()))
+    root_at = _names(data.get("root_at"), source, "root_at")
     for n in root_at:
         if n not in names or names[n].parent != roots[0].child:
             raise InputError(f"root_at joint {n!r} must be a joint on the root segment", source, "root_at")
     gloves = {}
-    for side, g in (data.get("gloves") or {}).items():
+    gloves_in = data.get("gloves") or {}
+    if not isinstance(gloves_in, dict):
+        raise InputError("must be tables [gloves.left] / [gloves.right]", source, "gloves")
+    for side, g in gloves_in.items():
         if side not in ("left", "right") or not isinstance(g, dict) or g.get("wrist") not in names:
             raise InputError("a glove is [gloves.left] or [gloves.right] with wrist = a joint name", source,
                              f"gloves.{side}")
         gloves[side] = dict(g)
-    room = tuple(str(s) for s in data.get("room_sensors", ()))
+    room = _names(data.get("room_sensors"), source, "room_sensors")
     for s in room:
         if s in used:
             raise InputError(f"room sensor {s!r} is also on segment {used[s]!r}", source, "room_sensors")
@@ -258,6 +285,8 @@ def parse_rig(data: dict, source: str = "<rig>") -> Rig:
             if not isinstance(pair, list | tuple) or len(pair) != 2 or any(n not in names for n in pair):
                 raise InputError("must be two joint names [from, to]", source, f"world.{key}")
             world[key] = (str(pair[0]), str(pair[1]))
+    if data.get("device") is not None and not isinstance(data["device"], str):
+        raise InputError(f"device must be a name, not {data['device']!r}"[:200], source, "device")
     return Rig(str(data.get("name", Path(source).stem)), segments, ordered, root_at, room, gloves,
                data.get("device"), source, world, _glove_calibration(data.get("glove_calibration"), source))
 
@@ -268,12 +297,14 @@ def _placement(s: dict, where: str, source: str) -> Placement | None:
         return None
     if len(keys) != 3:
         raise InputError("a sensor's placement needs on, toward and at together", source, where)
-    if s["on"] not in SIDES:
+    if not isinstance(s["on"], str) or s["on"] not in SIDES:
         raise InputError(f"on must be one of {', '.join(SIDES)}, not {s['on']!r}", source, f"{where}.on")
     at = s["at"]
     if isinstance(at, bool) or not isinstance(at, int | float) or not 0 <= at < 10:
         raise InputError(f"at must be a fraction of the bone or metres (a number >= 0), not {at!r}", source,
                          f"{where}.at")
+    if not isinstance(s["toward"], str):
+        raise InputError(f"toward must be a joint name or a side, not {s['toward']!r}", source, f"{where}.toward")
     return Placement(str(s["on"]), str(s["toward"]), float(at))
 
 

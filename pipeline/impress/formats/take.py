@@ -123,6 +123,7 @@ def read_take(folder: str | Path) -> Take:
     finite = np.isfinite(arrays["position"]).all(-1) & np.isfinite(arrays["rotation"]).all((-1, -2))
     if not finite[valid].all():
         raise InputError("a sample marked valid holds a value that is not finite", folder / "sensors.npz", "valid")
+    _check_samples(arrays["position"], arrays["rotation"], valid, folder / "sensors.npz")
     gloves = {}
     for side in ("left", "right"):
         path = folder / f"glove_{side}.npz"
@@ -132,6 +133,8 @@ def read_take(folder: str | Path) -> Take:
             for key, shape in {"time": (n,), "raw": (n, GLOVE_SENSORS), "angles": (n, GLOVE_SENSORS)}.items():
                 if g[key].shape != shape:
                     raise InputError(f"{key} has shape {g[key].shape}, expected {shape}", path, key)
+            if not (np.isfinite(g["time"]).all() and (np.abs(g["angles"]) <= 1e4).all()):  # (also NaN: False)
+                raise InputError("angles must be finite degrees (within +-10,000) and time finite", path, "angles")
             gloves[side] = Glove(g["time"], g["raw"].astype(np.uint8), g["angles"])
     info = {k: v for k, v in meta.items() if k not in ("format", "fps", "sensors", "frames", "gloves")}
     return Take(
@@ -144,6 +147,27 @@ def read_take(folder: str | Path) -> Take:
         gloves=gloves,
         info=info,
     )
+
+
+ROTATION_TOLERANCE = 0.02  # |R R^T - I| of a valid sample (a tracker's matrix is quantised, not exact)
+
+
+def _check_samples(position: np.ndarray, rotation: np.ndarray, valid: np.ndarray, path: Path) -> None:
+    """Valid samples are what a tracker can report: positions within MAX_TRANSLATION_M of the transmitter,
+    rotations that are rotation matrices (InputError naming the first frame that is not)."""
+    from impress.motion import MAX_TRANSLATION_M
+
+    with np.errstate(all="ignore"):  # (invalid samples may hold anything)
+        far = (np.abs(position) > MAX_TRANSLATION_M).any(-1) & valid
+        skew = np.zeros_like(valid)
+        for s in range(0, len(rotation), 8192):  # (a block at a time: a long take's R R^T is large)
+            rr = np.einsum("...ij,...kj->...ik", rotation[s:s + 8192], rotation[s:s + 8192]) - np.eye(3)
+            skew[s:s + 8192] = (np.abs(rr) > ROTATION_TOLERANCE).any((-1, -2)) & valid[s:s + 8192]
+    for bad, what, key in ((far, f"a position farther than {MAX_TRANSLATION_M:g} m", "position"),
+                           (skew, "a rotation that is not a rotation matrix", "rotation")):
+        if bad.any():
+            frame, sensor = np.argwhere(bad)[0]
+            raise InputError(f"frame {frame}, sensor {sensor}: {what} in a sample marked valid", path, key)
 
 
 def _save_npz(path: Path, **arrays: np.ndarray) -> None:

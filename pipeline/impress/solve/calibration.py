@@ -173,6 +173,9 @@ def calibrate(
                                variance=scale2[j.parent] + scale2[j.child])
         except InputError as exc:
             raise InputError(exc.detail, take_path) from None
+        except np.linalg.LinAlgError as exc:  # (samples no joint centre explains: degenerate or damaged)
+            raise InputError(f"joint {j.name!r}: the samples of sensors {sp.sensor!r} and {sc.sensor!r} determine "
+                             f"no centre ({exc})", take_path) from None
         joints[j.name] = {"parent": j.parent, "child": j.child, **fit.as_dict(), "dof": j.dof,
                           "prior_sides": list(sides)}
     warnings = [f"joint {name!r} moved only {j['rotation_range_deg']:.1f} deg RMS in the calibration take "

@@ -242,7 +242,7 @@ def save_layer(layer: Sdf.Layer, dest: str | os.PathLike, export_to: str | os.Pa
                              ("File too large", errno.EFBIG), ("Permission denied", errno.EACCES)):
             if reason in text:
                 raise OSError(code, f"could not write the layer: {reason}", os.fspath(dest)) from None
-        raise OSError(errno.EIO, f"could not write the layer ({_usd_error(exc)})", os.fspath(dest)) from None
+        raise OSError(errno.EIO, f"could not write the layer ({usd_error_text(exc)})", os.fspath(dest)) from None
     if not ok:
         raise OSError(errno.EIO, "USD could not write the layer", os.fspath(dest))
 
@@ -272,7 +272,7 @@ def check_composition(stage: Usd.Stage) -> None:
                          stage.GetRootLayer().identifier)
 
 
-def _usd_error(exc: Exception) -> str:
+def usd_error_text(exc: Exception) -> str:
     """The last line of a Tf error, without USD's source locations (and whatever bytes of the file it
     quotes that are not UTF-8 shown as escapes)."""
     try:
@@ -293,7 +293,7 @@ def open_stage(path: str | os.PathLike, load_all: bool = True) -> Usd.Stage:
         with quiet_composition():
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
     except Tf.ErrorException as exc:
-        raise InputError(f"not a readable USD layer ({_usd_error(exc)})", path) from None
+        raise InputError(f"not a readable USD layer ({usd_error_text(exc)})", path) from None
     if stage is None:
         raise InputError("not a readable USD layer", path)
     check_composition(stage)
@@ -384,6 +384,24 @@ def _frame_times(stage: Usd.Stage, attrs: list[Usd.Attribute]) -> np.ndarray:
     return np.array(samples or [0.0], dtype=np.float64)
 
 
+@contextlib.contextmanager
+def usd_errors(ident: object) -> Iterator[None]:
+    """A Tf error raised while the block reads a file's values (a damaged .usdc unpacks each value when
+    it is first read, long after the layer opened) as an InputError naming the file. What USD's Python
+    bindings print about such a value meanwhile (`TypeError: No to_python ... converter`) is part of
+    that error: held back, and printed only when the block ends without one."""
+    import io
+    import sys
+
+    held = io.StringIO()
+    try:
+        with contextlib.redirect_stderr(held):
+            yield
+    except Tf.ErrorException as exc:
+        raise InputError(f"not a readable USD layer ({usd_error_text(exc)})", ident) from None
+    sys.stderr.write(held.getvalue())
+
+
 def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | None = None) -> Motion:
     """Read the Skeleton and its bound SkelAnimation under root_path into a Motion (metres).
 
@@ -391,6 +409,11 @@ def read_capture_layer(source: str | os.PathLike | Usd.Stage, root_path: str | N
     transforms; lengths are converted from the stage's metersPerUnit.
     """
     stage = source if isinstance(source, Usd.Stage) else open_stage(source)
+    with usd_errors(stage.GetRootLayer().identifier):
+        return _read_capture_layer(stage, root_path)
+
+
+def _read_capture_layer(stage: Usd.Stage, root_path: str | None) -> Motion:
     ident = stage.GetRootLayer().identifier
     check_composition(stage)
     skel = find_skeleton(stage, root_path)
@@ -483,6 +506,8 @@ __all__ = [
     "read_capture_layer",
     "rest_rotations",
     "set_stage_metadata",
+    "usd_error_text",
+    "usd_errors",
     "usd_world_positions",
     "motion_blocks",
     "save_layer",
