@@ -133,8 +133,8 @@ def read_take(folder: str | Path) -> Take:
             for key, shape in {"time": (n,), "raw": (n, GLOVE_SENSORS), "angles": (n, GLOVE_SENSORS)}.items():
                 if g[key].shape != shape:
                     raise InputError(f"{key} has shape {g[key].shape}, expected {shape}", path, key)
-            if not (np.isfinite(g["time"]).all() and (np.abs(g["angles"]) <= 1e4).all()):  # (also NaN: False)
-                raise InputError("angles must be finite degrees (within +-10,000) and time finite", path, "angles")
+            if not (np.isfinite(g["time"]).all() and (np.abs(g["angles"]) <= 100.0).all()):  # (NaN: False too)
+                raise InputError("angles must be finite radians (within +-100) and time finite", path, "angles")
             gloves[side] = Glove(g["time"], g["raw"].astype(np.uint8), g["angles"])
     info = {k: v for k, v in meta.items() if k not in ("format", "fps", "sensors", "frames", "gloves")}
     return Take(
