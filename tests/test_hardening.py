@@ -211,6 +211,39 @@ def test_2_outputs_must_have_their_documented_extension(tmp_path, run_cli):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.bvh"]
 
 
+_KILL_AT_FIRST_COMMIT = """
+import os, signal, sys
+from impress.batch import store
+commit = store.TaskStore.commit
+def killed(self, key, record, files):  # the variant's layer is in place; its record is not yet
+    if record.get("stage") == "variant":
+        os.kill(os.getpid(), signal.SIGKILL)
+    return commit(self, key, record, files)
+store.TaskStore.commit = killed
+from impress.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_1_a_build_killed_before_its_record_knows_its_layer_as_its_own(tmp_path, run_cli):
+    """SIGKILL between a layer's rename into place and its record's commit: the layer is the build's
+    (its intent, recorded before any write, says so), so the next build replaces it and finishes."""
+    lib, s = tmp_path / "L", spec(tmp_path)
+    r = subprocess.run([sys.executable, "-c", _KILL_AT_FIRST_COMMIT, "library", str(s), "-o", str(lib),
+                        "--scheduler", "serial", "--quiet", "--no-features"], capture_output=True, text=True)
+    assert r.returncode == -signal.SIGKILL, r.stderr
+    made = [p.name for p in (lib / "variants").glob("*.usdc")]
+    assert made and not list((lib / ".impress" / "done").glob("*.json"))  # on disk, unrecorded
+    assert set(json.loads((lib / ".impress" / "intent.json").read_text())["paths"]) >= {f"variants/{m}" for m in made}
+    rc, _, err = library(run_cli, s, lib)
+    assert rc == 0, err
+    assert not (lib / ".impress" / "intent.json").exists()  # everything it listed is recorded now
+    mine = lib / "variants" / "sad_p100.usdc"
+    mine.write_text("the user's\n")  # where no build intended to write: still refused
+    line = one_error_line(*library(run_cli, spec(tmp_path, weights=(0.5, 1.0)), lib)[::2], "library")
+    assert "sad_p100.usdc" in line and mine.read_text() == "the user's\n"
+
+
 # ---- 3. owned files are never opened through links ---------------------------------------------------------
 def test_3_a_lock_that_is_a_link_is_refused(tmp_path, run_cli):
     outside = tmp_path / "outside.txt"

@@ -76,7 +76,11 @@ def _alive_here(host: str, pid: int) -> bool:
         return False
     except PermissionError:  # someone else's live process
         return True
-    return True
+    try:  # a zombie (killed, not yet reaped by its parent or init) writes nothing more
+        with open(f"/proc/{pid}/stat", "rb") as fh:
+            return fh.read().rsplit(b")", 1)[-1].split()[0] != b"Z"
+    except (OSError, IndexError):
+        return True
 
 
 def sweep_temporaries(folders: Iterable[str | os.PathLike], *, other_hosts: bool = False) -> list[Path]:

@@ -14,6 +14,8 @@ root and library.json then list what was made, and LibraryIncomplete says what w
 
 from __future__ import annotations
 
+import contextlib
+import json
 import os
 import sys
 import time
@@ -47,6 +49,7 @@ BUILD_LOG = f"{STATE_DIR}/build.log"  # the tracebacks of a build's failures, re
 # library.json's record of a variant's renders: its frames and preview, and for a review sequence at the
 # motion's time its fps, frame count, duration, whole cycles, whether it loops, and its camera
 RENDER_FACTS = ("frames", "gif", "fps", "duration_s", "cycles", "loop", "camera", "follow")
+INTENT = f"{STATE_DIR}/intent.json"  # the paths a build writes, recorded before it writes them
 
 
 class LibraryIncomplete(Exception):
@@ -109,13 +112,14 @@ def build_library(
         raise InputError("LIBRARY_DIR exists and is not a folder", out)
     if workers is not None and workers < 1:
         raise InputError(f"--workers {workers}: must be at least 1")
-    check_folder(spec, out, render=render and spec.render is not None, features=features)
+    writes = check_folder(spec, out, render=render and spec.render is not None, features=features)
     inputs = check_inputs(spec)  # every input loaded and analysed: refused here, before any work
     stream = progress if not isinstance(progress, bool) else sys.stderr
     show = progress is not False
     t0 = time.perf_counter()
     with Runner(scheduler, workers, client, out, lean=lean_cluster) as runner, library_lock(out):
         swept = sweep_temporaries(out)
+        record_intent(out, writes)
         character = _character_asset(spec, out, inputs)
         plan = plan_library(spec, out, clip_frames=clip_frames, render=render and spec.render is not None,
                             chunk=chunk, inputs=inputs, character=character)
@@ -171,6 +175,8 @@ def build_library(
         else:
             failures.setdefault(STANDARD, "the standard could not be made")
         log = _write_log(out, spec, traces)
+        sweep_temporaries(out)  # (those of an earlier run's processes that were still dying when it began)
+        record_intent(out, set())  # (what is still unrecorded and there stays listed)
         bar.draw(final=True)
     if failures:
         raise LibraryIncomplete(root, failures, made=made, total=len(spec.variants), log=log, reported=show)
@@ -182,12 +188,13 @@ OWN_FOLDERS = ("variants", "renders", "licenses", "review", STATE_DIR)  # the bu
 FEATURES_FILES = ("features.csv", "features.json")
 
 
-def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) -> None:
+def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) -> set[str]:
     """Refuse (InputError, before any work) a LIBRARY_DIR the build would damage: a file, a take folder,
     a symbolic link or a file where the build makes a folder of its own, an input of the spec lying where
     the build writes, or a file at one of the build's output paths that an earlier build did not make
     and record (a user's own walker.usda or variants/sad_p050.usdc). Anything else in the folder is the
-    user's, and the build leaves it alone (a .git, notes, other files)."""
+    user's, and the build leaves it alone (a .git, notes, other files). Returns the build's output
+    paths (relative, posix), which it records as intended before writing any (`record_intent`)."""
     from impress.outputs import OutputPlan
 
     OutputPlan(inputs=[spec.path]).folder(out, "-o")
@@ -225,12 +232,7 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
         if rel is not None and (rel in writes or rel.split("/")[0] in OWN_FOLDERS):
             raise InputError(f"{path} lies where the library writes ({out / rel}); keep the inputs outside "
                              "LIBRARY_DIR's own files and folders", spec.path, key)
-    owned = TaskStore(out).owned_files()
-    if lib is not None:
-        owned.update({lib.root, manifest.FILE, *(x.get("path") for x in lib.doc.get("licenses") or [])})
-        char = lib.doc.get("character")
-        if isinstance(char, dict) and isinstance(char.get("asset"), str):
-            owned.add(char["asset"])  # (a character imported into the library; a studio's own is outside)
+    owned = owned_files(out, lib) | intended_files(out)
     for rel in sorted(writes):
         p = out / rel
         if p.is_symlink():
@@ -238,6 +240,46 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
         if p.exists() and rel not in owned and not _same_license(p, spec):
             raise InputError("exists and was not made by an impress library build; the build would replace it: "
                              "move it, or build the library into another folder", p)
+    return writes
+
+
+def owned_files(out: Path, lib: manifest.Library | None = None) -> set[str]:
+    """The files of LIBRARY_DIR (relative, posix) that earlier builds made and recorded: the task records'
+    files, and library.json's own (the root, the licenses, a character imported into the library)."""
+    owned = TaskStore(out).owned_files()
+    lib = lib if lib is not None else _own_manifest(out)
+    if lib is not None:
+        owned.update({lib.root, manifest.FILE, *(x.get("path") for x in lib.doc.get("licenses") or [])})
+        char = lib.doc.get("character")
+        if isinstance(char, dict) and isinstance(char.get("asset"), str):
+            owned.add(char["asset"])  # (a character imported into the library; a studio's own is outside)
+    return owned
+
+
+def intended_files(out: Path) -> set[str]:
+    """The output paths a build recorded before writing them (`record_intent`), which it may not have
+    recorded as made: a build killed between renaming a layer into place and committing its record."""
+    try:
+        doc = json.loads((out / INTENT).read_text())
+    except (OSError, ValueError):
+        return set()
+    paths = doc.get("paths") if isinstance(doc, dict) else None
+    return {p for p in paths if isinstance(p, str)} if isinstance(paths, list) else set()
+
+
+def record_intent(out: Path, writes: set[str]) -> None:
+    """LIBRARY_DIR/.impress/intent.json: the paths this build will write (and an earlier interrupted
+    build's that are still there, unrecorded), written before any of them, so that a file renamed into
+    place just before a SIGKILL is still known as the build's own when the next build checks the folder.
+    With nothing left to list (every path recorded as made, or absent), the file is removed."""
+    owned = owned_files(out)
+    keep = sorted(p for p in intended_files(out) if (out / p).exists() and p not in owned)
+    paths = sorted(set(keep) | set(writes))
+    if paths:
+        write_text_atomic(out / INTENT, json.dumps({"paths": paths}, indent=1) + "\n")
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            (out / INTENT).unlink()
 
 
 def _own_manifest(out: Path) -> manifest.Library | None:

@@ -65,8 +65,10 @@ def main(a: argparse.Namespace) -> int:
         return 0
     if not a.body or not a.output:
         raise InputError("needs --body PORT and -o TAKE_DIR (or --replay TAKE_DIR)")
-    from impress.outputs import OutputPlan
+    from impress.outputs import OutputPlan, is_take_folder
 
+    if is_take_folder(a.output):  # (said so, rather than as "inside a take": it is a take)
+        raise InputError("already holds a take; record into a new folder", a.output)
     cal = glove_calibrations(a.glove_calibration)
     plan = OutputPlan(inputs=list(cal.values()))
     plan.folder(a.output, "-o")
