@@ -309,7 +309,9 @@ ROWS: list[Row] = [
     Row("inspect-usda", "walk.usda", text_mutations, lambda i, o: ["inspect", i / "walk.usda"]),
     Row("ingest-usda", "walk.usda", text_mutations, lambda i, o: ["ingest", i / "walk.usda", "-o", o / "w.usdc"]),
     Row("analyze-usda", "walk.usda", text_mutations, lambda i, o: ["analyze", i / "walk.usda", "-o", o / "f.csv"]),
-    Row("inspect-usdc", "walk.usdc", byte_mutations, lambda i, o: ["inspect", i / "walk.usdc"]),
+    Row("inspect-usdc", "walk.usdc", byte_mutations, lambda i, o: ["inspect", i / "walk.usdc"],
+        examples=(Mutation("bytes", (("insert", 5824, 180), ("flip", 255, 46), ("delete", 242, 259),
+                                     ("repeat", 1210, 192))),)),  # a table of contents USD allocated 22 GB for
     Row("blend-usdc", "walk.usdc", byte_mutations,
         lambda i, o: ["blend", i / "walk.usdc", i / "sad.bvh", "-w", "-0.5", "--cycles", "1", "-o", o / "b.usdc"],
         examples=(Mutation("bytes", (("flip", 212, 0),)),)),  # a value USD unpacks late, and prints about

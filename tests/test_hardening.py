@@ -376,6 +376,21 @@ def test_6_a_layer_holding_inf_is_one_line_for_every_reader(tmp_path, run_cli):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["w.usda", "winf.usda"]
 
 
+def test_6_a_crate_whose_table_of_contents_is_damaged_is_one_line(tmp_path, run_cli):
+    """One byte of a .usdc's section count: USD would claim memory for the count (22 GB for this one)
+    before failing; the table of contents is checked against the file's size first."""
+    layer = tmp_path / "w.usdc"
+    rc, _, err = run_cli("ingest", WALK, "-o", layer)
+    assert rc == 0, err
+    data = bytearray(layer.read_bytes())
+    toc = struct.unpack("<q", data[16:24])[0]
+    data[toc + 3] = 0x2C  # the count's fourth byte: 738 million sections
+    layer.write_bytes(bytes(data))
+    for cmd in ("inspect", "analyze"):
+        args = (cmd, layer) if cmd == "inspect" else (cmd, layer, "-o", tmp_path / "f.csv")
+        assert "table of contents" in one_error_line(*run_cli(*args)[::2], cmd)
+
+
 def _run(args, **kw):
     return subprocess.run([sys.executable, "-m", "impress.cli", *map(str, args)], capture_output=True, text=True,
                           **kw)

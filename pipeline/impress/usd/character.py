@@ -160,12 +160,13 @@ def _default_prim_facts(path: Path) -> dict:
         return {}
     from pxr import Tf
 
-    from impress.usd.skel import quiet_composition
+    from impress.usd.skel import check_crate, quiet_composition
 
     try:
+        check_crate(path)
         with quiet_composition():
             layer = Sdf.Layer.OpenAsAnonymous(str(path))
-    except (Tf.ErrorException, UnicodeDecodeError):  # not a USD file, so not one of ours
+    except (Tf.ErrorException, UnicodeDecodeError, InputError):  # not a USD file, so not one of ours
         return {}
     if layer is None or not layer.defaultPrim:
         return {}

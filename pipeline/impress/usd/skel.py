@@ -284,11 +284,45 @@ def usd_error_text(exc: Exception) -> str:
     return last.rsplit(" : ", 1)[-1].strip("'")
 
 
+CRATE_MAGIC = b"PXR-USDC"
+
+
+def check_crate(path: Path) -> None:
+    """InputError for a .usdc (crate) file whose table of contents does not fit in the file: USD reads
+    the section count before anything else and allocates for it, so one damaged byte there makes it
+    claim tens of GB (the whole machine) before it fails. Files that are not crates pass untouched."""
+    import struct
+
+    size = path.stat().st_size
+    with open(path, "rb") as fh:
+        head = fh.read(24)
+        if not head.startswith(CRATE_MAGIC):
+            return
+        if len(head) < 24:
+            raise InputError("not a readable USD layer (its crate header is cut short)", path)
+        (toc,) = struct.unpack("<q", head[16:24])
+        if not 24 <= toc <= size - 8:
+            raise InputError(f"not a readable USD layer (its table of contents at byte {toc} is outside the file)",
+                             path)
+        fh.seek(toc)
+        (count,) = struct.unpack("<Q", fh.read(8))
+        if count > (size - toc - 8) // 32:
+            raise InputError(f"not a readable USD layer (its table of contents at byte {toc} claims {count} "
+                             "sections, more than the file holds)", path)
+        for i in range(count):
+            name, start, length = struct.unpack("<16sqq", fh.read(32))
+            if start < 0 or length < 0 or start + length > size:
+                raise InputError(f"not a readable USD layer (section {i} "
+                                 f"{name.rstrip(bytes(1)).decode(errors='replace')!r} lies outside the file)", path)
+
+
 def open_stage(path: str | os.PathLike, load_all: bool = True) -> Usd.Stage:
-    """Open a USD file, InputError naming it when USD cannot (or when it does not compose whole)."""
+    """Open a USD file, InputError naming it when USD cannot (or when it does not compose whole, or a
+    crate's table of contents is damaged: check_crate)."""
     path = Path(path)
     if not path.is_file():
         raise InputError("no such file", path)
+    check_crate(path)
     try:
         with quiet_composition():
             stage = Usd.Stage.Open(str(path), Usd.Stage.LoadAll if load_all else Usd.Stage.LoadNone)
