@@ -87,13 +87,46 @@ def ingest(
     else:
         if calibration is not None:
             raise InputError("--calibration applies to a take folder only", source)
-        # (a BVH is parsed a block at a time into the Motion's arrays, impress.formats.bvh; the whole
-        # Motion is needed here: its foot contacts are detected on the whole take)
+        if source.suffix.lower() == ".bvh" and source.is_file():
+            sampled, frames = _ingest_bvh(source, output, units, name or source.stem)
+            return f"{output}: " + summary_line(sampled, frames)
         motion = load_motion(source, units=units)
         if source.suffix.lower() == ".bvh":
             check_height(motion, units, source)
         write_capture_layer(motion, output, name=name or source.stem, annotate=capture_annotation(motion))
     return f"{output}: " + summary_line(motion)
+
+
+def _ingest_bvh(source: Path, output: Path, units: str, name: str) -> tuple[Motion, int]:
+    """A BVH file to a capture layer a block of frames at a time (impress.formats.bvh.iter_bvh): a long
+    take is never in memory as a whole Motion beside its layer (its foot contacts are detected from the
+    feet's positions, kept on the way). The frames the height check samples are
+    kept on the way; returns them as a Motion, and the take's frame count."""
+    import numpy as np
+
+    from impress.formats.bvh import iter_bvh
+    from impress.usd.contacts import StreamedContacts
+    from impress.usd.skel import write_capture_blocks
+
+    header, blocks = iter_bvh(source, units=units)
+    f = header.num_frames
+    picks = _height_frames(f)
+    sk = header.skeleton
+    contacts = StreamedContacts(sk, header.fps)  # (the feet's positions only, for the plants)
+    kept_t, kept_r = np.empty((len(picks), sk.num_joints, 3)), np.empty((len(picks), sk.num_joints, 4))
+
+    def keeping() -> object:
+        for start, tr, rot in blocks:
+            sel = (picks >= start) & (picks < start + len(tr))
+            kept_t[sel], kept_r[sel] = tr[picks[sel] - start], rot[picks[sel] - start]
+            contacts.add(tr, rot)
+            yield start, tr, rot
+
+    write_capture_blocks(sk, header.fps, f, keeping(), output, name=name, metadata=header.metadata,
+                         annotate=contacts.annotate)
+    sampled = Motion(sk, header.fps, kept_t, kept_r, metadata=header.metadata)
+    check_height(sampled, units, source)
+    return sampled, f
 
 
 def _capture_annotation(motion: Motion):

@@ -68,6 +68,35 @@ def capture_annotation(motion: Any, then: Callable | None = None) -> Callable:
     return annotate
 
 
+class StreamedContacts:
+    """capture_annotation for a take authored a block of frames at a time (impress.usd.skel.
+    write_capture_blocks): `add` takes each block as it passes and keeps only its contact joints' world
+    positions ([k,K,3]); `annotate`, the hook, detects the plants on the whole take from those, the same
+    contacts capture_annotation finds on the whole Motion."""
+
+    def __init__(self, skeleton: Any, fps: float) -> None:
+        from impress.spectral.feet import find_feet
+
+        self.skeleton, self.fps, self.feet = skeleton, fps, find_feet(skeleton)
+        self.parts: list[np.ndarray] = []
+
+    def add(self, translations: np.ndarray, rotations: np.ndarray) -> None:
+        if self.feet is not None:
+            from impress.motion import Motion
+            from impress.spectral.feet.contacts import contact_positions
+
+            self.parts.append(contact_positions(Motion(self.skeleton, self.fps, translations, rotations), self.feet))
+
+    def annotate(self, stage: Any, skel_prim: Any, anim_prim: Any) -> None:
+        if self.feet is None or not self.parts:
+            return
+        from impress.spectral.feet.contacts import contacts_from_positions
+
+        pos, self.parts = np.concatenate(self.parts), []
+        author_contacts(stage, anim_prim, contacts_from_positions(self.skeleton.names, self.feet, pos, self.fps),
+                        "capture")
+
+
 def read_contacts(anim_prim: Any, times: np.ndarray, meters_per_unit: float = 1.0) -> tuple[Contacts, str] | None:
     """The contacts authored on `anim_prim` at time codes `times` and what was done with them (clean,
     keep, capture); None where the prim has none (or they do not fit its joints and frames). Ground
