@@ -210,8 +210,10 @@ def check_folder(spec: LibrarySpec, out: Path, *, render: bool, features: bool) 
     root = f"{spec.name}.usda"
     writes = {root, manifest.FILE, *(f"variants/{v.name}.usdc" for v in spec.variants),
               *(f"licenses/{lic.name}" for lic in spec.licenses)}
+    writes.update(f"variants/{v.name}.inplace.usdc" for v in spec.variants)  # (impress.usd.loops.inplace_path)
     if spec.character is not None:
         writes.update(f"variants/{v.name}.character.usdc" for v in spec.variants)
+        writes.update(f"variants/{v.name}.character.inplace.usdc" for v in spec.variants)
         if spec.character.asset.suffix.lower() in (".gltf", ".glb"):  # imported into LIB/character/
             writes.add(f"character/{spec.character.asset.stem}.usda")  # (its textures: write_character checks)
     if features:
