@@ -8,12 +8,13 @@ import pytest
 from hypothesis import settings
 from impress import sample_data
 
-# CI replays the same pseudo-random examples on every run, so that a submission's CI result depends on
-# the submission alone; a developer's run explores new examples (and keeps those that failed in
-# .hypothesis/ to replay first). What a run finds goes into the test as an @example.
-settings.register_profile("ci", derandomize=True, database=None)
-if os.environ.get("CI"):
-    settings.load_profile("ci")
+# The suite replays the same pseudo-random examples on every run (CI's result depends on the submission
+# alone, whether or not the runner sets CI); exploring new examples is asked for with
+# HYPOTHESIS_PROFILE=explore (which keeps what failed in .hypothesis/ to replay first) or tools/fuzz.py.
+# What a run finds goes into the test as an @example.
+settings.register_profile("replay", derandomize=True, database=None)
+settings.register_profile("explore")
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "replay"))
 
 
 @pytest.fixture(scope="session")

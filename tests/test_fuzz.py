@@ -19,8 +19,9 @@ with glTF bytes, `impress retarget` with a map TOML, `impress shot` with a layou
 write. What the long run (tools/fuzz.py --minutes N) finds goes into the row's `examples`, which every
 run replays first.
 
-The short profile here runs a few examples per row (the whole module well under a minute); CI replays
-the same ones (the 'ci' profile is derandomized, tests/conftest.py).
+The short profile here runs a few examples per row (the whole module well under a minute); every run of
+the suite replays the same ones (the 'replay' profile is derandomized, tests/conftest.py;
+HYPOTHESIS_PROFILE=explore draws new ones).
 """
 
 from __future__ import annotations

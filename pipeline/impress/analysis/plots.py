@@ -61,6 +61,11 @@ def _label(row: Mapping[str, Any]) -> str:
     return str(row.get("variant") or Path(str(row.get("input", ""))).stem)
 
 
+def unweighted_rows(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
+    """The plain captures among rows (no weight: drawn side by side, named)."""
+    return [r for r in rows if r.get("kind") == "motion"]
+
+
 def available_features(rows: Sequence[Mapping[str, Any]], wanted: Sequence[str] = DEFAULT_FEATURES) -> list[str]:
     """The features of `wanted` that at least one row has a value for."""
     return [f for f in wanted if any(math.isfinite(_value(r, f)) for r in rows)]
@@ -89,7 +94,8 @@ def plot_features_vs_weight(
             lines.setdefault(s[0], []).append((s[1], r))
     ncol = min(3, len(feats))
     nrow = math.ceil(len(feats) / ncol)
-    fig = Figure(figsize=(4.2 * ncol, 3.2 * nrow), dpi=100, layout="constrained")
+    width, height = 4.2 * ncol, 3.2 * nrow
+    fig = Figure(figsize=(width, height), dpi=100)
     FigureCanvasAgg(fig)
     colours = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
                "tab:olive", "tab:cyan", "tab:gray"]
@@ -121,7 +127,7 @@ def plot_features_vs_weight(
             if not o.get("impressions"):
                 ax.plot([0.0], [_value(o, feat)], "*", color="k", mfc="w", ms=12, mew=1.0,
                         label="standard original", zorder=6)
-        unweighted = [r for r in rows if r.get("kind") == "motion"]
+        unweighted = unweighted_rows(rows)
         if unweighted and not lines:
             # plain captures have no weight: show them side by side, named
             ax.plot(range(len(unweighted)), [_value(r, feat) for r in unweighted], "o", color="tab:gray",
@@ -137,10 +143,17 @@ def plot_features_vs_weight(
     handles, labels = fig.axes[0].get_legend_handles_labels()
     uniq = dict(zip(labels, handles, strict=True))
     if uniq:
-        fig.legend(uniq.values(), uniq.keys(), loc="outside lower center", ncol=min(6, len(uniq)), fontsize=8,
-                   frameon=False)
+        fig.legend(uniq.values(), uniq.keys(), loc="lower center", bbox_to_anchor=(0.5, 0.0),
+                   ncol=min(6, len(uniq)), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title)
+    # margins in inches, set once (matplotlib's constrained layout took half of each plot's time): the
+    # legend's rows at the bottom, a title on top, named x ticks for plain captures
+    named = bool(unweighted_rows(rows)) and not lines
+    legend_rows = math.ceil(len(uniq) / 6) if uniq else 0
+    bottom = 0.6 + 0.22 * legend_rows + (0.6 if named else 0.0)
+    fig.subplots_adjust(left=0.75 / width, right=1 - 0.2 / width, bottom=bottom / height,
+                        top=1 - (0.75 if title else 0.35) / height, hspace=0.6 if named else 0.45, wspace=0.3)
     out_png = Path(out_png)
     with atomic_path(out_png) as tmp:
         fig.savefig(tmp, format="png")

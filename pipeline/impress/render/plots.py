@@ -67,8 +67,12 @@ def plot_joint_angles(series: Sequence[tuple[str, Motion]] | Mapping[str, Motion
     use_phase = bool(cycles) and all(cycles.get(lbl) for lbl, _ in items)
     ramp = colormaps["viridis"]
     ncols = max(len(joint_angles(items[0][1], j)[1]) for j in joints)
-    fig = Figure(figsize=(3.4 * ncols, 1.9 * len(joints) + 0.9), dpi=dpi, layout="constrained")
+    width, height = 3.4 * ncols, 1.9 * len(joints) + 0.9
+    fig = Figure(figsize=(width, height), dpi=dpi)
     FigureCanvasAgg(fig)
+    # margins in inches, set once (matplotlib's constrained layout took half of each plot's time)
+    fig.subplots_adjust(left=0.75 / width, right=1 - 0.15 / width, bottom=0.85 / height,
+                        top=1 - (0.65 if title else 0.3) / height, hspace=0.5, wspace=0.3)
     axes = fig.subplots(len(joints), ncols, squeeze=False, sharex=True)
     roles = list(roles) if roles is not None else ["standard", "comparison"][: len(items)] + ["blend"] * (
         len(items) - 2)
@@ -108,7 +112,7 @@ def plot_joint_angles(series: Sequence[tuple[str, Motion]] | Mapping[str, Motion
         ax.set_xlabel("phase (cycles)" if use_phase else "time (s)", fontsize=8)
     for ax in axes[:, 0]:
         ax.set_ylabel("degrees", fontsize=8)
-    fig.legend(loc="outside lower center", ncols=min(len(items), 6), fontsize=8, frameon=False)
+    fig.legend(loc="lower center", bbox_to_anchor=(0.5, 0.0), ncols=min(len(items), 6), fontsize=8, frameon=False)
     if title:
         fig.suptitle(title, fontsize=11)
     out_path = Path(out_path)
