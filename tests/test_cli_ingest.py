@@ -113,3 +113,21 @@ def test_outputs_have_ordinary_permissions(tmp_path, run_cli):
     mask = os.umask(0)
     os.umask(mask)
     assert stat.S_IMODE((tmp_path / "a.usdc").stat().st_mode) == 0o666 & ~mask
+
+
+def test_a_reader_that_stops_early_is_not_an_error():
+    """`impress inspect X | head -0`: the pipe's reader gone before the output is written ends the command
+    quietly with status 0, as for any Unix filter (no 'Broken pipe' error, no exit status 2)."""
+    import os
+    import subprocess
+    import sys
+
+    src = sample_data.bvh_file("bandai/dataset-1_walk_happy_001.bvh")
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        got = subprocess.run([sys.executable, "-m", "impress.cli", "inspect", str(src), "--json"], stdout=w,
+                             stderr=subprocess.PIPE, text=True, timeout=60)
+    finally:
+        os.close(w)
+    assert (got.returncode, got.stderr) == (0, "")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
@@ -42,6 +43,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     try:
         return int(args.main(args) or 0)
+    except BrokenPipeError:  # `impress inspect X | head`: the reader has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 0
     except InputError as exc:
         print(f"impress {args.command}: error: {exc}", file=sys.stderr)
         return 2
