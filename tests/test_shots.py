@@ -346,3 +346,23 @@ def test_render_draws_every_agent_at_the_shots_rate(library, shot, tmp_path, run
     data = gif.read_bytes()
     at = data.find(b"\x21\xf9\x04")  # the first frame's graphic control extension: its delay, 1/100 s
     assert int.from_bytes(data[at + 4:at + 6], "little") in (3, 4)  # 30 fps, as the shot
+
+
+def test_a_shot_writes_over_nothing_of_the_users(library, tmp_path, run_cli):
+    """The output rules (impress.outputs): never onto the library it reads, a user's file where the clip
+    manifest goes is refused and kept, and a shot of the same name replaces only its own manifest."""
+    root = json.loads((library / "library.json").read_text())["root"]
+    before = (library / root).read_bytes()
+    rc, _, err = run_cli("shot", library, "-o", library / root, "--agents", 2, "--frames", "1:10")
+    assert rc == 2 and "input" in err and err.count("\n") == 1 and (library / root).read_bytes() == before
+    out = tmp_path / "crowd.usda"
+    (tmp_path / "crowd.manifest.usda").write_text("#usda 1.0\n(\n    doc = \"the user's\"\n)\n")
+    rc, _, err = run_cli("shot", library, "-o", out, "--agents", 2, "--frames", "1:10")
+    assert rc == 2 and "clip manifest" in err and not out.exists()
+    assert "the user's" in (tmp_path / "crowd.manifest.usda").read_text()
+    (tmp_path / "crowd.manifest.usda").unlink()
+    for _ in range(2):  # the second run replaces the first's shot and manifest
+        rc, _, err = run_cli("shot", library, "-o", out, "--agents", 2, "--frames", "1:10")
+        assert rc == 0, err
+    rc, out_text, _ = run_cli("shot", "--help")
+    assert "SHOT.manifest.usda beside it" in out_text

@@ -5,13 +5,25 @@ from __future__ import annotations
 import argparse
 
 from impress.console.options import positive_int
+from impress.outputs import Beside, beside_help
+
+
+def _own_manifest(path):
+    from impress.usd.shots import is_shot_manifest
+
+    return is_shot_manifest(path)
+
+
+MANIFEST = Beside(".manifest.usda", "the shot's clip manifest", _own_manifest)
+SHOT_OUTPUTS = (".usda", ".usdc", ".usd")
 
 HELP = "a shot of agents looping a library's variants in place, travelling on their transforms"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("library", metavar="LIBRARY_DIR", help="a library folder (library.json and its asset root)")
-    p.add_argument("-o", "--output", required=True, metavar="SHOT.usda", help="the shot layer to write")
+    p.add_argument("-o", "--output", required=True, metavar="SHOT.usda",
+                   help=beside_help("the shot layer to write", [MANIFEST], "SHOT.usda"))
     p.add_argument("--agents", type=positive_int, metavar="N",
                    help="how many agents (needed without a layout; with one, it must fit its counts)")
     p.add_argument("--frames", required=True, metavar="START:END", help="the shot's frames, both played (1001:1240)")
@@ -22,8 +34,15 @@ def configure(p: argparse.ArgumentParser) -> None:
 
 
 def main(a: argparse.Namespace) -> int:
+    from impress.batch.manifest import read_library
+    from impress.outputs import OutputPlan
     from impress.usd.shots import make_shot
 
-    out, agents = make_shot(a.library, a.output, agents=a.agents, frames=a.frames, seed=a.seed, layout=a.layout)
+    lib = read_library(a.library)
+    plan = OutputPlan(inputs=[a.library, *([a.layout] if a.layout else [])], files=lib.files())
+    plan.file(a.output, "-o", SHOT_OUTPUTS, beside=[MANIFEST])
+    with plan.protected():
+        out, agents = make_shot(a.library, a.output, agents=a.agents, frames=a.frames, seed=a.seed,
+                                layout=a.layout)
     print(f"{out}: {len(agents)} agents, frames {a.frames}")
     return 0

@@ -233,11 +233,24 @@ def write_manifest(path: str | os.PathLike, layer: str | os.PathLike, anim: str)
 
     src = Sdf.Layer.FindOrOpen(os.fspath(layer))
     made = Usd.ClipsAPI.GenerateClipManifestFromLayers([src], Sdf.Path(anim))
+    made.customLayerData = {"impress": {"shot_manifest": True}}  # so a rerun knows the file as its own
     path = Path(path)
     with atomic_path(path) as tmp:
         if not made.Export(os.fspath(tmp)):
             raise RuntimeError(f"cannot write {path}")
     return path
+
+
+def is_shot_manifest(path: str | os.PathLike) -> bool:
+    """Whether `path` is a clip manifest `impress shot` wrote (which a new shot of that name replaces)."""
+    from pxr import Sdf, Tf
+
+    try:
+        layer = Sdf.Layer.OpenAsAnonymous(os.fspath(path))
+    except Tf.ErrorException:
+        return False
+    data = layer.customLayerData.get("impress") if layer is not None else None
+    return isinstance(data, dict) and data.get("shot_manifest") is True
 
 
 def parse_frames(text: str) -> tuple[int, int]:
@@ -421,4 +434,5 @@ def _descends(parents: np.ndarray, j: int, root: int) -> bool:
 
 
 __all__ = ["ANIMATION_CLASS", "Agent", "CLIP_SET", "Loop", "SHOT", "clip_times", "library_loops", "make_shot",
-           "crowd_motion", "is_shot", "parse_frames", "polyline", "travel", "write_manifest", "write_shot"]
+           "crowd_motion", "is_shot", "is_shot_manifest", "parse_frames", "polyline", "travel", "write_manifest",
+           "write_shot"]
