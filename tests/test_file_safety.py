@@ -89,6 +89,9 @@ COMMANDS = [
     Command("retarget", lambda m, o: ["retarget", m / "walk.bvh", "--to", m / "walk.usda", "--map", m / "map.toml",
                                       "-o", o], ("walk.bvh", "walk.usda", "map.toml"), ".usdc",
             beside=lambda o: (o.with_name(o.stem + ".map.toml"),)),
+    Command("shot", lambda m, o: ["shot", m / "lib", "-o", o, "--agents", "2", "--frames", "1:10"],
+            ("lib/library.json", "lib/walker.usda", "lib/variants/sad_p050.inplace.usdc"), ".usda",
+            beside=lambda o: (o.with_name(o.stem + ".manifest.usda"),)),
     Command("capture", lambda m, o: ["capture", "--body", "socket://127.0.0.1:1", "--timeout", "0.2", "-o", o],
             ("cal.json",), folder=True, ok=2),
 ]

@@ -136,3 +136,21 @@ def test_an_impression_on_a_renamed_rig_is_retargeted_onto_the_standards(tmp_pat
         mb = skel.read_capture_layer(b.parent / "variants" / f"{name}.usdc")
         assert ma.skeleton.names == mb.skeleton.names  # the standard's skeleton
         np.testing.assert_allclose(ma.world_positions(), mb.world_positions(), atol=1e-4)
+
+
+def test_the_librarys_files_include_its_character_and_every_layer_form(library, run_cli):
+    """What a command reading the library must never write over (batch.manifest Library.files) holds the
+    character's copy with its texture and every variant's character and in-place layers: an output aimed
+    at one of them is refused and the file kept."""
+    from impress.batch.manifest import read_library
+
+    lib = read_library(library.parent)
+    files = {p.relative_to(lib.dir).as_posix() for p in lib.files()}
+    textures = [p for p in (lib.dir / "character" / "textures").iterdir() if p.is_file()]
+    assert textures and {"character/CesiumMan.usda", *(p.relative_to(lib.dir).as_posix() for p in textures)} <= files
+    for v in lib.variants:
+        assert {v.info["character_layer"], v.info["inplace_layer"], v.info["character_inplace_layer"]} <= files
+    target = lib.dir / lib.variants[1].info["character_inplace_layer"]
+    before = target.read_bytes()
+    rc, _, err = run_cli("shot", lib.dir, "-o", target, "--agents", "1", "--frames", "1:4")
+    assert rc == 2 and "input" in err and target.read_bytes() == before

@@ -102,10 +102,19 @@ class Library:
         names = [FILE, self.root, "features.csv", "features.json"]
         for v in self.variants:
             names += [v.layer, *(v.info.get("clip_files") or [])]
+            names += [v.info[k] for k in ("inplace_layer", "character_layer", "character_inplace_layer")
+                      if isinstance(v.info.get(k), str)]
             renders = v.info.get("renders") or {}
             names += [*(renders.get("frames") or []), *([renders["gif"]] if renders.get("gif") else [])]
         names += [x["path"] for x in self.doc.get("licenses") or [] if isinstance(x, dict) and x.get("path")]
-        return [self.dir / n for n in names]
+        paths = [self.dir / n for n in names]
+        character = self.doc.get("character")
+        if isinstance(character, Mapping) and isinstance(character.get("asset"), str):
+            asset = self.dir / character["asset"]  # the library's copy of the character and its textures
+            home, lib = asset.parent.resolve(), self.dir.resolve()
+            if home.is_relative_to(lib) and home != lib:
+                paths += [asset, *(p for p in asset.parent.rglob("*") if p.is_file())]
+        return paths
 
 
 def is_library(folder: str | os.PathLike) -> bool:
