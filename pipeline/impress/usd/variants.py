@@ -51,13 +51,13 @@ def write_asset_root(
     Skeleton, meshes and materials) and the variants (layers that play that character, impress.usd.
     character.write_animated) payload their SkelAnimation onto its Skeleton. Written atomically."""
     path = Path(path)
-    if character is not None:
-        return _write_character_root(path, name, Path(character), variants, default=default, fps=fps, doc=doc)
     names = [v for v, _ in variants]
     if default not in names:
         raise ValueError(f"default variant {default!r} is not among the variants")
     if len(set(names)) != len(names):
         raise ValueError("variant names must be unique")
+    if character is not None:
+        return _write_character_root(path, name, Path(character), variants, default=default, fps=fps, doc=doc)
     entry = Sdf.Layer.FindOrOpen(os.fspath(skeleton_layer))
     if entry is None:
         raise InputError("cannot open the skeleton's capture layer", skeleton_layer)
@@ -72,17 +72,8 @@ def write_asset_root(
 
     layer = Sdf.Layer.CreateAnonymous(".usda")
     with Sdf.ChangeBlock():
-        layer.defaultPrim = name
-        layer.comment = doc or f"impress asset root {name!r}: variant set {VARIANT_SET!r}, one payload per variant"
-        layer.timeCodesPerSecond = fps or entry.timeCodesPerSecond
-        layer.framesPerSecond = fps or entry.framesPerSecond
-        _author_range(layer, path, variants, default)
-        pseudo = layer.pseudoRoot
-        pseudo.SetInfo("metersPerUnit", entry.pseudoRoot.GetInfo("metersPerUnit") if entry.pseudoRoot.HasInfo(
-            "metersPerUnit") else 1.0)
-        pseudo.SetInfo("upAxis", entry.pseudoRoot.GetInfo("upAxis") if entry.pseudoRoot.HasInfo("upAxis") else "Y")
-        root = Sdf.PrimSpec(layer, name, Sdf.SpecifierDef, "SkelRoot")
-        root.kind = "component"
+        root = _root_prim(layer, name, doc or f"impress asset root {name!r}: variant set {VARIANT_SET!r}, one "
+                          "payload per variant", entry, fps, path, variants, default)
     # CopySpec needs the destination's parent to exist, and works outside a change block.
     if not Sdf.CopySpec(src, src_skel, layer, skel_path):
         raise RuntimeError(f"cannot copy {src_skel} from {skeleton_layer}")
@@ -117,9 +108,6 @@ def _write_character_root(path: Path, name: str, character: Path, variants: Sequ
     Skeleton binds Animation, which each variant payloads from its layer (the same prim path there)."""
     from impress.usd.character import character_skeleton_path
 
-    names = [v for v, _ in variants]
-    if default not in names:
-        raise ValueError(f"default variant {default!r} is not among the variants")
     asset = Sdf.Layer.FindOrOpen(os.fspath(character))
     if asset is None:
         raise InputError("cannot open the character asset", character)
@@ -131,16 +119,8 @@ def _write_character_root(path: Path, name: str, character: Path, variants: Sequ
     layer = Sdf.Layer.CreateAnonymous(".usda")
     ref = Path(os.path.relpath(character.resolve(), path.parent.resolve())).as_posix()
     with Sdf.ChangeBlock():
-        layer.defaultPrim = name
-        layer.comment = doc or f"impress asset root {name!r} on {character.name}: variant set {VARIANT_SET!r}"
-        layer.timeCodesPerSecond = fps or asset.timeCodesPerSecond
-        layer.framesPerSecond = fps or asset.framesPerSecond
-        _author_range(layer, path, variants, default)
-        for key, fallback in (("metersPerUnit", 1.0), ("upAxis", "Y")):
-            layer.pseudoRoot.SetInfo(key, asset.pseudoRoot.GetInfo(key) if asset.pseudoRoot.HasInfo(key) else
-                                     fallback)
-        root = Sdf.PrimSpec(layer, name, Sdf.SpecifierDef, "SkelRoot")
-        root.kind = "component"
+        root = _root_prim(layer, name, doc or f"impress asset root {name!r} on {character.name}: variant set "
+                          f"{VARIANT_SET!r}", asset, fps, path, variants, default)
         root.referenceList.Prepend(Sdf.Reference(ref if ref.startswith("../") else "./" + ref))
 
         def overs(parent: Sdf.PrimSpec, relative: Sdf.Path) -> Sdf.PrimSpec:
@@ -165,6 +145,23 @@ def _write_character_root(path: Path, name: str, character: Path, variants: Sequ
         if not layer.Export(os.fspath(tmp)):
             raise RuntimeError(f"cannot write {path}")
     return path
+
+
+def _root_prim(layer: Sdf.Layer, name: str, comment: str, source: Sdf.Layer, fps: float | None, path: Path,
+               variants: Sequence[tuple[str, str]], default: str) -> Sdf.PrimSpec:
+    """An asset root's layer metadata (default prim, comment, the frame rate, units and up axis of
+    `source` unless `fps` is given, its default variant's time range) and its SkelRoot `/<name>`
+    (kind component), which it returns."""
+    layer.defaultPrim = name
+    layer.comment = comment
+    layer.timeCodesPerSecond = fps or source.timeCodesPerSecond
+    layer.framesPerSecond = fps or source.framesPerSecond
+    _author_range(layer, path, variants, default)
+    for key, fallback in (("metersPerUnit", 1.0), ("upAxis", "Y")):
+        layer.pseudoRoot.SetInfo(key, source.pseudoRoot.GetInfo(key) if source.pseudoRoot.HasInfo(key) else fallback)
+    root = Sdf.PrimSpec(layer, name, Sdf.SpecifierDef, "SkelRoot")
+    root.kind = "component"
+    return root
 
 
 def _author_range(layer: Sdf.Layer, path: Path, variants: Sequence[tuple[str, str]], default: str) -> None:
