@@ -205,15 +205,20 @@ class LinkEmulator:
                     continue
             if w and self._out:
                 try:
-                    n = os.write(fd, bytes(self._out[:65536]))
-                except (BlockingIOError, InterruptedError):
-                    n = 0
+                    self._send_some(fd)
                 except OSError:
                     if self._conn is not None:
                         self._drop_conn()
                         continue
                     raise
-                del self._out[:n]
+
+    def _send_some(self, fd: int) -> None:
+        """Write what the line takes now of the pending output (OSError: the line is gone)."""
+        try:
+            n = os.write(fd, bytes(self._out[:65536]))
+        except (BlockingIOError, InterruptedError):
+            return
+        del self._out[:n]
 
     def _drain(self, deadline: float) -> None:
         """Let the host receive what the device has sent before the line drops (a pty's unread input
@@ -224,9 +229,7 @@ class LinkEmulator:
                 _, w, _ = select.select([], [fd], [], 0.01)
                 if w:
                     try:
-                        del self._out[:os.write(fd, bytes(self._out[:65536]))]
-                    except (BlockingIOError, InterruptedError):
-                        pass
+                        self._send_some(fd)
                     except OSError:
                         return
                 continue
