@@ -40,6 +40,8 @@ from impress.errors import InputError, read_format_json
 
 FORMAT = "impress-library/1"
 FILE = "library.json"
+# a variant's further layers beside its own `layer` (keys of its entry; paths relative to the library)
+LAYER_FORMS = ("character_layer", "inplace_layer", "character_inplace_layer")
 _IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")  # as impress.batch.spec names variants and impressions
 
 
@@ -102,8 +104,7 @@ class Library:
         names = [FILE, self.root, "features.csv", "features.json"]
         for v in self.variants:
             names += [v.layer, *(v.info.get("clip_files") or [])]
-            names += [v.info[k] for k in ("inplace_layer", "character_layer", "character_inplace_layer")
-                      if isinstance(v.info.get(k), str)]
+            names += [v.info[k] for k in LAYER_FORMS if isinstance(v.info.get(k), str)]
             renders = v.info.get("renders") or {}
             names += [*(renders.get("frames") or []), *([renders["gif"]] if renders.get("gif") else [])]
         names += [x["path"] for x in self.doc.get("licenses") or [] if isinstance(x, dict) and x.get("path")]
@@ -205,7 +206,7 @@ def check(doc: Mapping[str, Any], path: Path) -> list[Variant]:
             raise fail(f"{where}.weights", f"{len(weights)} weights for {len(impressions)} impressions")
         for j, f in enumerate(_array(v.get("clip_files"), f"{where}.clip_files", fail)):
             inside(f, f"{where}.clip_files[{j}]", fail)
-        for key in ("character_layer", "inplace_layer", "character_inplace_layer"):
+        for key in LAYER_FORMS:
             if v.get(key) is not None:
                 inside(v[key], f"{where}.{key}", fail)
         renders = v.get("renders")
