@@ -61,11 +61,6 @@ def _label(row: Mapping[str, Any]) -> str:
     return str(row.get("variant") or Path(str(row.get("input", ""))).stem)
 
 
-def unweighted_rows(rows: Sequence[Mapping[str, Any]]) -> list[Mapping[str, Any]]:
-    """The plain captures among rows (no weight: drawn side by side, named)."""
-    return [r for r in rows if r.get("kind") == "motion"]
-
-
 def available_features(rows: Sequence[Mapping[str, Any]], wanted: Sequence[str] = DEFAULT_FEATURES) -> list[str]:
     """The features of `wanted` that at least one row has a value for."""
     return [f for f in wanted if any(math.isfinite(_value(r, f)) for r in rows)]
@@ -101,6 +96,8 @@ def plot_features_vs_weight(
                "tab:olive", "tab:cyan", "tab:gray"]
     all_w = [w for pts in lines.values() for w, _ in pts] + [0.0, 1.0]
     lo, hi = min(all_w), max(all_w)
+    unweighted = [r for r in rows if r.get("kind") == "motion"]  # plain captures: drawn side by side, named
+    named = bool(unweighted) and not lines
     for i, feat in enumerate(feats):
         ax = fig.add_subplot(nrow, ncol, i + 1)
         if lo < 0:
@@ -127,8 +124,7 @@ def plot_features_vs_weight(
             if not o.get("impressions"):
                 ax.plot([0.0], [_value(o, feat)], "*", color="k", mfc="w", ms=12, mew=1.0,
                         label="standard original", zorder=6)
-        unweighted = unweighted_rows(rows)
-        if unweighted and not lines:
+        if named:
             # plain captures have no weight: show them side by side, named
             ax.plot(range(len(unweighted)), [_value(r, feat) for r in unweighted], "o", color="tab:gray",
                     label="motion")
@@ -149,7 +145,6 @@ def plot_features_vs_weight(
         fig.suptitle(title)
     # margins in inches, set once (matplotlib's constrained layout took half of each plot's time): the
     # legend's rows at the bottom, a title on top, named x ticks for plain captures
-    named = bool(unweighted_rows(rows)) and not lines
     legend_rows = math.ceil(len(uniq) / 6) if uniq else 0
     bottom = 0.6 + 0.22 * legend_rows + (0.6 if named else 0.0)
     fig.subplots_adjust(left=0.75 / width, right=1 - 0.2 / width, bottom=bottom / height,
