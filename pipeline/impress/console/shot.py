@@ -15,7 +15,6 @@ def _own_manifest(path):
 
 
 MANIFEST = Beside(".manifest.usda", "the shot's clip manifest", _own_manifest)
-SHOT_OUTPUTS = (".usda", ".usdc", ".usd")
 
 HELP = "a shot of agents looping a library's variants in place, travelling on their transforms"
 
@@ -36,11 +35,11 @@ def configure(p: argparse.ArgumentParser) -> None:
 def main(a: argparse.Namespace) -> int:
     from impress.batch.manifest import read_library
     from impress.outputs import OutputPlan
-    from impress.usd.shots import make_shot
+    from impress.usd.shots import SHOT_SUFFIXES, make_shot
 
     lib = read_library(a.library)
     plan = OutputPlan(inputs=[a.library, *([a.layout] if a.layout else [])], files=lib.files())
-    plan.file(a.output, "-o", SHOT_OUTPUTS, beside=[MANIFEST])
+    plan.file(a.output, "-o", SHOT_SUFFIXES, beside=[MANIFEST])
     with plan.protected():
         out, agents = make_shot(a.library, a.output, agents=a.agents, frames=a.frames, seed=a.seed,
                                 layout=a.layout)

@@ -48,6 +48,7 @@ from impress.errors import InputError
 SHOT = "shot"
 ANIMATION_CLASS = "_shotAnimation"
 CLIP_SET = "default"
+SHOT_SUFFIXES = (".usda", ".usdc", ".usd")  # a shot is a USD layer
 
 
 @dataclass(frozen=True)
@@ -322,7 +323,7 @@ def make_shot(library_dir: str | os.PathLike, out: str | os.PathLike, *, agents:
     from impress.usd.layout import place_agents, read_layout
 
     start, end = parse_frames(frames)
-    if Path(out).suffix not in (".usda", ".usdc", ".usd"):
+    if Path(out).suffix not in SHOT_SUFFIXES:
         raise InputError("a shot is a USD layer: give it a .usda name (or .usdc, .usd)", out)
     if agents is not None and agents < 1:
         raise InputError(f"--agents must be >= 1, got {agents}")
@@ -433,6 +434,6 @@ def _descends(parents: np.ndarray, j: int, root: int) -> bool:
     return False
 
 
-__all__ = ["ANIMATION_CLASS", "Agent", "CLIP_SET", "Loop", "SHOT", "clip_times", "library_loops", "make_shot",
-           "crowd_motion", "is_shot", "is_shot_manifest", "parse_frames", "polyline", "travel", "write_manifest",
-           "write_shot"]
+__all__ = ["ANIMATION_CLASS", "Agent", "CLIP_SET", "Loop", "SHOT", "SHOT_SUFFIXES", "clip_times", "crowd_motion",
+           "is_shot", "is_shot_manifest", "library_loops", "make_shot", "parse_frames", "polyline", "travel",
+           "write_manifest", "write_shot"]
