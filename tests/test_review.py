@@ -237,6 +237,25 @@ def test_review_of_a_bad_library_is_a_one_line_error(tmp_path, run_cli):
 
 
 # ---- a small DevTools-protocol client over --remote-debugging-pipe ------------------------------------
+def page_errors(events: list[dict], session: str | None = None, canceled: bool = True) -> list[tuple]:
+    """The console errors and warnings, exceptions, log errors and failed loads among a page's DevTools
+    events (of `session` only, when given; `canceled=False` leaves out loads the page itself cancelled)."""
+    out: list[tuple] = []
+    for m in events:
+        if session is not None and m.get("sessionId") != session:
+            continue
+        method, p = m.get("method"), m.get("params", {})
+        if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert", "warning"):
+            out.append(("console", p["type"], [a.get("value") for a in p.get("args", [])]))
+        elif method == "Runtime.exceptionThrown":
+            out.append(("exception", p["exceptionDetails"].get("text")))
+        elif method == "Log.entryAdded" and p["entry"]["level"] in ("error", "warning"):
+            out.append(("log", p["entry"]["level"], p["entry"]["text"], p["entry"].get("url")))
+        elif method == "Network.loadingFailed" and (canceled or not p.get("canceled")):
+            out.append(("network", p.get("errorText")))
+    return out
+
+
 class Chromium:
     """Headless Chromium driven over its DevTools pipe (fd 3 in, fd 4 out, NUL-separated JSON)."""
 
@@ -340,18 +359,7 @@ def load_in_chromium(url: str) -> tuple[list[dict], list[tuple]]:
         result = browser.send("Runtime.evaluate", {"expression": DECODE_ALL, "awaitPromise": True,
                                                    "returnByValue": True}, session=s)
         images = result["result"]["value"]
-        errors: list[tuple] = []
-        for m in browser.events:
-            method, p = m.get("method"), m.get("params", {})
-            if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert", "warning"):
-                errors.append(("console", p["type"], [a.get("value") for a in p.get("args", [])]))
-            elif method == "Runtime.exceptionThrown":
-                errors.append(("exception", p["exceptionDetails"].get("text")))
-            elif method == "Log.entryAdded" and p["entry"]["level"] in ("error", "warning"):
-                errors.append(("log", p["entry"]["level"], p["entry"]["text"], p["entry"].get("url")))
-            elif method == "Network.loadingFailed":
-                errors.append(("network", p.get("errorText")))
-        return images, errors
+        return images, page_errors(browser.events)
     finally:
         browser.close()
 

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 from impress import sample_data
 from impress.render.images import read_image
-from test_review import CHROMIUM, Chromium
+from test_review import CHROMIUM, Chromium, page_errors
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = """name = "walker"
@@ -161,20 +161,7 @@ class Page:
             return read_image(f.name)[0][..., :3]
 
     def errors(self) -> list[tuple]:
-        out = []
-        for m in self.b.events:
-            if m.get("sessionId") != self.s:
-                continue
-            method, p = m.get("method"), m.get("params", {})
-            if method == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert", "warning"):
-                out.append(("console", p["type"], [a.get("value") for a in p.get("args", [])]))
-            elif method == "Runtime.exceptionThrown":
-                out.append(("exception", p["exceptionDetails"].get("text")))
-            elif method == "Log.entryAdded" and p["entry"]["level"] in ("error", "warning"):
-                out.append(("log", p["entry"]["level"], p["entry"]["text"], p["entry"].get("url")))
-            elif method == "Network.loadingFailed" and not p.get("canceled"):
-                out.append(("network", p.get("errorText")))
-        return out
+        return page_errors(self.b.events, self.s, canceled=False)  # a scrubbing player cancels its loads
 
 
 @pytest.fixture
